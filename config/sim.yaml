@@ -23,3 +23,14 @@ hal:
 
 log:
   status_interval_s: 5
+
+daemon:
+  start_enabled: false     # start with coils off; `gripperctl enable` arms the controller
+
+control_socket:            # for gripperctl; the installed service uses /run/gripperd
+  path: /tmp/gripperd-sim.sock
+  group: null              # no operators' group on a development machine
+  mode: 0600               # only this user
+
+record:
+  directory: out/records   # `gripperctl record` files, relative to the working directory

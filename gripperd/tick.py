@@ -14,12 +14,17 @@ class ControlTick:
 
     Nothing is allocated per tick: the measurement and the command are filled in place.
     With a supervisor, a read timeout counts as a stale tick and a HAL fault trips it: the
-    coils go off and the loop goes on, faulted.  Without one (and for any other error) the
+    coils go off and the loop goes on, faulted; the next successful read tells the
+    supervisor that the HAL's cause is gone.  Without one (and for any other error) the
     exception propagates to the caller, which must leave the coils off; ``Backend.close``
     does that.
+
+    ``enabled`` False (the daemon's *disabled* state): positions are read and the
+    controller runs (its estimators keep up with the fingers), but every coil is off and
+    each finger's reference follows its measured pose.
     """
 
-    __slots__ = ("backend", "command", "controller", "measurement", "supervisor")
+    __slots__ = ("backend", "command", "controller", "enabled", "measurement", "supervisor")
 
     def __init__(
         self, backend: Backend, controller: GripperController, supervisor: Supervisor | None = None
@@ -29,6 +34,7 @@ class ControlTick:
         self.supervisor = supervisor
         self.measurement = Measurement()
         self.command = CoilCommand()
+        self.enabled = True
 
     def start(self, timeout_s: float = 1.0) -> None:
         """Read a first measurement and start every finger from it, holding its pose.
@@ -59,14 +65,21 @@ class ControlTick:
                 self._coils_off()
                 return True
             except HalFaultError as exc:
-                sup.trip(f"{exc.code}: {exc.message}")  # latched; the cause is held
+                sup.trip_hal(exc.code, exc.message)  # latched; the cause held until a read
                 self._coils_off()
                 return True
+            sup.hal_ok()
         if sup is None:
             self.controller.step(m, cmd)
+            if not self.enabled:
+                cmd.all_off()
+                self.controller.follow_measured()
         else:
             sup.check_measurement(m, True)
             self.controller.step(m, cmd)
+            if not self.enabled:
+                cmd.all_off()
+                self.controller.follow_measured()
             sup.check_fingers(self.controller.fingers)
             sup.check_command(cmd)
             sup.apply(cmd)  # coils off while a fault is latched

@@ -153,6 +153,19 @@ class Backend(ABC):
             raise HalError(f"{type(self).__name__} is not open")
         self._write(command)
 
+    # -- emergency stop, for hardware with its own latch --------------------------------------
+    def estop(self) -> bool:
+        """Tell the hardware to stop on its own as well (the daemon already drops the coils).
+
+        A backend whose electronics latch an emergency stop (``can``: ESTOP to the node)
+        overrides this; the default has nothing to tell.  Returns whether it was sent.
+        """
+        return True
+
+    def clear_estop(self) -> bool:
+        """The operator's reset edge for the hardware's own latch (``can``: ESTOP CLEAR)."""
+        return True
+
     # -- what a backend implements -------------------------------------------------------------
     @abstractmethod
     def _open(self) -> None: ...

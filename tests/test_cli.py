@@ -87,7 +87,9 @@ def test_run_for_a_duration_starts_and_stops_with_coils_off() -> None:
     assert r.returncode == 0, r.stderr
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
     names = [e["event"] for e in events]
-    assert names[0] == "started"
+    assert names.index("control_socket_listening") < names.index("started")
+    started = events[names.index("started")]
+    assert started["state"] == "disabled"  # coils off until an operator enables
     assert names[-1] == "stopped"
     stopped = events[-1]
     assert stopped["coils"] == "off"
@@ -224,6 +226,7 @@ def test_run_speaks_the_systemd_notify_protocol(tmp_path: Path) -> None:
     assert proc.returncode == 0
     kinds = [m.split("\n")[0].split("=")[0] for m in messages]
     assert kinds[0] == "READY"
+    assert "STATUS=disabled" in messages[0]  # the state an operator would see
     assert kinds[-1] == "STOPPING"
     pings = kinds.count("WATCHDOG")
     assert 5 <= pings <= 15  # every 0.1 s (half of WATCHDOG_USEC) for one second

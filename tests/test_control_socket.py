@@ -550,3 +550,29 @@ def test_mailbox_drain_does_at_most_n_per_tick() -> None:
     assert "bug in a command" in errors[0]["error"]
     mailbox.drain(apply)  # empty: nothing happens
     assert len(applied) == 10
+
+
+def test_mailbox_applies_a_deferred_request_again_until_it_answers() -> None:
+    mailbox = LoopMailbox(max_per_tick=2, capacity=10)
+    replies: list[Reply] = []
+    waiting = threading.Thread(target=lambda: replies.append(mailbox.submit({"cmd": "r"}, 0.2)))
+    waiting.start()
+    deadline = time.monotonic() + TIMEOUT_S
+    while not mailbox and time.monotonic() < deadline:
+        time.sleep(0.001)
+    attempts: list[int] = []
+
+    def apply(request: Request) -> Reply | None:
+        attempts.append(1)
+        request["n"] = request.get("n", 0) + 1
+        return None if request["n"] < 5 else {"ok": True, "tries": request["n"]}
+
+    for _ in range(4):
+        mailbox.drain(apply)
+        time.sleep(0.1)  # longer than submit's timeout: a taken request is never cancelled
+        assert mailbox  # still pending
+    mailbox.drain(apply)
+    waiting.join(TIMEOUT_S)
+    assert replies == [{"ok": True, "tries": 5}]
+    assert len(attempts) == 5
+    assert not mailbox

@@ -148,3 +148,78 @@ def test_external_fault_resets_only_after_its_cause_is_gone() -> None:
     cmd.coil[:] = [1, 2, 3]
     sup.apply(cmd)
     assert cmd.coil == [1, 2, 3]
+
+
+def test_overruns_trip_at_the_budget_within_the_window() -> None:
+    sup = _sup(max_overruns=3, overrun_window_s=0.1)  # 200 ticks at 2 kHz
+    k = 0
+    for _ in range(2):  # two overruns: within budget
+        sup.check_overrun(k)
+        k += 3  # two deadlines skipped
+    sup.check_overrun(k)
+    assert not sup.faulted
+    for _ in range(500):  # on schedule for longer than the window
+        k += 1
+        sup.check_overrun(k)
+    k += 3
+    sup.check_overrun(k)  # a third overrun, but the first two are out of the window
+    assert not sup.faulted
+    k += 2
+    sup.check_overrun(k)
+    k += 2
+    sup.check_overrun(k)  # three within 0.1 s
+    assert sup.fault is Fault.OVERRUN
+    assert not sup.reset()  # the cause holds for a whole window after the last one
+    for _ in range(200):
+        k += 1
+        sup.check_overrun(k)
+    assert not sup.reset()
+    k += 1
+    sup.check_overrun(k)
+    assert sup.reset()
+
+
+def test_a_budget_of_one_trips_on_the_first_overrun() -> None:
+    sup = _sup(max_overruns=1)
+    sup.check_overrun(0)
+    sup.check_overrun(1)
+    assert not sup.faulted
+    sup.check_overrun(3)
+    assert sup.fault is Fault.OVERRUN
+
+
+def test_hal_faults_hold_until_a_read_succeeds_and_estops_are_estops() -> None:
+    sup = _sup()
+    sup.trip_hal("heartbeat_timeout", "no heartbeat from the node for 0.3 s")
+    assert sup.fault is Fault.HAL
+    assert sup.message.startswith("heartbeat_timeout: ")
+    assert not sup.reset()
+    assert sup.causes() == ["hal"]
+    sup.hal_ok()
+    assert sup.reset()
+    for code in ("estop", "node_estop_local", "node_estop_remote"):
+        sup = _sup()
+        sup.trip_hal(code, "stop")
+        assert sup.fault is Fault.ESTOP
+
+
+def test_an_operators_estop_holds_until_released() -> None:
+    sup = _sup()
+    sup.estop("e-stop from the control socket")
+    assert sup.fault is Fault.ESTOP
+    assert not sup.reset()
+    sup.release_estop()
+    assert sup.reset()
+
+
+def test_the_duty_count_restarts_while_faulted() -> None:
+    sup = _sup(max_coil_on_s=0.01)
+    cmd = CoilCommand()
+    cmd.coil[0] = 1
+    for _ in range(20):
+        sup.check_command(cmd)
+    assert sup.fault is Fault.COIL_DUTY
+    sup.check_command(cmd)  # the controller still wants the coil: apply() forces it off
+    sup.apply(cmd)
+    assert cmd.coil == [0, 0, 0]
+    assert sup.reset()  # the coil is off, so the cause is gone

@@ -76,7 +76,37 @@ def test_a_hal_fault_trips_and_the_loop_goes_on_with_coils_off(sim_config: Gripp
         backend.sent.clear()
         for k in range(5):
             assert tick(10 + k, 0.0)
-        assert sup.fault is Fault.EXTERNAL
+        assert sup.fault is Fault.HAL
         assert sup.message.startswith("bus_off")
         assert backend.sent == [[0, 0, 0]] * 5
-        assert not sup.reset()  # the cause is held until the daemon says it is gone
+        assert not sup.reset()  # the cause is held while reads fail
+        backend.fail = None
+        backend.sent.clear()
+        tick(15, 0.0)  # a successful read: the HAL's cause is gone, the latch stays
+        assert sup.faulted
+        assert backend.sent == [[0, 0, 0]]
+        assert sup.reset()
+
+
+def test_an_estop_from_the_backend_is_an_estop_fault(sim_config: GripperdConfig) -> None:
+    tick, backend, sup = _tick(sim_config)
+    with backend:
+        tick.start()
+        backend.fail = HalFaultError("node_estop_local", "the node is in ESTOP (ESTOP_LOCAL)")
+        tick(0, 0.0)
+        assert sup.fault is Fault.ESTOP
+
+
+def test_disabled_reads_and_estimates_but_fires_no_coil(sim_config: GripperdConfig) -> None:
+    tick, backend, _sup = _tick(sim_config)
+    with backend:
+        tick.start()
+        tick.controller.set_target_deg(0, 20.0, 60.0)
+        tick.enabled = False
+        for k in range(50):
+            tick(k, 0.0)
+        assert backend.sent == [[0, 0, 0]] * 50
+        assert tick.controller.fingers[0].coil != 0  # the controller itself would fire
+        tick.enabled = True
+        tick(50, 0.0)
+        assert backend.sent[-1] != [0, 0, 0]

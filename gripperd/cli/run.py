@@ -1,16 +1,21 @@
-"""``gripperd run``: the real-time loop in the foreground, on the configured backend.
+"""``gripperd run``: the daemon, in the foreground or under systemd (Type=notify).
 
-SIGINT (Ctrl-C) and SIGTERM stop the loop at the next tick; the backend is then closed,
-which commands every coil off.  An error in the loop also ends with the coils off.
-With ``--scenario`` the fingers follow a scenario's timed targets; with ``--trace`` the
-measured and reference poses and the coils of every tick are written to a CSV file.
+It opens the backend, reads every finger's position, starts *disabled* (coils off) unless
+``daemon.start_enabled``, serves the control socket (docs/control-protocol.md) and runs
+the fixed-rate loop (``gripperd.daemon.service``).  SIGINT (Ctrl-C) and SIGTERM stop the
+loop at the next tick; the backend is then closed, which commands every coil off.  An
+error in the loop also ends with the coils off.  With ``--scenario`` the fingers follow a
+scenario's timed targets (control enabled from the start); with ``--trace`` the measured
+and reference poses and the coils of every tick are written to a CSV file.
 """
 
 from __future__ import annotations
 
 import argparse
+import grp
 import math
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -20,8 +25,10 @@ import structlog
 
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
+from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
-from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
+from gripperd.daemon.sdnotify import Notifier, format_status
+from gripperd.daemon.service import Daemon, rounded
 from gripperd.daemon.supervisor import Supervisor
 from gripperd.errors import GripperdError
 from gripperd.logs import configure_logging
@@ -55,67 +62,6 @@ def add_parser(sub: Any) -> None:
         "--trace", default=None, metavar="CSV", help="write every tick (needs --duration)"
     )
     p.set_defaults(handler=handle)
-
-
-class _RunTick:
-    """The control tick, plus the scenario's targets, the trace and a periodic status."""
-
-    def __init__(
-        self,
-        tick: ControlTick,
-        driver: ScenarioDriver | None,
-        trace: list[list[float]] | None,
-        period_s: float,
-        status_every: int,
-        notifier: Notifier,
-    ) -> None:
-        self._tick = tick
-        self._driver = driver
-        self._trace = trace
-        self._dt = period_s
-        self._every = status_every
-        self._log = structlog.get_logger("gripperd.run")
-        self.loop: FixedRateLoop | None = None
-        self._executed = 0
-        self._fault_logged = False
-        self._notifier = notifier
-        # Pinged only from this loop's own progress: a stalled loop stops the pings.
-        self._watchdog = WatchdogGate(notifier)
-
-    def __call__(self, k: int, deadline_s: float) -> bool:
-        # Controller time: executed ticks times the period.  The reference, the estimators
-        # and a tick-driven plant (sim, the CAN node) all advance one period per executed
-        # tick, so after skipped deadlines the scenario stays in step with them.
-        t = self._executed * self._dt
-        self._executed += 1
-        if self._driver is not None:
-            self._driver.apply(t, self._tick.command)
-        keep = self._tick(k, deadline_s)
-        sup = self._tick.supervisor
-        if sup is not None and sup.fault is not None and not self._fault_logged:
-            self._fault_logged = True  # one event per latched fault, never one per tick
-            self._log.error("fault", code=str(sup.fault), error=sup.message, coils="off")
-        trace = self._trace
-        if trace is not None:
-            fingers = self._tick.controller.fingers
-            coils = self._tick.command.coil
-            targets = self._driver.target if self._driver is not None else None
-            for f in range(N_FINGERS):
-                fc = fingers[f]
-                ref = fc.reference
-                tgt = targets[f] if targets is not None else (ref.target_p1, ref.target_p2)
-                trace[f] += (t, fc.p1, fc.p2, ref.p1, ref.p2, coils[f], tgt[0], tgt[1])
-        self._watchdog.tick(keep)
-        if self._every and k and k % self._every == 0 and self.loop is not None:
-            figures = _rounded(self.loop.figures())
-            self._log.info("status", **figures)
-            self._notifier.status(format_status("running", **figures))
-        return keep
-
-
-def _rounded(figures: dict[str, float]) -> dict[str, float]:
-    """Loop figures for a log line: microseconds to 0.1 us, counts as they are."""
-    return {k: round(v, 1) for k, v in figures.items()}
 
 
 def write_run_trace(trace: list[list[float]], path: Path) -> None:
@@ -156,44 +102,115 @@ def _supervisor(config: GripperdConfig) -> Supervisor:
     )
 
 
+def _record_gid(config: GripperdConfig) -> int:
+    """The group of recorded files: the control socket's (its operators), if any."""
+    group = config.control_socket.group
+    if not config.control_socket.enabled or group is None:
+        return -1
+    try:
+        return grp.getgrnam(group).gr_gid
+    except KeyError:
+        return -1  # the control socket refuses to start and says so
+
+
+def _daemon(
+    config: GripperdConfig,
+    scenario: Scenario | None,
+    trace: list[list[float]] | None,
+    notifier: Notifier,
+) -> Daemon:
+    """The daemon on the configured backend, with its supervisor and scenario."""
+    backend = create_backend(config)
+    controller = GripperController(config)
+    tick = ControlTick(backend, controller, _supervisor(config))
+    driver = ScenarioDriver(scenario, controller) if scenario is not None else None
+    return Daemon(
+        config,
+        tick,
+        notifier,
+        driver=driver,
+        trace=trace,
+        # A scenario drives the targets: it needs control from the first tick.
+        start_enabled=True if driver is not None else None,
+        record_gid=_record_gid(config),
+    )
+
+
+def _serve(
+    daemon: Daemon,
+    loop: FixedRateLoop,
+    server: ControlServer | None,
+    notifier: Notifier,
+    config_path: str,
+    max_ticks: int | None,
+) -> None:
+    """Socket, backend, first positions, real-time set-up, READY, then the loop."""
+    config = daemon.config
+    log = structlog.get_logger("gripperd.run")
+    tick = daemon.tick
+    # First the socket: a wrong group or path is found before the hardware is touched.
+    if server is not None:
+        server.start()
+    try:
+        with tick.backend:
+            tick.start()
+            if daemon.driver is not None:
+                daemon.driver.start()
+            daemon.started()
+            # After start-up allocations and threads, before the first tick.
+            warn_refusals(apply_realtime(config.realtime), log)
+            log.info(
+                "started",
+                backend=config.hal.backend,
+                rate_hz=config.control.rate_hz,
+                config=config_path,
+                state=str(daemon.state),
+                socket=server.path if server is not None else None,
+            )
+            # READY only now: the link is up, every finger's position has been read and
+            # the control socket answers.
+            notifier.ready(format_status(str(daemon.state), rate_hz=config.control.rate_hz))
+            loop.run(max_ticks)
+        # Leaving `with backend` has commanded every coil off.
+    finally:
+        daemon.stopped()
+        if server is not None:
+            server.close()
+
+
 def handle(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
     log = structlog.get_logger("gripperd.run")
-    backend = create_backend(config)
-    controller = GripperController(config)
-    tick = ControlTick(backend, controller, _supervisor(config))
-    rate = config.control.rate_hz
-    driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     trace: list[list[float]] | None = [[] for _ in range(N_FINGERS)] if args.trace else None
-    every = round(config.log.status_interval_s * rate)
     notifier = Notifier.from_environment(unset_environment=True)  # a no-op outside systemd
-    run_tick = _RunTick(tick, driver, trace, config.control.period_s, every, notifier)
-    loop = FixedRateLoop.from_config(config.control.period_s, run_tick, config.loop)
-    run_tick.loop = loop
+    daemon = _daemon(config, scenario, trace, notifier)
+    loop = FixedRateLoop.from_config(config.control.period_s, daemon, config.loop)
+    daemon.loop = loop
+    server = (
+        ControlServer(config.control_socket, daemon.handle)
+        if config.control_socket.enabled
+        else None
+    )
+    # The busy-waiting loop holds the GIL; the socket's server thread gets it within this
+    # (gripperd/daemon/control_socket.py), and can delay a tick by about as much.
+    sys.setswitchinterval(max(50e-6, config.control.period_s / 4))
 
     def _stop(_signum: int, _frame: object) -> None:
         loop.request_stop()
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    max_ticks = None if args.duration is None else round(args.duration * rate)
+    max_ticks = None if args.duration is None else round(args.duration * config.control.rate_hz)
     status = 0
     t0 = time.monotonic()
     try:
-        with backend:
-            tick.start()
-            if driver is not None:
-                driver.start()
-            # After start-up allocations and threads, before the first tick.
-            warn_refusals(apply_realtime(config.realtime), log)
-            log.info("started", backend=config.hal.backend, rate_hz=rate, config=str(args.config))
-            # READY only now: the link is up and every finger's position has been read.
-            notifier.ready(format_status("running", rate_hz=rate))
-            loop.run(max_ticks)
+        _serve(daemon, loop, server, notifier, str(args.config), max_ticks)
     except HalError as exc:
         log.error("fault", error=str(exc), code=getattr(exc, "code", type(exc).__name__))
         status = 1
+    except GripperdError:
+        raise  # a user's mistake (the socket's group, its path): a message, exit 2
     except Exception as exc:
         # `with backend` has already commanded every coil off on the way out.
         log.exception("loop_exception", error=repr(exc), coils="off")
@@ -203,7 +220,7 @@ def handle(args: argparse.Namespace) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
     log.info(
-        "stopped", coils="off", seconds=round(time.monotonic() - t0, 3), **_rounded(loop.figures())
+        "stopped", coils="off", seconds=round(time.monotonic() - t0, 3), **rounded(loop.figures())
     )
     if trace is not None:
         write_run_trace(trace, Path(args.trace))

@@ -78,9 +78,14 @@ def _section_rows(
         unit = meta.get("unit", "")
         bounds = _bounds_text(meta)
         doc = str(meta.get("doc", "")).replace("|", "\\|")
-        out.append(
-            f"| `{key}` | {_type_text(tp)} | {_default_text(f)} | {unit} | {bounds} | {doc} |"
-        )
+        default = _default_text(f)
+        if f.name.endswith("mode") and tp is int and isinstance(f.default, int):
+            default = f"`0{f.default:o}`"  # permission bits: octal, as written in YAML
+        out.append(f"| `{key}` | {_type_text(tp)} | {default} | {unit} | {bounds} | {doc} |")
+        if get_origin(tp) in (tuple, list):
+            item = get_args(tp)[0]
+            if dataclasses.is_dataclass(item):  # a list of mappings: document their keys
+                sections.append((f"{key}[]", item, f"each entry of `{key}`"))
 
 
 _SCENARIO_HEADER = """# gripperd scenario format

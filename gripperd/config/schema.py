@@ -17,6 +17,8 @@ from gripperd.config.fields import param, section
 from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
 from gripperd.daemon.rt_config import RealtimeConfig
+from gripperd.daemon.service_config import DaemonConfig, RecordConfig
+from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.daemon.supervisor import SupervisorConfig
 from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.loop.config import LoopConfig
@@ -82,6 +84,11 @@ class GripperdConfig:
     realtime: RealtimeConfig = section(
         RealtimeConfig, doc="Real-time set-up of the process (refusals are one warning)"
     )
+    daemon: DaemonConfig = section(DaemonConfig, doc="The daemon's states and commands")
+    control_socket: ControlSocketConfig = section(
+        ControlSocketConfig, doc="The operators' control socket (docs/control-protocol.md)"
+    )
+    record: RecordConfig = section(RecordConfig, doc="Recordings of per-tick data")
     hal: HalConfig = section(HalConfig, doc="Hardware abstraction layer")
     log: LogConfig = section(LogConfig, doc="Logging")
 

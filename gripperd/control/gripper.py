@@ -32,8 +32,8 @@ class GripperController:
         for f, fc in enumerate(self.fingers):
             fc.reset(z[3 * f], z[3 * f + 1], z[3 * f + 2])
 
-    def set_target_deg(self, finger: int, alpha_deg: float, phi_deg: float) -> None:
-        """Send ``finger`` (0-based) to ``(alpha, phi)`` in degrees; refuse bad targets."""
+    def check_target_deg(self, finger: int, alpha_deg: float, phi_deg: float) -> None:
+        """Raise ``TargetError`` if ``set_target_deg`` would refuse this target."""
         self._check_finger(finger)
         if not (math.isfinite(alpha_deg) and math.isfinite(phi_deg)):
             raise TargetError(f"target must be finite, got alpha={alpha_deg}, phi={phi_deg}")
@@ -42,8 +42,21 @@ class GripperController:
                 f"alpha {alpha_deg:g} deg is outside the envelope "
                 f"(reference.max_alpha_deg = {self._max_alpha_deg:g})"
             )
+
+    def set_target_deg(self, finger: int, alpha_deg: float, phi_deg: float) -> None:
+        """Send ``finger`` (0-based) to ``(alpha, phi)`` in degrees; refuse bad targets."""
+        self.check_target_deg(finger, alpha_deg, phi_deg)
         p1, p2 = tilt_from_polar(math.radians(alpha_deg), math.radians(phi_deg))
         self.fingers[finger].set_target(p1, p2)
+
+    def follow_measured(self) -> None:
+        """Every finger's reference and target at its measured pose, at rest (control off).
+
+        While the coils are off the fingers move by themselves (the bellows relax); this
+        keeps what the status shows, and what enabling holds, at the pose they are in.
+        """
+        for fc in self.fingers:
+            fc.reference.reset(fc.p1, fc.p2)
 
     def set_target_tilt(
         self, finger: int, p1: float, p2: float, v1: float = 0.0, v2: float = 0.0

@@ -245,7 +245,10 @@ class LoopMailbox:
     ``max_per_tick`` requests (non-blocking ``deque.popleft``), calls ``apply(request)``
     for each in the loop thread (it must be short: it runs inside the tick) and wakes the
     waiting server thread with ``Event.set()``.  An exception in ``apply`` becomes an error
-    reply; it never reaches the loop.
+    reply; it never reaches the loop.  ``apply`` returning None means "not yet": the
+    request (already taken, so never cancelled) is applied again at the next ``drain``,
+    before new ones; a command that waits for something (a reset waiting for its cause to
+    go) must itself give up after a bounded number of ticks.
     """
 
     def __init__(self, *, max_per_tick: int = 4, capacity: int = 64) -> None:
@@ -254,12 +257,13 @@ class LoopMailbox:
         self.max_per_tick: Final = max_per_tick
         self.capacity: Final = capacity
         self._queue: collections.deque[_Pending] = collections.deque()
+        self._deferred: collections.deque[_Pending] = collections.deque()
 
     def __len__(self) -> int:
-        return len(self._queue)
+        return len(self._queue) + len(self._deferred)
 
     def __bool__(self) -> bool:
-        return bool(self._queue)
+        return bool(self._queue) or bool(self._deferred)
 
     def submit(self, request: Request, timeout_s: float) -> Reply:
         """Server side: the loop's reply to ``request``, or an error reply after ``timeout_s``."""
@@ -288,10 +292,17 @@ class LoopMailbox:
 
         return handle
 
-    def drain(self, apply: Callable[[Request], Reply]) -> None:
+    def drain(self, apply: Callable[[Request], Reply | None]) -> None:
         """Loop side: apply at most ``max_per_tick`` waiting requests and wake their senders."""
         queue = self._queue
-        for _ in range(self.max_per_tick):
+        deferred = self._deferred
+        budget = self.max_per_tick
+        for _ in range(len(deferred)):  # taken earlier, "not yet": ask again, first
+            if budget == 0:
+                return
+            budget -= 1
+            self._apply(deferred.popleft(), apply)
+        for _ in range(budget):
             if not queue:
                 return
             pending = queue.popleft()
@@ -299,11 +310,18 @@ class LoopMailbox:
                 pending.token.pop()
             except IndexError:
                 continue  # cancelled by a timed-out submit(): never applied
-            try:
-                pending.reply = apply(pending.request)
-            except Exception as exc:  # a command's bug must not stop the loop
-                pending.reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
-            pending.done.set()
+            self._apply(pending, apply)
+
+    def _apply(self, pending: _Pending, apply: Callable[[Request], Reply | None]) -> None:
+        try:
+            reply = apply(pending.request)
+        except Exception as exc:  # a command's bug must not stop the loop
+            reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
+        if reply is None:
+            self._deferred.append(pending)
+            return
+        pending.reply = reply
+        pending.done.set()
 
 
 # ----------------------------------------------------------------------------- server
@@ -428,7 +446,7 @@ class ControlServer:
         self._inode = (st.st_dev, st.st_ino)
         self._thread = threading.Thread(target=self._serve, name="gripperd-control", daemon=True)
         self._thread.start()
-        self._log.info("control socket listening", path=cfg.path, mode=f"{cfg.mode:o}")
+        self._log.info("control_socket_listening", path=cfg.path, mode=f"{cfg.mode:o}")
         return self
 
     def close(self) -> None:
@@ -489,7 +507,7 @@ class ControlServer:
                         if not client.closing and b"\n" in client.inbuf:
                             self._process(sel, client)
         except Exception:
-            self._log.exception("control socket server failed")
+            self._log.exception("control_socket_failed")
         finally:
             sel.close()
 
@@ -522,7 +540,7 @@ class ControlServer:
                 return
             except OSError as exc:
                 if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
-                    self._log.warning("control socket accept failed", error=str(exc))
+                    self._log.warning("control_socket_accept_failed", error=str(exc))
                 return
             sock.setblocking(False)
             if len(self._clients) >= self.cfg.max_clients:
@@ -590,7 +608,7 @@ class ControlServer:
         try:
             reply = self._handler(request)
         except Exception as exc:
-            self._log.exception("control socket handler failed", cmd=request.get("cmd"))
+            self._log.exception("control_socket_handler_failed", cmd=request.get("cmd"))
             return error_reply(f"internal error: {type(exc).__name__}: {exc}")
         if not isinstance(reply, dict):
             return error_reply("internal error: the handler's reply is not an object")
@@ -612,7 +630,7 @@ class ControlServer:
         """Buffer and try to send ``reply``; False if the client was dropped."""
         client.outbuf += _encode(reply)
         if len(client.outbuf) > self.cfg.max_output_bytes:
-            self._log.warning("control socket client dropped: not reading its replies")
+            self._log.warning("control_socket_client_dropped", reason="not reading its replies")
             self._drop(sel, client)
             return False
         return self._flush(sel, client)

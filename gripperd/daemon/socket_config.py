@@ -24,6 +24,7 @@ class ControlSocketConfig:
     after the stop.  The directory must exist: the server does not create it.
     """
 
+    enabled: bool = param(True, doc="Serve the control socket (false: no operator commands)")
     path: str = param(
         "/run/gripperd/control.sock",
         doc="Path of the control socket (AF_UNIX stream); its directory must exist",
@@ -61,6 +62,8 @@ class ControlSocketConfig:
 
     def validate(self) -> list[tuple[str, str]]:
         problems: list[tuple[str, str]] = []
+        if not self.enabled:
+            return problems
         if not self.path:
             problems.append(("path", "must not be empty"))
         elif len(self.path.encode()) >= 108:

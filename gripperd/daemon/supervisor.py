@@ -1,8 +1,9 @@
 """The safety supervisor's per-tick checks: coils off and a latched fault on any doubt.
 
-Pure logic on plain floats, stepped once per tick by the daemon (issue #4 wires it in):
-``check_measurement`` and ``check_command`` look at what the loop read and is about to
-write; ``trip`` takes faults found elsewhere (a HAL fault, an e-stop, an overrun budget).
+Pure logic on plain floats, stepped once per tick by the daemon: ``check_measurement``,
+``check_fingers`` and ``check_command`` look at what the loop read and is about to write,
+``check_overrun`` at the loop's schedule; ``trip_hal``, ``estop`` and ``trip`` take faults
+found elsewhere (the backend, an operator, the daemon).
 The first fault latches with its code and message; ``reset`` clears it only when asked
 and only once its cause is gone (the reset edge of LinuxCNC's ``estop_latch``).
 """
@@ -28,7 +29,15 @@ class Fault(StrEnum):
     MEASUREMENT_INCONSISTENT = "measurement_inconsistent"
     ENVELOPE = "envelope"
     COIL_DUTY = "coil_duty"
-    EXTERNAL = "external"  # tripped by the daemon: HAL fault, e-stop, overruns, exception
+    OVERRUN = "overrun"  # the loop missed more deadlines than its budget
+    ESTOP = "estop"  # an operator (control socket) or the node (CAN) stopped the gripper
+    HAL = "hal"  # the backend reports a fault: bus-off, heartbeat loss, node fault, ...
+    EXTERNAL = "external"  # tripped by the daemon for any other reason
+
+
+def _is_estop(code: str) -> bool:
+    """Whether a HAL fault code is an emergency stop (the node's own or relayed by it)."""
+    return code == "estop" or code.startswith("node_estop")
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,13 +73,28 @@ class SupervisorConfig:
         unit="s",
         gt=0,
     )
+    max_overruns: int = param(
+        20,
+        doc="Overruns (a deadline reached only after the next one passed) within "
+        "overrun_window_s that trip OVERRUN",
+        ge=1,
+    )
+    overrun_window_s: float = param(
+        1.0,
+        doc="Window of the overrun budget; the cause is gone after a whole window without one",
+        unit="s",
+        gt=0,
+    )
 
 
 class Supervisor:
     """Latched fault state plus the per-tick checks; cost a few microseconds per tick.
 
     Causes are tracked apart from the latch: a measurement cause holds while readings are
-    bad, a duty cause while the coil stays on, an external cause until ``cause_gone``.
+    bad, an envelope cause while a finger is outside, a duty cause while the coil stays on,
+    an overrun cause until a whole window passes without an overrun, a HAL cause until a
+    read succeeds again (``hal_ok``), an e-stop until ``release_estop`` and any other
+    external cause until ``cause_gone``.
     """
 
     def __init__(self, cfg: SupervisorConfig, period_s: float, max_alpha_rad: float) -> None:
@@ -86,7 +110,16 @@ class Supervisor:
         self._measurement_bad = False
         self._envelope_bad = False
         self._duty_bad = False
+        self._overrun_bad = False
+        self._hal_bad = False
+        self._estop = False
         self._external = False
+        # The slots of the last max_overruns overruns (-1: none yet), as a ring.
+        self._overrun_ring = [-1] * cfg.max_overruns
+        self._overrun_i = 0
+        self._last_k = -1
+        self._last_overrun_k = -1
+        self._window_ticks = max(1, round(cfg.overrun_window_s / period_s))
         self.fault: Fault | None = None
         self.message = ""
 
@@ -97,7 +130,28 @@ class Supervisor:
     @property
     def cause_active(self) -> bool:
         """Whether any fault cause still holds (then ``reset`` refuses)."""
-        return self._measurement_bad or self._envelope_bad or self._duty_bad or self._external
+        return (
+            self._measurement_bad
+            or self._envelope_bad
+            or self._duty_bad
+            or self._overrun_bad
+            or self._hal_bad
+            or self._estop
+            or self._external
+        )
+
+    def causes(self) -> list[str]:
+        """The causes that still hold, by name (for an operator's refused reset)."""
+        flags = (
+            ("measurement", self._measurement_bad),
+            ("envelope", self._envelope_bad),
+            ("coil_duty", self._duty_bad),
+            ("overrun", self._overrun_bad),
+            ("hal", self._hal_bad),
+            ("estop", self._estop),
+            ("external", self._external),
+        )
+        return [name for name, held in flags if held]
 
     def _latch(self, fault: Fault, message: str) -> None:
         if self.fault is None:
@@ -105,13 +159,34 @@ class Supervisor:
             self.message = message
 
     def trip(self, message: str) -> None:
-        """An external fault (HAL fault, e-stop, overruns, exception): latch, cause held."""
+        """An external fault found by the daemon: latch; the cause holds until ``cause_gone``."""
         self._external = True
         self._latch(Fault.EXTERNAL, message)
 
     def cause_gone(self) -> None:
         """The daemon reports that the cause of an external trip has cleared."""
         self._external = False
+
+    def trip_hal(self, code: str, message: str) -> None:
+        """The backend raised a fault (``HalFaultError``): ESTOP for an e-stop, else HAL.
+
+        The cause holds until ``hal_ok``: backends raise for as long as the condition lasts.
+        """
+        self._hal_bad = True
+        self._latch(Fault.ESTOP if _is_estop(code) else Fault.HAL, f"{code}: {message}")
+
+    def hal_ok(self) -> None:
+        """A read succeeded: whatever the backend raised before is over."""
+        self._hal_bad = False
+
+    def estop(self, message: str) -> None:
+        """An operator's emergency stop: latch ESTOP; held until ``release_estop``."""
+        self._estop = True
+        self._latch(Fault.ESTOP, message)
+
+    def release_estop(self) -> None:
+        """The operator's reset is the release of their own e-stop."""
+        self._estop = False
 
     def reset(self) -> bool:
         """Clear the latched fault if no cause holds any more; return whether it is clear."""
@@ -124,6 +199,34 @@ class Supervisor:
         return True
 
     # -- per tick ----------------------------------------------------------------------------
+    def check_overrun(self, k: int) -> None:
+        """Tick slot ``k`` is about to run: a jump of more than one slot was an overrun.
+
+        ``max_overruns`` of them within ``overrun_window_s`` latch OVERRUN; the cause is
+        gone once a whole window has passed since the last one.
+        """
+        last = self._last_k
+        self._last_k = k
+        if last < 0 or k - last <= 1:
+            if self._overrun_bad and k - self._last_overrun_k > self._window_ticks:
+                self._overrun_bad = False
+            return
+        ring = self._overrun_ring
+        n = len(ring)
+        i = self._overrun_i
+        ring[i] = k
+        i = (i + 1) % n
+        self._overrun_i = i
+        self._last_overrun_k = k
+        oldest = ring[i]  # the first of the last n overruns, this one included
+        if oldest >= 0 and k - oldest <= self._window_ticks:
+            self._overrun_bad = True
+            self._latch(
+                Fault.OVERRUN,
+                f"{len(ring)} overruns within {self.cfg.overrun_window_s:g} s "
+                f"(the last skipped {k - last - 1} deadlines)",
+            )
+
     def check_measurement(self, m: Measurement, fresh: bool) -> None:
         """Stale, NaN, out-of-range and inconsistent readings latch a fault."""
         if not fresh or m.seq == self._last_seq:
@@ -190,9 +293,18 @@ class Supervisor:
         )
 
     def check_command(self, cmd: CoilCommand) -> None:
-        """A coil on for longer than ``max_coil_on_s`` latches COIL_DUTY."""
+        """A coil on for longer than ``max_coil_on_s`` latches COIL_DUTY.
+
+        While faulted ``apply`` switches every coil off, so the count restarts.
+        """
         coil = cmd.coil
         bad = False
+        if self.fault is not None:
+            for f in range(N_FINGERS):
+                self._on_coil[f] = 0
+                self._on_ticks[f] = 0
+            self._duty_bad = False
+            return
         for f in range(N_FINGERS):
             c = coil[f]
             if c != 0 and c == self._on_coil[f]:

@@ -28,11 +28,20 @@ TRACE_COLUMNS = (
 )
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``path`` through a temporary file and a rename: never a half-written file."""
+def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int = -1) -> None:
+    """Write ``path`` through a temporary file and a rename: never a half-written file.
+
+    The data is on disk (file and directory fsynced) when this returns.  ``mode`` and
+    ``gid`` (-1: unchanged) are set on the temporary file before the rename, so the file
+    never appears with other permissions.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(fd, "wb") as fh:
+            if gid != -1:
+                os.fchown(fh.fileno(), -1, gid)
+            if mode is not None:
+                os.fchmod(fh.fileno(), mode)
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
@@ -40,6 +49,11 @@ def atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
 
 
 def trace_table(result: SimResult) -> np.ndarray:

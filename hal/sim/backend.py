@@ -20,6 +20,7 @@ from gripperd.model.params import FingerParams
 from hal.base import N_FINGERS, Backend, CoilCommand, HalFaultError, Measurement
 from hal.sim.actuator import Actuators, check_gain_table, draw_gain_factors
 from hal.sim.config import SimConfig
+from hal.sim.faults import FaultSchedule
 from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
 
@@ -63,6 +64,7 @@ class SimBackend(Backend):
             for _ in range(N_FINGERS)
         )
         self.lvdt = self._make_lvdt()
+        self._faults = FaultSchedule(self.sim.faults)
         self.reset()
 
     @classmethod
@@ -142,6 +144,8 @@ class SimBackend(Backend):
         self.lvdt.measure(plants, t, out.lvdt_m)
         out.t_s = t
         out.seq = self._ticks
+        if self._faults:
+            return self._faults.apply(t, out)
         return True
 
     def _write(self, command: CoilCommand) -> None:

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from gripperd.config.fields import param
+from hal.sim.faults import SimFault
 
 #: The straight finger, three times: ``[alpha_deg, phi_deg]`` per finger.
 REST_POSE_DEG: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
@@ -81,6 +82,11 @@ class SimConfig:
         unit="deg",
         length=3,
         inner_length=2,
+    )
+    faults: tuple[SimFault, ...] = param(
+        (),
+        doc="Scheduled sensor and link faults (each: kind, finger, start_s, duration_s, "
+        "offset_m, code; see hal/sim/faults.py), to train operators and test the supervisor",
     )
     substeps: int = param(
         1,

@@ -1,0 +1,71 @@
+"""Configuration of the daemon's lifecycle (section ``daemon``) and recordings (``record``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gripperd.config.fields import param
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """The daemon's states and how it takes commands from the control socket."""
+
+    start_enabled: bool = param(
+        False,
+        doc="Enable control at start-up (default: start disabled, coils off, until an "
+        "operator's enable)",
+    )
+    settled_tolerance_deg: float = param(
+        0.5,
+        doc="A finger counts as settled once its reference has reached the target and the "
+        "measured pose is within this angle of it",
+        unit="deg",
+        gt=0,
+    )
+    command_timeout_s: float = param(
+        0.5,
+        doc="A command the loop has not taken within this time gets a timeout reply and is "
+        "never applied",
+        unit="s",
+        gt=0,
+    )
+    commands_per_tick: int = param(
+        4, doc="Most control-socket commands the loop applies between two ticks", ge=1
+    )
+    reset_timeout_s: float = param(
+        0.5,
+        doc="How long a reset waits for its cause to go (on can: the node's answer to ESTOP "
+        "CLEAR) before it is refused",
+        unit="s",
+        gt=0,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class RecordConfig:
+    """Recordings of per-tick data (the control socket's ``record`` command)."""
+
+    directory: str = param(
+        "/var/lib/gripperd/records",
+        doc="Directory the CSV files are written to (relative: to gripperd's working "
+        "directory); created if missing",
+    )
+    max_seconds: float = param(
+        60.0,
+        doc="Longest recording accepted (memory: about 220 bytes per tick at three fingers)",
+        unit="s",
+        gt=0,
+    )
+    file_mode: int = param(
+        0o640,
+        doc="Permission bits of the recorded files, YAML 1.1 octal (0640) or decimal; their "
+        "group is control_socket.group, so operators can read them",
+        ge=0,
+        le=0o777,
+    )
+
+    def validate(self) -> list[tuple[str, str]]:
+        if not self.directory:
+            return [("directory", "must not be empty")]
+        return []
