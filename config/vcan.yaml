@@ -21,3 +21,11 @@ hal:
     dead_time_ticks: 1
     lvdt_noise_m: 2.0e-6
     initial_pose_deg: [[10, 0], [10, 120], [10, 240]]
+
+control_socket:            # for gripperctl on a bench; the installed service uses /run/gripperd
+  path: /tmp/gripperd-vcan.sock
+  group: null
+  mode: 0600
+
+record:
+  directory: out/records

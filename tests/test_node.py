@@ -375,6 +375,29 @@ def test_estop_latches_until_clear(rig: Rig) -> None:
     assert rig.node.counters.estops == 2
 
 
+def test_the_nodes_own_estop_button_latches_and_tells_gripperd(rig: Rig) -> None:
+    rig.host_heartbeat()
+    rig.sync()
+    rig.command(1, 2, 3)
+    before = len(rig.sent)
+    rig.node.local_estop()
+    assert rig.held_coils == (0, 0, 0)
+    assert (rig.state(), rig.fault()) == (p.NodeState.ESTOP, p.FaultCode.ESTOP_LOCAL)
+    stops = [m for _, m in rig.sent[before:] if m.arbitration_id == p.FrameId.ESTOP_NODE]
+    assert len(stops) == 1
+    stop = codec.decode_estop(bytes(stops[0].data))
+    assert (stop.action, stop.fault) == (p.EStopAction.STOP, p.FaultCode.ESTOP_LOCAL)
+    frames = rig.sync()
+    rig.command(1, 2, 3)
+    assert rig.held_coils == (0, 0, 0)  # commands refused while latched
+    assert {codec.status_state(f.data[-1]) for f in frames} == {p.NodeState.ESTOP}
+    rig.estop(p.EStopAction.CLEAR)  # gripperd's reset edge
+    assert rig.state() == p.NodeState.IDLE
+    rig.sync()
+    rig.command(1, 2, 3)
+    assert rig.held_coils == (1, 2, 3)
+
+
 def test_a_malformed_estop_frame_is_ignored_like_any_other(rig: Rig) -> None:
     rig.sync()
     rig.command(1, 1, 1)

@@ -128,6 +128,22 @@ def test_unit_says_what_the_issue_requires() -> None:
     assert "gripperd-operators" in _one(s, "Service.SupplementaryGroups").split()
 
 
+def test_the_installed_configuration_fits_the_unit() -> None:
+    """config/gripperd.yaml (the /etc template) puts its files where the unit lets it write."""
+    from gripperd.config.schema import load_config  # noqa: PLC0415
+
+    s = _settings(UNIT)
+    cfg = load_config(SYSTEMD_DIR.parent / "config" / "gripperd.yaml")
+    runtime = Path("/run") / _one(s, "Service.RuntimeDirectory")
+    assert Path(cfg.control_socket.path).parent == runtime
+    assert cfg.control_socket.group in _one(s, "Service.SupplementaryGroups").split()
+    states = [Path("/var/lib") / d for d in _one(s, "Service.StateDirectory").split()]
+    assert Path(cfg.record.directory) in states
+    assert cfg.hal.backend == "can"
+    assert not cfg.daemon.start_enabled  # coils off after every (re)start
+    assert cfg.realtime.sched_fifo_priority <= int(_one(s, "Service.LimitRTPRIO"))
+
+
 def test_unit_permits_can_unix_and_real_time() -> None:
     s = _settings(UNIT)
     families = _one(s, "Service.RestrictAddressFamilies").split()

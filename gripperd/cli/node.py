@@ -26,7 +26,8 @@ def add_parser(sub: Any) -> None:
         description="Run a software gripper node on the CAN bus of CONFIG (hal.can): the "
         "simulated plant of hal.sim answers SYNC with LVDT frames, applies COMMANDs, sends "
         "heartbeats, and drops its coils on a command timeout, a lost gripperd heartbeat or "
-        "an e-stop.  SIGINT/SIGTERM stop it with every coil off.",
+        "an e-stop.  SIGUSR1 presses its e-stop button (ESTOP latched until gripperd's reset).  "
+        "SIGINT/SIGTERM stop it with every coil off.",
         epilog="Example: gripperd node --config config/vcan.yaml (the file gripperd run uses "
         "with hal.backend: can)",
     )
@@ -55,14 +56,23 @@ def handle(args: argparse.Namespace) -> int:
     can_cfg = config.hal.can
     layout = LAYOUTS[can_cfg.layout]
     stop_requested = False
+    button = [False]  # SIGUSR1: the node's e-stop button, taken by the serve loop
 
     def _stop(_signum: int, _frame: object) -> None:
         nonlocal stop_requested
         stop_requested = True
 
+    def _press(_signum: int, _frame: object) -> None:
+        button[0] = True
+
+    def _pressed() -> bool:
+        pressed, button[0] = button[0], False
+        return pressed
+
     with open_bus(can_cfg, node_receive_ids(layout)) as bus:
         node = GripperNode.from_config(config, bus.send)
         previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, _press)
         try:
             log.info(
                 "node_started",
@@ -72,7 +82,13 @@ def handle(args: argparse.Namespace) -> int:
                 rate_hz=config.control.rate_hz,
                 config=str(args.config),
             )
-            serve(node, bus, should_stop=lambda: stop_requested, duration_s=args.duration)
+            serve(
+                node,
+                bus,
+                should_stop=lambda: stop_requested,
+                estop_pressed=_pressed,
+                duration_s=args.duration,
+            )
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)

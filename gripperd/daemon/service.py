@@ -142,7 +142,7 @@ class Daemon:
             config.daemon.start_enabled if start_enabled is None else start_enabled
         )
         self._status_every = round(config.log.status_interval_s * config.control.rate_hz)
-        self._reset_ticks = max(1, math.ceil(config.daemon.reset_timeout_s / self._dt))
+        self._reset_timeout_s = config.daemon.reset_timeout_s
         self._settled_deg = config.daemon.settled_tolerance_deg
         self._log = structlog.get_logger("gripperd.daemon")
         self.mailbox = LoopMailbox(max_per_tick=config.daemon.commands_per_tick)
@@ -304,13 +304,14 @@ class Daemon:
             sup.release_estop()
             with contextlib.suppress(HalError):
                 self._backend.clear_estop()
-            deadline = request["_deadline"] = self.executed + self._reset_ticks
+            # Wall time, not ticks: with the link down every tick waits for a read timeout.
+            deadline = request["_deadline"] = time.monotonic() + self._reset_timeout_s
         fault, message = str(sup.fault), sup.message
         if sup.reset():
             self._log.info("fault_reset", code=fault, error=message)
             self._set_state(DaemonState.DISABLED, by="reset")
             return {"state": str(self.state)}
-        if self.executed < deadline:
+        if time.monotonic() < deadline:
             return None  # try again next tick: e.g. the node's answer to ESTOP CLEAR
         return {
             "ok": False,

@@ -277,6 +277,18 @@ class GripperNode:
             self._log.info("node_status", **self._figures())
         self._note_state("watchdog")
 
+    def local_estop(self) -> None:
+        """The node's own e-stop button: coils off, ESTOP (ESTOP_LOCAL) latched and sent.
+
+        Only gripperd's ESTOP CLEAR releases it, as for a remote stop.
+        """
+        self._coils_off()
+        if self.safety.estop(FaultCode.ESTOP_LOCAL):
+            self.counters.estops += 1
+            self._log.warning("estop", cause="local button", coils="off")
+            self._send_estop_node()
+        self._note_state("estop button")
+
     def internal_fault(self, exc: BaseException) -> None:
         """A bug in the node's own code: coils off, FAULT (INTERNAL) latched."""
         self._coils_off()
@@ -492,11 +504,14 @@ def serve(
     bus: can.BusABC,
     *,
     should_stop: Callable[[], bool] = lambda: False,
+    estop_pressed: Callable[[], bool] = lambda: False,
     duration_s: float | None = None,
     clock: Callable[[], float] = time.monotonic,
     max_wait_s: float = MAX_WAIT_S,
 ) -> None:
     """Run ``node`` on ``bus`` until ``should_stop()`` or ``duration_s`` [s]; then stop it.
+
+    ``estop_pressed()`` True: the node's e-stop button was pressed (``local_estop``).
 
     Each wait for a frame lasts until the node's next deadline (at most ``max_wait_s``),
     so a watchdog trips within the receive call's wake-up latency of its deadline.  No
@@ -518,6 +533,8 @@ def serve(
                 time.sleep(max_wait_s)
                 msg = None
             now = clock()
+            if estop_pressed():
+                node.local_estop()
             if msg is not None:
                 try:
                     node.handle(msg, now)

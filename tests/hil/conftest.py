@@ -24,6 +24,8 @@ from typing import IO, Any
 import pytest
 import yaml
 
+from tests.daemon_harness import Client
+
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
 HIL_RATE_HZ = float(os.environ.get("GRIPPERD_HIL_RATE_HZ", "1000"))
@@ -119,10 +121,14 @@ def hil_config(tmp_path: Path) -> Path:
     # unchanged; the timeouts are widened so that lateness is not taken for a fault.
     # Timing figures come from bench/, not from this suite.
     data["control"]["rate_hz"] = HIL_RATE_HZ
+    # For the same reason the overrun budget is off here (it is tested on sim).
+    data["supervisor"] = {"max_overruns": 1_000_000}
     data.setdefault("hal", {})["read_timeout_s"] = 0.1
     data["hal"]["can"]["command_timeout_s"] = 0.1
     data.setdefault("log", {})["format"] = "json"
     data["hal"]["can"]["channel"] = CHANNEL
+    data["control_socket"] = {"path": str(tmp_path / "ctl.sock"), "group": None, "mode": 0o600}
+    data["record"] = {"directory": str(tmp_path / "records")}
     path = tmp_path / "vcan.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -186,3 +192,32 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
             continue
         frames.append((ts, int(ident, 16), bytes.fromhex(payload)))
     return frames
+
+
+def connect_socket(path: Path, run: Proc, timeout_s: float = 60.0) -> Client:
+    """A client of ``run``'s control socket, once it answers past ``starting``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists():
+            try:
+                client = Client(path)
+                if client("status").get("state") not in (None, "starting"):
+                    return client
+                client.close()
+            except OSError:
+                pass
+        assert run.popen.poll() is None, "\n".join(run.raw[-20:])
+        time.sleep(0.05)
+    raise AssertionError("the control socket never answered:\n" + "\n".join(run.raw[-20:]))
+
+
+def wait_status(client: Client, predicate: Any, timeout_s: float = 30.0) -> dict[str, Any]:
+    """Poll ``status`` until ``predicate(status)``."""
+    deadline = time.monotonic() + timeout_s
+    last: dict[str, Any] = {}
+    while time.monotonic() < deadline:
+        last = client("status")
+        if predicate(last):
+            return last
+        time.sleep(0.02)
+    raise AssertionError(f"condition not met within {timeout_s} s; last status {last}")

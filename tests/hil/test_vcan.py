@@ -24,7 +24,14 @@ from gripperd.can.config import can_budget
 from gripperd.can.protocol import FRAMES, FaultCode, FrameId
 from gripperd.config.schema import load_config
 from gripperd.sim.plot import read_trace
-from tests.hil.conftest import CHANNEL, HIL_RATE_HZ, ROOT, read_candump
+from tests.hil.conftest import (
+    CHANNEL,
+    HIL_RATE_HZ,
+    ROOT,
+    connect_socket,
+    read_candump,
+    wait_status,
+)
 
 pytestmark = pytest.mark.hil
 
@@ -151,8 +158,14 @@ def test_killing_the_node_faults_gripperd_and_stops_commands(
 ) -> None:
     dump = candump()
     node, run = _start_pair(spawn, hil_config)
-    run.wait_event("started", timeout=60)
-    time.sleep(1.0)
+    client = connect_socket(
+        Path(yaml.safe_load(hil_config.read_text())["control_socket"]["path"]), run
+    )
+    assert client("enable")["state"] == "enabled"
+    assert client("jog", finger=1, alpha_deg=20.0, phi_deg=0.0)["ok"]
+    wait_status(client, lambda s: s["fingers"][1]["coil"] != 0)  # coils firing
+    client.close()
+    time.sleep(0.5)
     node.popen.send_signal(signal.SIGKILL)
     t_kill = time.time()
     fault = run.wait_event("fault", timeout=30)  # latched, coils off; gripperd keeps running
