@@ -165,6 +165,7 @@ _CAUSES: list[tuple[str, dict[str, Any], str, bool]] = [
     ("envelope", _fault("lvdt_offset", offset_m=_ENVELOPE_OFFSET), "envelope", True),
     ("bus_off", _fault("hal_fault", code="bus_off"), "hal", True),
     ("heartbeat", _fault("hal_fault", code="heartbeat_timeout"), "hal", True),
+    ("node_fault", _fault("hal_fault", code="node_leak"), "hal", True),
     ("can_estop", _fault("hal_fault", code="estop"), "estop", True),
     ("coil_duty", {"supervisor": {"max_coil_on_s": 0.004}}, "coil_duty", False),
 ]  # fmt: skip
@@ -221,6 +222,9 @@ def test_overruns_beyond_the_budget_trip(tmp_path: Path) -> None:
         s = d.wait_for(lambda s: s["state"] == "fault", timeout_s=10)
         assert s["fault"]["code"] == "overrun"
         assert s["loop"]["overruns"] >= 3
+        overruns = [e for e in d.events if e.get("event") == "overruns"]
+        assert overruns  # an event, at most one a second
+        assert len(overruns) <= 2
         d.wait_for(lambda s: not s["fault"]["cause_active"], timeout_s=10)
         assert d("reset")["state"] == "disabled"
 

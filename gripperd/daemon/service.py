@@ -158,6 +158,7 @@ class Daemon:
         self.executed = 0
         self._t_start = time.monotonic()
         self._overruns_logged = 0
+        self._next_overrun_log = 0
 
     # -- lifecycle (loop thread) --------------------------------------------------------------
     def started(self) -> None:
@@ -212,7 +213,25 @@ class Daemon:
         every = self._status_every
         if every and k and self.executed % every == 0:
             self._status_event()
+        loop = self.loop
+        if (
+            loop is not None
+            and loop.overruns != self._overruns_logged
+            and self.executed >= self._next_overrun_log
+        ):
+            self._overrun_event(loop)
         return keep
+
+    def _overrun_event(self, loop: FixedRateLoop) -> None:
+        """At most one event a second, however many overruns: an event, never per tick."""
+        self._log.warning(
+            "overruns",
+            new=loop.overruns - self._overruns_logged,
+            total=loop.overruns,
+            skipped=loop.skipped,
+        )
+        self._overruns_logged = loop.overruns
+        self._next_overrun_log = self.executed + round(self.config.control.rate_hz)
 
     def _fault_latched(self) -> None:
         sup = self._sup
@@ -237,14 +256,6 @@ class Daemon:
             return
         figures = rounded(loop.figures())
         self._log.info("status", state=str(self.state), **figures)
-        if loop.overruns > self._overruns_logged:
-            self._log.warning(
-                "overruns",
-                new=loop.overruns - self._overruns_logged,
-                total=loop.overruns,
-                skipped=loop.skipped,
-            )
-            self._overruns_logged = loop.overruns
         self._notifier.status(format_status(str(self.state), **figures))
 
     # -- commands (loop thread, from the mailbox) ---------------------------------------------
