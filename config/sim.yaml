@@ -34,3 +34,9 @@ control_socket:            # for gripperctl; the installed service uses /run/gri
 
 record:
   directory: out/records   # `gripperctl record` files, relative to the working directory
+
+supervisor:
+  # A development machine shares its cores with editors, builds and gripperctl processes:
+  # each start of one costs the spinning 2 kHz loop a few deadlines.  The gripper
+  # computer (config/gripperd.yaml) keeps the default budget.
+  max_overruns: 500

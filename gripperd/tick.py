@@ -6,7 +6,15 @@ import contextlib
 
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.supervisor import Supervisor
-from hal.base import Backend, CoilCommand, HalError, HalFaultError, HalTimeoutError, Measurement
+from hal.base import (
+    N_FINGERS,
+    Backend,
+    CoilCommand,
+    HalError,
+    HalFaultError,
+    HalTimeoutError,
+    Measurement,
+)
 
 
 class ControlTick:
@@ -24,7 +32,15 @@ class ControlTick:
     each finger's reference follows its measured pose.
     """
 
-    __slots__ = ("backend", "command", "controller", "enabled", "measurement", "supervisor")
+    __slots__ = (
+        "backend",
+        "command",
+        "controller",
+        "enabled",
+        "measurement",
+        "supervisor",
+        "written",
+    )
 
     def __init__(
         self, backend: Backend, controller: GripperController, supervisor: Supervisor | None = None
@@ -35,6 +51,9 @@ class ControlTick:
         self.measurement = Measurement()
         self.command = CoilCommand()
         self.enabled = True
+        #: The coils of the last command written (what the status shows: ``command`` is
+        #: being filled while a tick runs, so another thread may see it half done).
+        self.written = [0] * N_FINGERS
 
     def start(self, timeout_s: float = 1.0) -> None:
         """Read a first measurement and start every finger from it, holding its pose.
@@ -50,6 +69,8 @@ class ControlTick:
         self.command.all_off()
         with contextlib.suppress(HalError):
             self.backend.write(self.command)
+        written = self.written
+        written[0] = written[1] = written[2] = 0
 
     def __call__(self, k: int, deadline_s: float) -> bool:  # noqa: ARG002 - loop's signature
         m, cmd = self.measurement, self.command
@@ -84,4 +105,6 @@ class ControlTick:
             sup.check_command(cmd)
             sup.apply(cmd)  # coils off while a fault is latched
         self.backend.write(cmd)
+        coil, written = cmd.coil, self.written
+        written[0], written[1], written[2] = coil[0], coil[1], coil[2]
         return True

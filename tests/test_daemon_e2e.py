@@ -45,7 +45,6 @@ def _record(daemon: Daemon, seconds: float, name: str) -> list[dict[str, str]]:
             s["recording"] is not None
             and not s["recording"]["active"]
             and s["recording"]["path"] == str(path)
-            and s["recording"]["written"]
         ),
         timeout_s=seconds + 20,
     )

@@ -194,8 +194,9 @@ def handle(args: argparse.Namespace) -> int:
         else None
     )
     # The busy-waiting loop holds the GIL; the socket's server thread gets it within this
-    # (gripperd/daemon/control_socket.py), and can delay a tick by about as much.
-    sys.setswitchinterval(max(50e-6, config.control.period_s / 4))
+    # (gripperd/daemon/control_socket.py), and can delay a tick by about as much: a tenth
+    # of the period, at most 100 us (bench/bench_daemon.py measures what a client costs).
+    sys.setswitchinterval(min(100e-6, max(20e-6, config.control.period_s / 10)))
 
     def _stop(_signum: int, _frame: object) -> None:
         loop.request_stop()

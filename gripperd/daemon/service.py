@@ -47,6 +47,10 @@ if TYPE_CHECKING:
     from gripperd.tick import ControlTick
 
 
+#: How old the percentiles in a ``status`` reply may be [s] (counters are always fresh).
+_FIGURES_MAX_AGE_S: Final = 0.25
+
+
 class DaemonState(StrEnum):
     """What an operator sees: ``status``'s ``state`` and systemd's STATUS= line."""
 
@@ -87,7 +91,10 @@ def command_table() -> CommandTable:
 def _polar_deg(p1: float, p2: float) -> tuple[float, float]:
     """``(alpha, phi)`` [deg] of a tilt vector; phi 0 at the centre."""
     r = min(1.0, math.hypot(p1, p2))
-    return (math.degrees(math.asin(r)), math.degrees(math.atan2(p2, p1)) if r > 0.0 else 0.0)
+    if r == 0.0:
+        return (0.0, 0.0)
+    phi = math.degrees(math.atan2(p2, p1))
+    return (math.degrees(math.asin(r)), phi + 360.0 if phi <= -180.0 else phi)
 
 
 def _plane_deg(p1: float, p2: float) -> tuple[float, float]:
@@ -159,6 +166,8 @@ class Daemon:
         self._t_start = time.monotonic()
         self._overruns_logged = 0
         self._next_overrun_log = 0
+        self._figures: dict[str, float | int | None] | None = None
+        self._figures_at = 0.0
 
     # -- lifecycle (loop thread) --------------------------------------------------------------
     def started(self) -> None:
@@ -324,10 +333,11 @@ class Daemon:
             return {"state": str(self.state)}
         if time.monotonic() < deadline:
             return None  # try again next tick: e.g. the node's answer to ESTOP CLEAR
+        held = ", ".join(sup.causes())
         return {
             "ok": False,
-            "error": f"cannot reset: {fault}: {message} (the cause is still present: "
-            f"{', '.join(sup.causes())})",
+            "error": f"cannot reset: the cause is still present ({held}); "
+            f"latched fault {fault}: {message}",
             "state": str(self.state),
         }
 
@@ -346,6 +356,11 @@ class Daemon:
         if absolute:
             alpha_deg = float(request["alpha_deg"])
             phi_deg = float(request["phi_deg"])
+            if not alpha_deg >= 0.0:
+                raise CommandError(
+                    f"jog: alpha_deg must be >= 0 (the tilt; phi_deg gives its direction), "
+                    f"got {alpha_deg:g}"
+                )
         else:
             ref = self._fingers[finger].reference
             x, y = _plane_deg(ref.target_p1, ref.target_p2)
@@ -432,7 +447,7 @@ class Daemon:
             if sup.fault is None
             else {"code": str(sup.fault), "message": sup.message, "cause_active": sup.cause_active}
         )
-        coils = self._tick.command.coil
+        coils = self._tick.written
         fingers = []
         for f, fc in enumerate(self._fingers):
             ref = fc.reference
@@ -463,7 +478,6 @@ class Daemon:
                     }
                 )
             )
-        loop = self.loop
         return {
             "ok": True,
             "state": str(self.state),
@@ -471,9 +485,26 @@ class Daemon:
             "uptime_s": round(time.monotonic() - self._t_start, 3),
             "fault": fault,
             "fingers": fingers,
-            "loop": rounded(loop.figures()) if loop is not None else None,
+            "loop": self._loop_figures(),
             "recording": self._recording_status(),
         }
+
+    def _loop_figures(self) -> dict[str, float | int | None] | None:
+        """The loop figures, recomputed at most every ``_FIGURES_MAX_AGE_S`` (server thread).
+
+        Percentiles over the statistics window cost a few hundred microseconds with the
+        GIL held, time the loop thread may be waiting for: a client polling ``status``
+        without pause must not cost the loop that on every request.  Counters are fresh.
+        """
+        loop = self.loop
+        if loop is None:
+            return None
+        now = time.monotonic()
+        cached = self._figures
+        if cached is None or now - self._figures_at > _FIGURES_MAX_AGE_S:
+            cached = self._figures = rounded(loop.figures())
+            self._figures_at = now
+        return {**cached, "ticks": loop.ticks, "overruns": loop.overruns, "skipped": loop.skipped}
 
     def _recording_status(self) -> dict[str, Any] | None:
         active = self._recording
@@ -487,11 +518,17 @@ class Daemon:
         last = self.writer.last
         if last is None:
             return None
+        if not self.writer.last_written.is_set():  # recorded; the writer is at its file
+            return {
+                "active": True,
+                "path": str(last.path),
+                "seconds": last.seconds,
+                "elapsed_s": round(last.elapsed_s, 3),
+            }
         return {
             "active": False,
             "path": str(last.path),
             "seconds": last.seconds,
-            "written": self.writer.last_written.is_set(),
             "rows": last.rows,
             "error": last.error,
         }
@@ -504,6 +541,13 @@ def _known(values: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def rounded(figures: dict[str, float]) -> dict[str, float | None]:
-    """Loop figures for a log line or a reply: to 0.1 (us); null before the first tick."""
-    return {k: round(v, 1) if math.isfinite(v) else None for k, v in figures.items()}
+_COUNTS: Final = frozenset({"ticks", "overruns", "skipped"})
+
+
+def rounded(figures: dict[str, float]) -> dict[str, float | int | None]:
+    """Loop figures for a log line or a reply: counts as integers, times to 0.1 (us);
+    null before the first tick."""
+    return {
+        k: (int(v) if k in _COUNTS else round(v, 1)) if math.isfinite(v) else None
+        for k, v in figures.items()
+    }

@@ -74,7 +74,7 @@ class SupervisorConfig:
         gt=0,
     )
     max_overruns: int = param(
-        20,
+        50,
         doc="Overruns (a deadline reached only after the next one passed) within "
         "overrun_window_s that trip OVERRUN",
         ge=1,
