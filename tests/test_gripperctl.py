@@ -1,0 +1,680 @@
+"""gripperctl against fakes at the socket seam: a real AF_UNIX socket served by a thread.
+
+The client's error paths (no socket, nothing listening, permission denied, a malformed or
+partial reply, no reply), the socket path rules, and every subcommand's requests, output
+and exit codes against ``FakeGripperd`` (the protocol in memory).  The same commands
+against a real ``gripperd run`` are in test_gripperctl_e2e.py.
+"""
+
+from __future__ import annotations
+
+import grp
+import json
+import os
+import pwd
+import shutil
+import socket
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gripperd.ctl import errors
+from gripperd.ctl.client import ControlClient
+from gripperd.ctl.main import build_parser, main
+from gripperd.ctl.paths import DEFAULT_SOCKET, resolve_socket
+from tests.test_gripperctl_support import CLOSE, FakeGripperd, FakeServer, always, recording_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def sock(tmp_path: Path) -> Path:
+    return tmp_path / "ctl.sock"
+
+
+@pytest.fixture
+def fake(tmp_path: Path) -> FakeGripperd:
+    records = tmp_path / "records"
+    records.mkdir()
+    return FakeGripperd(records)
+
+
+@pytest.fixture
+def server(sock: Path, fake: FakeGripperd) -> Iterator[FakeServer]:
+    with FakeServer(sock, fake) as srv:
+        yield srv
+
+
+def run(capsys: pytest.CaptureFixture[str], sock: Path, *argv: str) -> tuple[int, str, str]:
+    """``gripperctl --socket SOCK ARGV...`` in this process: (exit code, stdout, stderr)."""
+    code = main(["--socket", str(sock), "--timeout", "5", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+# ----------------------------------------------------------------------------- reaching it
+
+
+def test_missing_socket_says_not_running_and_how_to_start(
+    capsys: pytest.CaptureFixture[str], sock: Path
+) -> None:
+    code, out, err = run(capsys, sock, "status")
+    assert code == errors.EXIT_UNREACHABLE == 3
+    assert out == ""
+    assert "gripperd is not running" in err
+    assert f"no control socket at {sock} (from --socket)" in err
+    assert "systemctl start gripperd" in err
+    assert "gripperd run --config FILE" in err
+    assert "Traceback" not in err
+
+
+def test_missing_directory_is_not_running_too(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, _, err = run(capsys, tmp_path / "no-such-dir" / "ctl.sock", "enable")
+    assert code == 3
+    assert "not running" in err
+
+
+def test_stale_socket_file_is_connection_refused(
+    capsys: pytest.CaptureFixture[str], sock: Path
+) -> None:
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(sock))
+    stale.close()  # the file stays, nobody listens: ECONNREFUSED
+    code, _, err = run(capsys, sock, "status")
+    assert code == 3
+    assert f"nothing listens on {sock}" in err
+    assert "systemctl start gripperd" in err
+
+
+def _other_group() -> str:
+    nobody_groups = {grp.getgrgid(pwd.getpwnam("nobody").pw_gid).gr_name}
+    return next(
+        g.gr_name
+        for g in grp.getgrall()
+        if g.gr_name not in nobody_groups | {"root"} and "nobody" not in g.gr_mem
+    )
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run the client as nobody")
+@pytest.mark.parametrize("mode", [0o000, 0o660])
+def test_permission_denied_names_socket_group_and_usermod(mode: int) -> None:
+    group = _other_group()
+    # A directory nobody can traverse (pytest's tmp_path is 0700 to root).
+    d = Path(tempfile.mkdtemp(prefix="gripperctl-perm-", dir="/tmp"))
+    try:
+        d.chmod(0o755)
+        path = d / "control.sock"
+        with FakeServer(path, FakeGripperd()) as srv:
+            os.chown(path, 0, grp.getgrnam(group).gr_gid)
+            path.chmod(mode)
+            proc = subprocess.run(
+                [
+                    *("setpriv", "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"),
+                    *(sys.executable, "-m", "gripperd.ctl.main", "--socket", str(path), "status"),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=60,
+                cwd="/tmp",
+                check=False,
+            )
+            assert srv.connections == 0
+        assert proc.returncode == errors.EXIT_PERMISSION == 4, proc.stderr
+        err = proc.stderr
+        assert f"permission denied on the control socket {path}" in err
+        assert f"group {group}" in err
+        assert f"sudo usermod -aG {group} $USER" in err
+        assert "log in again" in err
+        assert ("does not let the group connect" in err) == (mode == 0o000)
+        assert "Traceback" not in err
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.mark.parametrize(
+    ("answer", "fragment"),
+    [
+        (b"this is not json\n", "not JSON"),
+        (b"\xff\xfe\n", "not JSON"),
+        (b"[1, 2]\n", "not a JSON object"),
+        (b'{"state": "enabled"}\n', 'no boolean "ok"'),
+        (b'{"ok": "yes"}\n', 'no boolean "ok"'),
+    ],
+)
+def test_malformed_reply_is_a_protocol_error(
+    capsys: pytest.CaptureFixture[str], sock: Path, answer: bytes, fragment: str
+) -> None:
+    with FakeServer(sock, always(answer)):
+        with pytest.raises(errors.ProtocolError, match=fragment), ControlClient(str(sock)) as c:
+            c.call({"cmd": "status"})
+        code, _, err = run(capsys, sock, "status")
+    assert code == errors.EXIT_PROTOCOL == 6
+    assert fragment in err
+
+
+def test_reply_without_end_is_a_protocol_error(sock: Path) -> None:
+    with (
+        FakeServer(sock, always(b"x" * (2 << 20))),
+        pytest.raises(errors.ProtocolError, match="longer than"),
+        ControlClient(str(sock)) as c,
+    ):
+        c.call({"cmd": "status"})
+
+
+@pytest.mark.parametrize(
+    ("answer", "fragment"),
+    [(CLOSE, "before replying"), (b'{"ok": tr' + CLOSE, "in the middle of a reply")],
+)
+def test_connection_closed_before_a_full_reply(
+    capsys: pytest.CaptureFixture[str], sock: Path, answer: bytes, fragment: str
+) -> None:
+    with FakeServer(sock, always(answer)):
+        code, _, err = run(capsys, sock, "status")
+    assert code == 3
+    assert "closed the connection" in err
+    assert fragment in err
+
+
+def test_daemon_gone_before_the_request_is_connection_lost(sock: Path) -> None:
+    with FakeServer(sock, FakeGripperd()) as srv:
+        client = ControlClient(str(sock)).connect()
+        deadline = time.monotonic() + 10
+        while srv.connections == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        srv.drop_clients()  # EPIPE on the send, or EOF on the read: the same error
+        with pytest.raises(errors.ConnectionLostError, match="closed the connection"):
+            client.call({"cmd": "status"})
+        assert not client.connected
+
+
+def test_no_reply_times_out(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
+    with FakeServer(sock, always(None)):  # reads, never answers
+        with pytest.raises(errors.NoReplyError), ControlClient(str(sock), timeout_s=0.3) as c:
+            c.call({"cmd": "status"})
+        code = main(["--socket", str(sock), "--timeout", "0.3", "status"])
+        _, err = capsys.readouterr()
+    assert code == 3
+    assert "no reply from gripperd within 0.3 s" in err
+
+
+def test_error_reply_prints_the_daemons_sentence(
+    capsys: pytest.CaptureFixture[str], sock: Path
+) -> None:
+    sentence = "timeout: the loop did not take the command within 0.5 s"
+    with FakeServer(sock, always(json.dumps({"ok": False, "error": sentence}).encode() + b"\n")):
+        code, out, err = run(capsys, sock, "enable")
+    assert code == errors.EXIT_REFUSED == 1
+    assert out == ""
+    assert err.strip() == f"gripperctl: gripperd refused enable: {sentence}"
+
+
+def test_client_keeps_order_skips_blank_lines_and_reassembles(sock: Path) -> None:
+    chunks = iter([b"\n", b'{"ok": true, "n"', b": 1}\n"])
+
+    def handler(line: bytes) -> bytes:
+        n = json.loads(line)["n"]
+        if n == 1:
+            return b"".join(chunks)
+        return json.dumps({"ok": True, "n": n}).encode() + b"\n"
+
+    with FakeServer(sock, handler) as srv, ControlClient(str(sock)) as c:
+        assert [c.call({"cmd": "x", "n": n})["n"] for n in (1, 2, 3)] == [1, 2, 3]
+        assert srv.connections == 1  # one connection for every request
+
+
+def test_refused_reply_raises_with_reply(sock: Path) -> None:
+    with (
+        FakeServer(sock, always(b'{"ok": false, "error": "nope", "state": "fault"}\n')),
+        ControlClient(str(sock)) as c,
+    ):
+        assert c.call({"cmd": "reset"})["ok"] is False
+        with pytest.raises(errors.RefusedError) as info:
+            c.command("reset")
+    assert info.value.error == "nope"
+    assert info.value.reply["state"] == "fault"
+
+
+# ----------------------------------------------------------------------------- the socket path
+
+
+def test_socket_path_rules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = tmp_path / "g.yaml"
+    cfg.write_text(f"control_socket:\n  path: {tmp_path}/from-config.sock\n")
+    no_etc = tmp_path / "absent.yaml"
+    env = {"GRIPPERD_SOCKET": "/env.sock"}
+    assert resolve_socket("/arg.sock", str(cfg), env, no_etc).path == "/arg.sock"
+    assert resolve_socket(None, str(cfg), env, no_etc).path == "/env.sock"
+    got = resolve_socket(None, str(cfg), {}, no_etc)
+    assert got.path == f"{tmp_path}/from-config.sock"
+    assert got.source == f"control_socket.path in {cfg}"
+    assert resolve_socket(None, None, {}, no_etc).path == DEFAULT_SOCKET
+    assert resolve_socket(None, None, {}, cfg).path == f"{tmp_path}/from-config.sock"
+    # A file this gripperd's schema refuses (a key it does not know): the one key is read.
+    future = tmp_path / "future.yaml"
+    future.write_text(f"future_section: {{x: 1}}\ncontrol_socket: {{path: {tmp_path}/f.sock}}\n")
+    assert resolve_socket(None, str(future), {}, no_etc).path == f"{tmp_path}/f.sock"
+    # A configuration with other sections but no control_socket: the default path.
+    plain = tmp_path / "plain.yaml"
+    plain.write_text("control:\n  rate_hz: 500\n")
+    assert resolve_socket(None, str(plain), {}, no_etc).path == DEFAULT_SOCKET
+    # An installed configuration that cannot be read is only a default: it falls through.
+    unreadable = tmp_path / "bad.yaml"
+    unreadable.write_text("control_socket: [unclosed\n")
+    fallback = resolve_socket(None, None, {}, unreadable)
+    assert fallback.path == DEFAULT_SOCKET
+    assert "not valid YAML" in fallback.source
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        (None, "cannot read the configuration"),
+        ("control_socket: [unclosed\n", "not valid YAML"),
+        ("control_socket:\n  path: 5\n", "control_socket.path must be a path"),
+    ],
+)
+def test_bad_config_is_a_usage_error(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str | None, fragment: str
+) -> None:
+    cfg = tmp_path / "g.yaml"
+    if text is not None:
+        cfg.write_text(text)
+    os.environ.pop("GRIPPERD_SOCKET", None)
+    code = main(["--config", str(cfg), "status"])
+    _, err = capsys.readouterr()
+    assert code == errors.EXIT_USAGE == 2
+    assert fragment in err
+
+
+def test_config_and_env_reach_the_daemon(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    cfg = tmp_path / "g.yaml"
+    cfg.write_text(
+        f"control: {{rate_hz: 500}}\nhal: {{backend: sim}}\n"
+        f"control_socket: {{path: {sock}, group: null, mode: 0660}}\n"
+    )
+    monkeypatch.delenv("GRIPPERD_SOCKET", raising=False)
+    assert main(["--config", str(cfg), "status"]) == 0
+    monkeypatch.setenv("GRIPPERD_SOCKET", str(sock))
+    assert main(["status", "--json"]) == 0
+    assert server.commands() == ["status", "status"]
+    capsys.readouterr()
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def test_status_table_and_json(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    code, out, _ = run(capsys, sock, "status")
+    assert code == 0
+    assert "state      disabled (backend fake" in out
+    assert "fault      none" in out
+    rows = [line.split() for line in out.splitlines() if line.strip()[:1].isdigit()]
+    assert [r[0] for r in rows] == ["0", "1", "2"]
+    assert rows[1][1:3] == ["10.00", "120.0"]
+    code, out, _ = run(capsys, sock, "status", "--json")
+    assert code == 0
+    reply = json.loads(out)
+    assert reply == fake.status() | {"fingers": reply["fingers"]}
+    assert len(reply["fingers"]) == 3
+
+
+def test_status_watch_count(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path
+) -> None:
+    code, out, _ = run(capsys, sock, "status", "--watch", "--interval", "0.05", "--count", "3")
+    assert code == 0
+    assert out.count("state      disabled") == 3
+    code, out, _ = run(capsys, sock, "status", "--json", "--count", "2", "--interval", "0.05")
+    assert [json.loads(line)["state"] for line in out.splitlines()] == ["disabled"] * 2
+    assert server.commands() == ["status"] * 5
+    assert server.connections == 2
+
+
+def test_fault_is_shown_with_its_message(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state = "fault"
+    fake.fault = {"code": "measurement_range", "message": "finger 1: LVDT 2", "cause_active": True}
+    _, out, _ = run(capsys, sock, "status")
+    assert "fault      measurement_range: finger 1: LVDT 2 (cause still present" in out
+
+
+def test_state_commands(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    assert run(capsys, sock, "enable")[:2] == (0, "state enabled\n")
+    assert fake.state == "enabled"
+    code, out, _ = run(capsys, sock, "estop")
+    assert code == 0
+    assert "e-stop latched: state fault" in out
+    code, out, err = run(capsys, sock, "enable")
+    assert code == 1
+    assert "gripperd refused enable: in fault (estop: operator e-stop): reset first" in err
+    assert "disable does not clear a fault" in run(capsys, sock, "disable")[1]
+    code, out, _ = run(capsys, sock, "reset")
+    assert code == 0
+    assert "state disabled" in out
+    assert fake.state == "disabled"
+    assert server.commands() == ["enable", "estop", "enable", "disable", "reset"]
+
+
+def test_jog_requests(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state = "enabled"
+    code, out, _ = run(capsys, sock, "jog", "1", "--alpha", "20", "--phi", "60")
+    assert code == 0
+    assert out == "finger 1: target alpha 20.00 phi 60.0 deg\n"
+    code, out, _ = run(capsys, sock, "jog", "0", "--dx", "2", "--dy", "-1.5")
+    assert code == 0
+    assert server.requests() == [
+        {"cmd": "jog", "finger": 1, "alpha_deg": 20.0, "phi_deg": 60.0},
+        {"cmd": "jog", "finger": 0, "dx_deg": 2.0, "dy_deg": -1.5},
+    ]
+    assert fake.target[0] == pytest.approx([12.093, -7.125], abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["jog", "3", "--alpha", "1", "--phi", "0"], "finger 3 is out of range"),
+        (["jog", "-1", "--dx", "1", "--dy", "0"], "finger -1 is out of range"),
+        (["jog", "one", "--dx", "1", "--dy", "0"], "a finger is a number"),
+        (["jog", "1", "--alpha", "1"], "--alpha and --phi go together"),
+        (["jog", "1", "--dy", "1"], "--dx and --dy go together"),
+        (["jog", "1", "--alpha", "1", "--phi", "0", "--dx", "1"], "not both"),
+        (["jog", "1"], "give a target"),
+        (["jog", "--alpha", "1", "--phi", "0"], "give FINGER"),
+        (["jog", "1", "--alpha", "nan", "--phi", "0"], "must be finite"),
+        (["jog", "1", "--dx", "1", "--dy", "0", "--wait", "--timeout", "0"], "> 0 seconds"),
+        (["jog", "--interactive", "--wait"], "takes no target"),
+        (["record", "--seconds", "-1", "x.csv"], "> 0 seconds"),
+        (["bogus"], "invalid choice"),
+    ],
+)
+def test_usage_errors_exit_2_and_send_nothing(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    argv: list[str],
+    fragment: str,
+) -> None:
+    try:
+        code = main(["--socket", str(sock), *argv])
+    except SystemExit as exc:  # argparse's own errors
+        code = int(exc.code or 0)
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert fragment in err
+    assert server.requests() == []
+
+
+@pytest.mark.parametrize(
+    ("state", "argv", "fragment"),
+    [
+        ("enabled", ["jog", "2", "--alpha", "40", "--phi", "0"], "outside the envelope"),
+        ("enabled", ["jog", "2", "--dx", "40", "--dy", "0"], "outside the envelope"),
+        ("disabled", ["jog", "2", "--dx", "1", "--dy", "0"], "gripper is disabled: enable it"),
+        ("fault", ["jog", "2", "--dx", "1", "--dy", "0"], "in fault (estop: operator e-stop)"),
+    ],
+)
+def test_jog_refusals(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    fake: FakeGripperd,
+    state: str,
+    argv: list[str],
+    fragment: str,
+) -> None:
+    fake.state = state
+    fake.fault = {"code": "estop", "message": "operator e-stop"} if state == "fault" else None
+    code, out, err = run(capsys, sock, *argv)
+    assert code == 1
+    assert out == ""
+    assert err.startswith("gripperctl: gripperd refused jog: ")
+    assert fragment in err
+
+
+def test_jog_wait_settles(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state, fake.settle_after = "enabled", 3
+    argv = ("jog", "1", "--alpha", "20", "--phi", "60", "--wait", "--interval", "0.01")
+    code, out, _ = run(capsys, sock, *argv)
+    assert code == 0
+    assert "finger 1: settled at alpha 20.00 phi 60.0 deg" in out
+    assert server.commands() == ["jog", "status", "status", "status"]
+
+
+def test_jog_wait_times_out(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state, fake.settle_after = "enabled", None
+    argv = ("jog", "1", "--dx", "1", "--dy", "0", "--wait", "--timeout", "0.3")
+    code, _, err = run(capsys, sock, *argv, "--interval", "0.05")
+    assert code == errors.EXIT_WAIT_TIMEOUT == 5
+    assert "finger 1 did not settle within 0.3 s" in err
+
+
+def test_jog_wait_tolerance_uses_pose_and_reference(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state, fake.settle_after = "enabled", None  # 'settled' never comes
+    fake.pose[1] = [10.0, 120.0]
+    argv = ("jog", "1", "--dx", "0.1", "--dy", "0", "--wait", "--interval", "0.01")
+    # Reference halfway (0.05 deg off), pose 0.1 deg off: settled for 0.2, not for 0.01.
+    assert run(capsys, sock, *argv, "--tolerance", "0.2")[0] == 0
+    assert run(capsys, sock, *argv, "--tolerance", "0.01", "--timeout", "0.2")[0] == 5
+
+
+def test_jog_wait_fault_and_other_target(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    fake.state, fake.settle_after = "enabled", None
+    original = fake.status
+    calls = 0
+
+    def status_then_fault() -> dict[str, Any]:
+        nonlocal calls
+        calls += 1
+        if calls == 2:
+            fake.state = "fault"
+            fake.fault = {"code": "coil_duty", "message": "finger 1: coil 2 on too long"}
+        return original()
+
+    fake.status = status_then_fault  # type: ignore[method-assign]
+    argv = ("jog", "1", "--dx", "1", "--dy", "0", "--wait", "--interval", "0.01")
+    code, _, err = run(capsys, sock, *argv)
+    assert code == 1
+    assert "gripperd is in fault (coil_duty: finger 1: coil 2 on too long)" in err
+    fake.status = original  # type: ignore[method-assign]
+    fake.state, fake.fault = "enabled", None
+
+    def retarget() -> dict[str, Any]:
+        fake.target[1] = [5.0, 0.0]
+        return original()
+
+    fake.status = retarget  # type: ignore[method-assign]
+    code, _, err = run(capsys, sock, *argv)
+    assert code == 1
+    assert "given another target while waiting" in err
+
+
+def test_record_copies_the_daemons_file(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, tmp_path: Path
+) -> None:
+    dest_dir = tmp_path / "out"
+    dest_dir.mkdir()
+    dest = dest_dir / "step.csv"
+    dest.write_text("old\n")
+    code, out, _ = run(capsys, sock, "record", "--seconds", "0.5", "--name", "s1.csv", str(dest))
+    assert code == 0
+    assert dest.read_text() == recording_csv()
+    assert (tmp_path / "records" / "s1.csv").read_text() == recording_csv()
+    assert sorted(p.name for p in dest_dir.iterdir()) == ["step.csv"]  # no temp file left
+    assert stat.S_IMODE(dest.stat().st_mode) == 0o666 & ~_umask()
+    assert f"saved {dest} (6 rows" in out
+    reqs = server.requests()
+    assert reqs[0] == {"cmd": "record", "seconds": 0.5, "name": "s1.csv"}
+    assert {r["cmd"] for r in reqs[1:]} == {"status"}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_record_failure_timeout_and_bad_destination(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    fake: FakeGripperd,
+    tmp_path: Path,
+) -> None:
+    dest = tmp_path / "r.csv"
+    fake.record_error = "disk full"
+    code, _, err = run(capsys, sock, "record", "--seconds", "0.1", str(dest))
+    assert code == 1
+    assert "the recording failed: disk full" in err
+    assert not dest.exists()
+    fake.record_error, fake.record_after, fake.recording = None, None, None
+    code, _, err = run(capsys, sock, "record", "--seconds", "0.1", "--timeout", "0.3", str(dest))
+    assert code == 5
+    assert "did not write" in err
+    n = len(server.requests())
+    code, _, err = run(capsys, sock, "record", "--seconds", "1", str(tmp_path / "no" / "r.csv"))
+    assert code == 2
+    assert "does not exist" in err
+    code, _, err = run(capsys, sock, "record", "--seconds", "1", str(tmp_path))
+    assert code == 2
+    assert "is a directory" in err
+    assert len(server.requests()) == n  # refused before asking the daemon
+
+
+def _write_step_csv(path: Path) -> None:
+    import numpy as np  # noqa: PLC0415
+
+    t = np.arange(0, 0.4, 0.002)
+    lines = [
+        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
+        "alpha_target_deg,phi_target_deg,state"
+    ]
+    for k, tk in enumerate(t):
+        for f in range(3):
+            target = (20.0, 60.0 + 120 * f) if tk >= 0.1 else (10.0, 120.0 * f)
+            s = min(1.0, max(0.0, (tk - 0.1) / 0.1))
+            a, p = 10 + 10 * s, 120.0 * f + 60 * s
+            coil = 1 + (k + f) % 3 if 0 < s < 1 else 0
+            lines.append(f"{tk:.4f},{f},{a},{p},{a},{p},{coil},{target[0]},{target[1]},1")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_plot_writes_a_png_that_shows_something(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    import matplotlib.image  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    csv, png = tmp_path / "step.csv", tmp_path / "step.png"
+    _write_step_csv(csv)
+    # One finger here (a smaller figure, faster); all three in test_gripperctl_e2e.py.
+    assert main(["plot", str(csv), "-o", str(png), "--finger", "1"]) == 0
+    assert f"wrote {png} (1 finger(s), 0.398 s)" in capsys.readouterr().out
+    image = np.asarray(matplotlib.image.imread(str(png)))
+    assert 200 < image.shape[0] < 400  # one row of panels
+    assert image.shape[1] > 1000
+    rgb = image[..., :3]
+    assert float(rgb.std()) > 0.05  # not blank
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 50  # lines, text, colours
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv", "step.png"]
+    assert main(["plot", str(csv), "-o", str(png), "--finger", "5"]) == 2
+    assert "has no finger 5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [
+        (None, "cannot read"),
+        ("a,b\n1,2\n", "not a gripperd recording"),
+        (recording_csv().splitlines()[0] + "\n", "has no rows"),
+        (recording_csv() + "1,2,x\n", "not a CSV of numbers"),
+    ],
+)
+def test_plot_bad_input_is_a_usage_error(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, content: str | None, fragment: str
+) -> None:
+    csv = tmp_path / "in.csv"
+    if content is not None:
+        csv.write_text(content)
+    assert main(["plot", str(csv), "-o", str(tmp_path / "o.png")]) == 2
+    assert fragment in capsys.readouterr().err
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_plot_without_matplotlib_says_how_to_install(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    csv = tmp_path / "in.csv"
+    csv.write_text(recording_csv())
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib: ImportError
+    assert main(["plot", str(csv), "-o", str(tmp_path / "o.png")]) == 2
+    err = capsys.readouterr().err
+    assert "plot needs matplotlib" in err
+    assert "pip install 'gripperd[plot]'" in err
+
+
+# ----------------------------------------------------------------------------- help
+
+
+def _subcommands() -> list[str]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert sub.choices is not None
+    return sorted(sub.choices)
+
+
+def test_every_command_has_help_with_examples(capsys: pytest.CaptureFixture[str]) -> None:
+    names = _subcommands()
+    assert names == ["disable", "enable", "estop", "jog", "plot", "record", "reset", "status"]
+    for name in names:
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
+        assert "examples:" in out
+        assert f"gripperctl {name}" in out
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for code in ("0 ", "1 ", "2 ", "3 ", "4 ", "5 ", "6 ", "130"):
+        assert f"\n  {code}" in out
+    assert "GRIPPERD_SOCKET" in out
+
+
+def test_docs_list_the_exit_codes() -> None:
+    doc = (ROOT / "docs" / "gripperctl.md").read_text()
+    for line in errors.EXIT_CODES_HELP.splitlines()[1:]:
+        code = line.split()[0]
+        if code.isdigit():
+            assert f"| {code} |" in doc, code

@@ -1,0 +1,437 @@
+"""The real ``gripperctl`` entry point against a real ``gripperd run`` on the sim backend.
+
+One daemon for the module (500 Hz, plain sleep: this machine has two cores; the overrun
+budget opened wide, see ``daemon_config``), its socket in a /tmp directory that user
+``nobody`` can traverse.  Every test starts from ``disabled`` without a fault.
+"""
+
+from __future__ import annotations
+
+import csv
+import grp
+import math
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.test_gripperctl_support import RealDaemon, gripperctl_argv
+
+CMD_TIMEOUT_S = 60
+
+FINGER_KEYS = {
+    "finger",
+    "alpha_deg",
+    "phi_deg",
+    "ref_alpha_deg",
+    "ref_phi_deg",
+    "target_alpha_deg",
+    "target_phi_deg",
+    "x_deg",
+    "y_deg",
+    "target_x_deg",
+    "target_y_deg",
+    "error_deg",
+    "coil",
+    "settled",
+}
+LOOP_KEYS = {
+    "rate_hz",
+    "ticks",
+    "overruns",
+    "skipped",
+    "lateness_p50_us",
+    "lateness_p99_us",
+    "lateness_max_us",
+    "compute_p50_us",
+    "compute_p99_us",
+    "compute_max_us",
+}
+
+
+@pytest.fixture(scope="module")
+def daemon() -> Iterator[RealDaemon]:
+    tmp = Path(tempfile.mkdtemp(prefix="gctl-e2e-", dir="/tmp"))
+    tmp.chmod(0o755)  # nobody may reach the socket file (and be refused by its mode)
+    d = RealDaemon(tmp)
+    try:
+        yield d.start()
+    finally:
+        d.stop()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.fixture
+def gd(daemon: RealDaemon) -> RealDaemon:
+    """The daemon, brought to ``disabled`` with no fault (through the test's own socket)."""
+    deadline = time.monotonic() + 20
+    while daemon.call({"cmd": "reset"})["ok"] is not True:
+        assert time.monotonic() < deadline, daemon.status()
+        time.sleep(0.2)
+    assert daemon.call({"cmd": "disable"}) == {"ok": True, "state": "disabled"}
+    return daemon
+
+
+def ctl(
+    d: RealDaemon, *argv: str, timeout_s: float = CMD_TIMEOUT_S
+) -> subprocess.CompletedProcess[str]:
+    """``gripperctl --socket SOCK ARGV...`` as a process."""
+    return subprocess.run(
+        [*gripperctl_argv(), "--socket", str(d.socket), *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+    )
+
+
+def ok(d: RealDaemon, *argv: str) -> str:
+    proc = ctl(d, *argv)
+    assert proc.returncode == 0, (proc.stdout, proc.stderr)
+    assert proc.stderr == ""
+    return proc.stdout
+
+
+def refused(d: RealDaemon, *argv: str, code: int = 1) -> str:
+    proc = ctl(d, *argv)
+    assert proc.returncode == code, (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    assert "gripperctl" in proc.stderr.splitlines()[-1]  # ours, or argparse's (code 2)
+    return proc.stderr
+
+
+def finger(d: RealDaemon, i: int) -> dict[str, Any]:
+    f: dict[str, Any] = d.status()["fingers"][i]
+    return f
+
+
+# ----------------------------------------------------------------------------- status
+
+
+def test_status_matches_the_protocol(gd: RealDaemon) -> None:
+    import json  # noqa: PLC0415
+
+    reply = json.loads(ok(gd, "status", "--json"))
+    assert reply["ok"] is True
+    assert reply["state"] == "disabled"
+    assert reply["backend"] == "sim"
+    assert isinstance(reply["uptime_s"], (int, float))
+    assert reply["fault"] is None
+    assert [f["finger"] for f in reply["fingers"]] == [0, 1, 2]
+    for f in reply["fingers"]:
+        assert set(f) >= FINGER_KEYS, FINGER_KEYS - set(f)
+        assert isinstance(f["settled"], bool)
+        assert f["coil"] in (0, 1, 2, 3)
+        assert f["x_deg"] == pytest.approx(
+            f["alpha_deg"] * math.cos(math.radians(f["phi_deg"])), abs=0.02
+        )
+    assert set(reply["loop"]) >= LOOP_KEYS
+    assert reply["loop"]["rate_hz"] == 500.0
+    for key in ("ticks", "overruns", "skipped"):  # "integers where the field says so"
+        assert isinstance(reply["loop"][key], int), (key, reply["loop"][key])
+    assert "recording" in reply
+    table = ok(gd, "status")
+    assert "state      disabled (backend sim" in table
+    assert "fault      none" in table
+    assert "loop       500 Hz" in table
+
+
+def test_status_watch(gd: RealDaemon) -> None:
+    out = ok(gd, "status", "--watch", "--interval", "0.1", "--count", "3")
+    assert out.count("state      disabled") == 3
+    # Without --count, --watch runs until Ctrl-C, which ends it normally.
+    proc = subprocess.Popen(
+        [*gripperctl_argv(), "--socket", str(gd.socket), "status", "--watch", "--interval", "0.1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        seen = 0
+        while seen < 2:  # two whole updates printed
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read() if proc.stderr else ""
+            seen += line.startswith("state ")
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=CMD_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------- states
+
+
+def test_enable_disable_estop_reset(gd: RealDaemon) -> None:
+    assert ok(gd, "enable") == "state enabled\n"
+    assert gd.status()["state"] == "enabled"
+    assert ok(gd, "disable") == "state disabled\n"
+    assert gd.status()["state"] == "disabled"
+    assert "e-stop latched: state fault" in ok(gd, "estop")
+    status = gd.status()
+    assert status["state"] == "fault"
+    assert status["fault"]["code"] == "estop"
+    assert "fault      estop: " in ok(gd, "status")
+    # In fault: enable and jog are refused, and the message says which fault.
+    err = refused(gd, "enable")
+    assert "gripperd refused enable: in fault (estop" in err
+    assert "reset" in err
+    assert "in fault (estop" in refused(gd, "jog", "0", "--dx", "1", "--dy", "0")
+    assert "disable does not clear a fault" in ok(gd, "disable")
+    assert "state disabled" in ok(gd, "reset")
+    assert gd.status()["state"] == "disabled"
+    assert gd.status()["fault"] is None
+    assert ok(gd, "enable") == "state enabled\n"
+
+
+# ----------------------------------------------------------------------------- jog
+
+
+def test_jog_absolute_with_wait_settles(gd: RealDaemon) -> None:
+    ok(gd, "enable")
+    out = ok(gd, "jog", "1", "--alpha", "20", "--phi", "60", "--wait", "--timeout", "30")
+    assert "finger 1: target alpha 20.00 phi 60.0 deg" in out
+    assert "finger 1: settled at" in out
+    f = finger(gd, 1)
+    assert (f["target_alpha_deg"], f["target_phi_deg"]) == pytest.approx((20.0, 60.0), abs=0.01)
+    assert f["alpha_deg"] == pytest.approx(20.0, abs=1.5)
+    assert f["phi_deg"] == pytest.approx(60.0, abs=5.0)
+
+
+def test_jog_relative_adds_up_in_the_tilt_plane(gd: RealDaemon) -> None:
+    ok(gd, "enable")
+    ok(gd, "jog", "0", "--alpha", "10", "--phi", "180")  # x = -10, y = 0
+    for _ in range(4):  # through the centre along x: -10 -> +10 in four steps of 5
+        ok(gd, "jog", "0", "--dx", "5", "--dy", "0")
+    f = finger(gd, 0)
+    assert (f["target_x_deg"], f["target_y_deg"]) == pytest.approx((10.0, 0.0), abs=0.02)
+    assert f["target_alpha_deg"] == pytest.approx(10.0, abs=0.02)
+    ok(gd, "jog", "0", "--dx", "0", "--dy", "-3", "--wait", "--timeout", "30")
+    f = finger(gd, 0)
+    assert (f["target_x_deg"], f["target_y_deg"]) == pytest.approx((10.0, -3.0), abs=0.02)
+    assert math.hypot(f["x_deg"] - 10.0, f["y_deg"] + 3.0) < 1.5
+
+
+def test_jog_wait_times_out(gd: RealDaemon) -> None:
+    ok(gd, "enable")
+    ok(gd, "jog", "2", "--alpha", "25", "--phi", "180", "--wait", "--timeout", "30")
+    # 50 deg across the centre cannot be done in 0.05 s; the 0.001 deg tolerance is never
+    # met by a chattering sliding-mode loop either, so a late poll cannot make it pass.
+    proc = ctl(
+        gd,
+        "jog",
+        "2",
+        "--alpha",
+        "25",
+        "--phi",
+        "0",
+        "--wait",
+        "--timeout",
+        "0.05",
+        "--tolerance",
+        "0.001",
+    )
+    assert proc.returncode == 5, (proc.stdout, proc.stderr)
+    assert "finger 2 did not settle within 0.05 s" in proc.stderr
+    assert finger(gd, 2)["target_x_deg"] == pytest.approx(25.0, abs=0.02)  # the jog stands
+
+
+def test_jog_errors(gd: RealDaemon) -> None:
+    err = refused(gd, "jog", "0", "--dx", "1", "--dy", "0")
+    assert "gripperd refused jog: gripper is disabled: enable it first" in err
+    ok(gd, "enable")
+    err = refused(gd, "jog", "0", "--alpha", "45", "--phi", "0")
+    assert "gripperd refused jog:" in err
+    assert "envelope" in err
+    ok(gd, "jog", "1", "--alpha", "25", "--phi", "0")
+    assert "envelope" in refused(gd, "jog", "1", "--dx", "10", "--dy", "0")
+    # A finger out of range is caught at the command line (exit 2, nothing sent) ...
+    err = refused(gd, "jog", "3", "--alpha", "10", "--phi", "0", code=2)
+    assert "finger 3 is out of range: the gripper has fingers 0, 1 or 2" in err
+    # ... and gripperd refuses it too, for any other client.
+    reply = gd.call({"cmd": "jog", "finger": 3, "alpha_deg": 10.0, "phi_deg": 0.0})
+    assert reply["ok"] is False
+    assert "finger" in reply["error"]
+    assert "--alpha and --phi go together" in refused(gd, "jog", "1", "--alpha", "3", code=2)
+
+
+# ----------------------------------------------------------------------------- reaching it
+
+
+def test_not_running_and_stale_socket(tmp_path: Path) -> None:
+    d = Path(tempfile.mkdtemp(prefix="gctl-k-", dir="/tmp"))
+    try:
+        daemon = RealDaemon(d).start()
+        assert ok(daemon, "status").startswith("state      disabled")
+        assert daemon.proc is not None
+        daemon.proc.kill()  # SIGKILL: the socket file stays behind, nobody listens
+        daemon.proc.wait(timeout=30)
+        assert daemon.socket.exists()
+        err = refused(daemon, "status", code=3)
+        assert f"gripperd is not running: nothing listens on {daemon.socket}" in err
+        assert "systemctl start gripperd" in err
+        daemon.socket.unlink()
+        err = refused(daemon, "enable", code=3)
+        assert f"no control socket at {daemon.socket}" in err
+        assert "gripperd run --config FILE" in err
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run gripperctl as nobody")
+def test_permission_denied_as_nobody(gd: RealDaemon) -> None:
+    group = grp.getgrgid(gd.socket.stat().st_gid).gr_name
+    proc = subprocess.run(
+        [
+            *("setpriv", "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"),
+            *gripperctl_argv(),
+            *("--socket", str(gd.socket), "status"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=CMD_TIMEOUT_S,
+        cwd="/tmp",
+        check=False,
+    )
+    assert proc.returncode == 4, proc.stderr
+    assert f"permission denied on the control socket {gd.socket}" in proc.stderr
+    assert f"sudo usermod -aG {group} $USER" in proc.stderr
+    assert "log in again" in proc.stderr
+
+
+def test_socket_from_the_daemons_configuration(gd: RealDaemon) -> None:
+    proc = subprocess.run(
+        [*gripperctl_argv(), "--config", str(gd.config_path), "status"],
+        capture_output=True,
+        text=True,
+        timeout=CMD_TIMEOUT_S,
+        check=False,
+        env={k: v for k, v in os.environ.items() if k != "GRIPPERD_SOCKET"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("state      disabled")
+    proc = subprocess.run(
+        [*gripperctl_argv(), "status"],
+        capture_output=True,
+        text=True,
+        timeout=CMD_TIMEOUT_S,
+        check=False,
+        env={**os.environ, "GRIPPERD_SOCKET": str(gd.socket)},
+    )
+    assert proc.returncode == 0, proc.stderr
+
+
+# ----------------------------------------------------------------------------- record, plot
+
+
+def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None:
+    import matplotlib.image  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    ok(gd, "enable")
+    ok(gd, "jog", "1", "--alpha", "10", "--phi", "0", "--wait", "--timeout", "30")
+    dest = tmp_path / "step.csv"
+    rec = subprocess.Popen(
+        [
+            *gripperctl_argv(),
+            "--socket",
+            str(gd.socket),
+            "record",
+            "--seconds",
+            "1.5",
+            "--name",
+            "e2e-step.csv",
+            str(dest),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while not (gd.status()["recording"] or {}).get("active"):
+            assert rec.poll() is None, rec.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        ok(gd, "jog", "1", "--alpha", "20", "--phi", "60")
+        out, err = rec.communicate(timeout=CMD_TIMEOUT_S)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+    assert rec.returncode == 0, (out, err)
+    assert f"saved {dest}" in out
+    daemon_copy = gd.tmp / "records" / "e2e-step.csv"
+    assert dest.read_bytes() == daemon_copy.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv"]
+    with dest.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == [
+        "t_s",
+        "finger",
+        "alpha_deg",
+        "phi_deg",
+        "alpha_ref_deg",
+        "phi_ref_deg",
+        "coil",
+        "alpha_target_deg",
+        "phi_target_deg",
+        "state",
+    ]
+    assert {r["finger"] for r in rows} == {"0", "1", "2"}
+    f1 = [r for r in rows if r["finger"] == "1"]
+    assert float(f1[0]["alpha_target_deg"]) == pytest.approx(10.0, abs=0.01)
+    assert float(f1[-1]["alpha_target_deg"]) == pytest.approx(20.0, abs=0.01)  # the step
+    assert float(f1[0]["alpha_deg"]) == pytest.approx(10.0, abs=1.5)
+    assert float(f1[-1]["alpha_deg"]) == pytest.approx(20.0, abs=1.5)
+    assert {r["state"] for r in rows} == {"1"}
+    png = tmp_path / "step.png"
+    assert "wrote" in ok(gd, "plot", str(dest), "-o", str(png))
+    image = np.asarray(matplotlib.image.imread(str(png)))
+    assert image.shape[0] > 400
+    assert image.shape[1] > 1000
+    rgb = image[..., :3]
+    assert float(rgb.std()) > 0.05
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 50
+
+
+def test_recording_is_reported_finished_only_once_its_file_exists(gd: RealDaemon) -> None:
+    """The protocol: ``active: false`` with the row count "once its file is written".
+
+    gripperctl copies the file as soon as it sees that, so a status that says so before
+    the rename would make ``gripperctl record`` fail now and then; here it is checked at
+    every 5 ms until the file is there.
+    """
+    reply = gd.call({"cmd": "record", "seconds": 0.5, "name": "e2e-order.csv"})
+    assert reply["ok"] is True, reply
+    path = reply["path"]
+    deadline = time.monotonic() + 30
+    while True:
+        recording = gd.status()["recording"]
+        assert recording["path"] == path
+        if recording["active"] is False:
+            assert os.path.exists(path), f"status says written, the file is not: {recording}"
+            assert recording["rows"] > 0
+            assert recording["error"] is None
+            break
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+
+
+def test_record_refusals(gd: RealDaemon, tmp_path: Path) -> None:
+    err = refused(gd, "record", "--seconds", "100000", str(tmp_path / "r.csv"))
+    assert "gripperd refused record:" in err
+    err = refused(gd, "record", "--seconds", "1", "--name", "../up.csv", str(tmp_path / "r.csv"))
+    assert "gripperd refused record:" in err
+    err = refused(gd, "record", "--seconds", "1", str(tmp_path / "none" / "r.csv"), code=2)
+    assert "does not exist" in err
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,435 @@
+"""Support of the gripperctl tests (this module holds no tests): fakes and a real daemon.
+
+``FakeServer`` is a real ``AF_UNIX`` listening socket served by a thread: each request
+line goes to a handler that returns the raw bytes to answer, ``None`` to stay silent, or
+bytes ending in ``CLOSE`` to send the bytes before it and hang up.  ``FakeGripperd`` is
+such a handler that speaks docs/control-protocol.md from an in-memory model (states,
+fault, targets, envelope, recordings), with knobs for how soon a finger settles and a
+recording is written.  ``RealDaemon`` runs ``gripperd run --config CFG`` on the ``sim``
+backend, for the end-to-end tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Final, Self
+
+import yaml
+
+CLOSE: Final = b"<close>"
+"""The end of a handler's answer that closes the connection after the bytes before it."""
+
+Handler = Callable[[bytes], bytes | None]
+
+
+class FakeServer:
+    """A thread serving one Unix socket; every connection in its own (daemon) thread."""
+
+    def __init__(self, path: Path, handler: Handler) -> None:
+        self.path = path
+        self.handler = handler
+        self.lines: list[bytes] = []
+        self.connections = 0
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._conns: list[socket.socket] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+
+    def start(self) -> Self:
+        self._listener.bind(str(self.path))
+        self._listener.listen(16)
+        self._listener.settimeout(0.1)
+        threading.Thread(target=self._accept, daemon=True, name="fake-accept").start()
+        return self
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def requests(self) -> list[dict[str, Any]]:
+        """Every request line received so far that was a JSON object."""
+        with self._lock:
+            lines = list(self.lines)
+        out = []
+        for line in lines:
+            with contextlib.suppress(ValueError):
+                value = json.loads(line)
+                if isinstance(value, dict):
+                    out.append(value)
+        return out
+
+    def commands(self) -> list[str]:
+        return [str(r.get("cmd")) for r in self.requests()]
+
+    def drop_clients(self) -> None:
+        """Hang up on every connected client, keep listening (a daemon dropping clients)."""
+        with self._lock:
+            conns, self._conns = list(self._conns), []
+        for c in conns:
+            with contextlib.suppress(OSError):
+                c.shutdown(socket.SHUT_RDWR)
+
+    def close(self) -> None:
+        """Stop accepting and hang up on every client (a daemon that died)."""
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._listener.close()
+        with self._lock:
+            conns = list(self._conns)
+        for c in conns:  # each serving thread closes its own socket
+            with contextlib.suppress(OSError):
+                c.shutdown(socket.SHUT_RDWR)
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._listener.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with self._lock:
+                self._conns.append(conn)
+                self.connections += 1
+            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+
+    def _serve(self, conn: socket.socket) -> None:
+        buf = b""
+        try:
+            conn.settimeout(None)
+            while not self._stop.is_set():
+                chunk = conn.recv(65536)
+                if not chunk:
+                    return
+                buf += chunk
+                while b"\n" in buf:
+                    line, _, buf = buf.partition(b"\n")
+                    with self._lock:
+                        self.lines.append(line)
+                    answer = self.handler(line)
+                    if answer is not None and answer.endswith(CLOSE):
+                        conn.sendall(answer[: -len(CLOSE)])
+                        return
+                    if answer is not None:
+                        conn.sendall(answer)
+        except OSError:
+            return
+        finally:
+            with contextlib.suppress(OSError):
+                conn.close()
+
+
+def always(answer: bytes | None) -> Handler:
+    """A handler that answers every request with ``answer``."""
+    return lambda _line: answer
+
+
+def reply_line(value: dict[str, Any]) -> bytes:
+    return json.dumps(value).encode() + b"\n"
+
+
+class FakeGripperd:
+    """docs/control-protocol.md from an in-memory model of the gripper.
+
+    ``settle_after``: status requests after a jog until that finger is at its target and
+    ``settled`` (None: never).  ``record_after``: status requests until a recording is
+    written (None: never); ``record_error`` makes the write fail.
+    """
+
+    def __init__(self, record_dir: Path | None = None) -> None:
+        self.state = "disabled"
+        self.fault: dict[str, Any] | None = None
+        self.max_alpha = 30.0
+        self.pose = [[10.0, 0.0], [10.0, 120.0], [10.0, -120.0]]
+        self.target = [list(p) for p in self.pose]
+        self.pending = [0, 0, 0]  # status polls left before each finger settles
+        self.settle_after: int | None = 2
+        self.record_dir = record_dir
+        self.record_after: int | None = 2
+        self.record_error: str | None = None
+        self.recording: dict[str, Any] | None = None
+        self._record_left = 0
+        self.lock = threading.Lock()
+
+    def __call__(self, line: bytes) -> bytes | None:
+        request = json.loads(line)
+        with self.lock:
+            return reply_line(self.apply(request))
+
+    def apply(self, r: dict[str, Any]) -> dict[str, Any]:
+        cmd = r.get("cmd")
+        if cmd == "status":
+            return self.status()
+        if cmd == "enable":
+            if self.state == "fault":
+                return {"ok": False, "error": f"in fault ({self._fault_str()}): reset first"}
+            self.state = "enabled"
+            self.target = [list(p) for p in self.pose]
+            return {"ok": True, "state": "enabled"}
+        if cmd == "disable":
+            if self.state != "fault":
+                self.state = "disabled"
+            return {"ok": True, "state": self.state}
+        if cmd == "estop":
+            self.state = "fault"
+            self.fault = {"code": "estop", "message": "operator e-stop", "cause_active": False}
+            return {"ok": True, "state": "fault"}
+        if cmd == "reset":
+            if self.state == "fault":
+                self.state, self.fault = "disabled", None
+            return {"ok": True, "state": self.state}
+        if cmd == "jog":
+            return self.jog(r)
+        if cmd == "record":
+            return self.record(r)
+        return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    def _fault_str(self) -> str:
+        f = self.fault or {}
+        return f"{f.get('code')}: {f.get('message')}"
+
+    def jog(self, r: dict[str, Any]) -> dict[str, Any]:
+        finger = r.get("finger")
+        if not isinstance(finger, int) or not 0 <= finger < 3:
+            return {"ok": False, "error": f"no finger {finger}: fingers are 0..2"}
+        if self.state == "fault":
+            return {"ok": False, "error": f"in fault ({self._fault_str()})"}
+        if self.state != "enabled":
+            return {"ok": False, "error": "gripper is disabled: enable it first"}
+        if "alpha_deg" in r:
+            alpha, phi = float(r["alpha_deg"]), float(r["phi_deg"])
+        else:
+            ta, tp = self.target[finger]
+            x = ta * math.cos(math.radians(tp)) + float(r["dx_deg"])
+            y = ta * math.sin(math.radians(tp)) + float(r["dy_deg"])
+            alpha, phi = math.hypot(x, y), math.degrees(math.atan2(y, x))
+        if alpha > self.max_alpha:
+            return {
+                "ok": False,
+                "error": f"target alpha {alpha:.2f} deg is outside the envelope "
+                f"(reference.max_alpha_deg = {self.max_alpha:g})",
+            }
+        self.target[finger] = [alpha, phi]
+        self.pending[finger] = self.settle_after if self.settle_after is not None else -1
+        return {"ok": True, "finger": finger, "target_alpha_deg": alpha, "target_phi_deg": phi}
+
+    def record(self, r: dict[str, Any]) -> dict[str, Any]:
+        assert self.record_dir is not None
+        if self.recording is not None and self.recording.get("active"):
+            return {"ok": False, "error": "a recording is already running"}
+        name = r.get("name", "record-20261213T120000Z.csv")
+        seconds = float(r["seconds"])
+        path = str(self.record_dir / name)
+        self.recording = {"active": True, "path": path, "seconds": seconds, "elapsed_s": 0.0}
+        self._record_left = self.record_after if self.record_after is not None else -1
+        return {"ok": True, "path": path, "seconds": seconds}
+
+    def _advance(self) -> None:
+        for i in range(3):
+            if self.pending[i] > 0:
+                self.pending[i] -= 1
+                if self.pending[i] == 0:
+                    self.pose[i] = list(self.target[i])
+        rec = self.recording
+        if rec is not None and rec.get("active") and self._record_left > 0:
+            self._record_left -= 1
+            if self._record_left == 0:
+                path = Path(rec["path"])
+                if self.record_error is None:
+                    path.write_text(recording_csv(), encoding="utf-8")
+                    self.recording = {"active": False, "path": rec["path"], "rows": 6}
+                    self.recording["error"] = None
+                else:
+                    self.recording = {
+                        "active": False,
+                        "path": rec["path"],
+                        "rows": 0,
+                        "error": self.record_error,
+                    }
+
+    def status(self) -> dict[str, Any]:
+        self._advance()
+        fingers = []
+        for i in range(3):
+            a, p = self.pose[i]
+            ta, tp = self.target[i]
+            at_target = self.pending[i] == 0
+            ra, rp = (ta, tp) if at_target else ((a + ta) / 2, (p + tp) / 2)
+            err = math.hypot(
+                a * math.cos(math.radians(p)) - ta * math.cos(math.radians(tp)),
+                a * math.sin(math.radians(p)) - ta * math.sin(math.radians(tp)),
+            )
+            fingers.append(
+                {
+                    "finger": i,
+                    "alpha_deg": a,
+                    "phi_deg": p,
+                    "ref_alpha_deg": ra,
+                    "ref_phi_deg": rp,
+                    "target_alpha_deg": ta,
+                    "target_phi_deg": tp,
+                    "x_deg": a * math.cos(math.radians(p)),
+                    "y_deg": a * math.sin(math.radians(p)),
+                    "target_x_deg": ta * math.cos(math.radians(tp)),
+                    "target_y_deg": ta * math.sin(math.radians(tp)),
+                    "error_deg": err,
+                    "coil": 0 if at_target else 2,
+                    "settled": at_target and err < 0.5,
+                }
+            )
+        return {
+            "ok": True,
+            "state": self.state,
+            "backend": "fake",
+            "uptime_s": 1.5,
+            "fault": self.fault,
+            "fingers": fingers,
+            "loop": {"rate_hz": 500.0, "ticks": 750, "overruns": 0, "skipped": 0},
+            "recording": self.recording,
+        }
+
+
+def recording_csv() -> str:
+    """A tiny recording with the protocol's columns: two ticks of three fingers."""
+    header = (
+        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
+        "alpha_target_deg,phi_target_deg,state\n"
+    )
+    rows = [
+        f"{t},{f},{10 + t},{120 * f},{10 + t},{120 * f},{1 + f},20,{120 * f},1\n"
+        for t in (0.0, 0.002)
+        for f in range(3)
+    ]
+    return header + "".join(rows)
+
+
+# ----------------------------------------------------------------------------- a real gripperd
+
+DAEMON_READY_FLAG: Final = Path("/tmp/daemon-ready")
+GRIPPERCTL_SCRIPT: Final = Path(sys.executable).parent / "gripperctl"
+
+
+def gripperctl_argv() -> list[str]:
+    """The installed ``gripperctl`` entry point (else the module, in the same interpreter)."""
+    if GRIPPERCTL_SCRIPT.exists():
+        return [str(GRIPPERCTL_SCRIPT)]
+    return [sys.executable, "-m", "gripperd.ctl.main"]
+
+
+def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
+    """A light configuration: 500 Hz, plain sleep (2 cores), sim, the socket in ``tmp``.
+
+    The supervisor's overrun budget is opened wide (1000 overruns within 0.1 s: never at
+    500 Hz): on a loaded machine a burst of overruns would otherwise latch OVERRUN, or
+    block a reset, in the middle of a test about something else.  The overrun check has
+    its own tests.
+    """
+    config: dict[str, Any] = {
+        "control": {"rate_hz": 500},
+        "loop": {"sleep": "sleep"},
+        "hal": {"backend": "sim"},
+        "control_socket": {"path": str(tmp / "ctl.sock"), "group": None, "mode": 0o660},
+        "record": {"directory": str(tmp / "records")},
+        "daemon": {"start_enabled": False},
+        "log": {"status_interval_s": 0},
+        "supervisor": {"max_overruns": 1000, "overrun_window_s": 0.1},
+    }
+    for name, values in sections.items():
+        config[name] = {**config.get(name, {}), **values}
+    return config
+
+
+class RealDaemon:
+    """``gripperd run --config CFG`` in a subprocess, its output in ``tmp/gripperd.log``."""
+
+    def __init__(self, tmp: Path, **sections: dict[str, Any]) -> None:
+        self.tmp = tmp
+        self.config = daemon_config(tmp, **sections)
+        self.socket = Path(self.config["control_socket"]["path"])
+        self.config_path = tmp / "gripperd.yaml"
+        self.log_path = tmp / "gripperd.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self, timeout_s: float = 60.0) -> Self:
+        self.config_path.write_text(yaml.safe_dump(self.config), encoding="utf-8")
+        with self.log_path.open("wb") as log:
+            self.proc = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "gripperd.cli.main",
+                    "run",
+                    "--config",
+                    str(self.config_path),
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                cwd=self.tmp,
+            )
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(
+                    f"gripperd run exited with {self.proc.returncode}:\n{self.log_tail()}"
+                )
+            with contextlib.suppress(OSError, ValueError):
+                if self.call({"cmd": "status"}).get("ok") is True:
+                    return self
+            time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(
+            f"gripperd's socket did not answer status in {timeout_s:g} s:\n{self.log_tail()}"
+        )
+
+    def call(self, request: dict[str, Any], timeout_s: float = 10.0) -> dict[str, Any]:
+        """One request on a fresh connection (the test's own view, not gripperctl's)."""
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(timeout_s)
+            s.connect(str(self.socket))
+            s.sendall(json.dumps(request).encode() + b"\n")
+            buf = b""
+            while b"\n" not in buf:
+                chunk = s.recv(65536)
+                if not chunk:
+                    raise ConnectionError("gripperd closed the connection")
+                buf += chunk
+        value: dict[str, Any] = json.loads(buf.partition(b"\n")[0])
+        return value
+
+    def status(self) -> dict[str, Any]:
+        reply = self.call({"cmd": "status"})
+        assert reply["ok"] is True, reply
+        return reply
+
+    def log_tail(self, n: int = 40) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    def stop(self) -> None:
+        proc = self.proc
+        if proc is None or proc.poll() is not None:
+            return
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=15)
