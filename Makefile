@@ -47,13 +47,15 @@ hil: venv
 		$(PY) -m pytest -q tests/hil; \
 	fi
 
-## make bench: the benchmark tables of bench/ (timing figures live here, not in tests)
+## make bench: every benchmark of bench/ in one report, out/bench/report.md with plots
+## (timing figures live here, not in tests; under 10 minutes on the 2-core development VM)
 bench: venv
-	$(PY) -m bench.bench_controller
-	$(PY) -m bench.bench_sim
-	$(PY) -m bench.bench_step
-	$(PY) -m bench.bench_differentiators
-	$(PY) -m bench.bench_loop --seconds 2
+	$(PY) -m bench.report --out out/bench
+
+## make bench-quick: a smoke run of every section of the report (well under a minute)
+.PHONY: bench-quick
+bench-quick: venv
+	$(PY) -m bench.report --quick --out out/bench-quick
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache out

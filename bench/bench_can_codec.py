@@ -38,12 +38,12 @@ from hal.base import CoilCommand, Measurement
 DBC = ROOT / "config" / "gripper.dbc"
 
 
-def _readings(ticks: int, counts_per_m: float) -> list[list[float]]:
+def make_readings(ticks: int, counts_per_m: float) -> list[list[float]]:
     rng = random.Random(0)
     return [[rng.randint(-8000, 8000) / counts_per_m for _ in range(9)] for _ in range(ticks)]
 
 
-def _time(tick: Callable[[int], object], ticks: int) -> tuple[float, float]:
+def time_tick(tick: Callable[[int], object], ticks: int) -> tuple[float, float]:
     durations = np.empty(ticks)
     clock = time.perf_counter_ns
     for k in range(min(ticks, 1000)):  # warm-up
@@ -60,7 +60,7 @@ def _time(tick: Callable[[int], object], ticks: int) -> tuple[float, float]:
     return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
 
-def _struct_ticks(readings: list[list[float]], counts_per_m: float) -> dict[str, Any]:
+def struct_ticks(readings: list[list[float]], counts_per_m: float) -> dict[str, Any]:
     m_per_count = 1.0 / counts_per_m
     m, cmd = Measurement(), CoilCommand()
     cmd.coil[:] = [1, 2, 3]
@@ -89,7 +89,7 @@ def _struct_ticks(readings: list[list[float]], counts_per_m: float) -> dict[str,
     return {"classic": (classic_tick, classic), "fd": (fd_tick, fd)}
 
 
-def _cantools_ticks(dbc: Path, frames: dict[str, Any]) -> dict[str, Callable[[int], object]]:
+def cantools_ticks(dbc: Path, frames: dict[str, Any]) -> dict[str, Callable[[int], object]]:
     import cantools  # noqa: PLC0415 - a test dependency, only for the comparison
 
     db = cantools.database.load_file(dbc)
@@ -118,17 +118,19 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=20000)
     args = ap.parse_args()
     counts_per_m = FingerParams().lvdt_counts_per_m
-    readings = _readings(args.ticks, counts_per_m)
-    ours = _struct_ticks(readings, counts_per_m)
+    samples = make_readings(args.ticks, counts_per_m)
+    ours = struct_ticks(samples, counts_per_m)
     rows: list[tuple[object, ...]] = []
     for layout in ("classic", "fd"):
-        rows.append((layout, "struct (gripperd.can.codec)", *_time(ours[layout][0], args.ticks)))
+        rows.append(
+            (layout, "struct (gripperd.can.codec)", *time_tick(ours[layout][0], args.ticks))
+        )
     try:
-        theirs = _cantools_ticks(DBC, ours)
+        theirs = cantools_ticks(DBC, ours)
     except ImportError:
         theirs = {}
     for layout, tick in theirs.items():
-        rows.append((layout, "cantools on the DBC", *_time(tick, min(args.ticks, 5000))))
+        rows.append((layout, "cantools on the DBC", *time_tick(tick, min(args.ticks, 5000))))
     print(f"CAN codec per tick: SYNC + LVDT decode + COMMAND, three fingers ({machine_line()})\n")
     print(table(("layout", "codec", "p50 [us]", "p99 [us]"), rows))
 

@@ -15,28 +15,10 @@ import time
 import numpy as np
 
 from bench.common import base_config, machine_line, table, variant
+from gripperd.cli.latency_test import record_lvdt
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
 from hal.base import CoilCommand, Measurement
-from hal.sim.backend import SimBackend
-
-
-def _record(cfg: GripperdConfig, ticks: int) -> list[list[float]]:
-    backend = SimBackend.from_config(cfg)
-    ctrl = GripperController(cfg)
-    m, cmd = Measurement(), CoilCommand()
-    out = []
-    with backend:
-        backend.read(m)
-        ctrl.reset(m)
-        for f in range(3):
-            ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
-        for _ in range(ticks):
-            ctrl.step(m, cmd)
-            backend.write(cmd)
-            backend.read(m)
-            out.append(list(m.lvdt_m))
-    return out
 
 
 def time_controller(cfg: GripperdConfig, samples: list[list[float]]) -> tuple[float, float]:
@@ -67,7 +49,7 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=20000)
     args = ap.parse_args()
     cfg = base_config()
-    samples = _record(cfg, args.ticks)
+    samples = record_lvdt(cfg, args.ticks)
     rows = []
     for coords in ("tilt", "polar"):
         for kind in ("sosm", "levant", "filtered_difference"):

@@ -25,10 +25,13 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from bench.common import Section, Stopwatch
 from gripperd.estimation import (
     Differentiator,
     EstimatorConfig,
@@ -119,10 +122,28 @@ def coil_signal(period_s: float, duration_s: float = DURATION_S, seed: int = 2) 
     return Signal("coil", period_s, ys, dys, 900.0)
 
 
+def quadratic_signal(period_s: float, duration_s: float = DURATION_S) -> Signal:
+    """``400 t^2``: ``y'' = 800 1/s^2`` constant, from rest."""
+    t = _times(period_s, duration_s)
+    return Signal("quadratic", period_s, 400.0 * t * t, 800.0 * t, 800.0)
+
+
+def cubic_signal(period_s: float, duration_s: float = DURATION_S) -> Signal:
+    """``150 t^3``: ``y'' = 900 t``, up to 900 1/s^2 at 1 s, from rest."""
+    t = _times(period_s, duration_s)
+    return Signal("cubic", period_s, 150.0 * t**3, 450.0 * t * t, 900.0 * duration_s)
+
+
 SIGNALS: dict[str, Callable[[float], Signal]] = {
     "sine": sine_signal,
     "pieces": pieces_signal,
     "coil": coil_signal,
+}
+#: The standard signals of the bound tables: a sine and two polynomials.
+STANDARD: dict[str, Callable[[float], Signal]] = {
+    "sine": sine_signal,
+    "quadratic": quadratic_signal,
+    "cubic": cubic_signal,
 }
 
 
@@ -304,12 +325,241 @@ def _filter_builder(cutoff_hz: float) -> Callable[[float], Callable[[float], flo
     return build
 
 
+# --- against Levant's error bounds ------------------------------------------------------
+
+#: Sampling steps of the bound tables [s]: 1, 2, 5 and 10 kHz.
+BOUND_STEPS_S: tuple[float, ...] = (1e-3, 5e-4, 2e-4, 1e-4)
+#: Bounds of the uniform noise of the noise table, at the finest step.
+BOUND_NOISE: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2)
+#: Levant's constants as measured on this project's signals (``LevantDifferentiator``):
+#: ``|z0 - f| <= 4.5 L T^2``, ``|z1 - f'| <= 3.4 L T``, with noise ``+ 1.4 sqrt(L eps)``.
+MU0_MEASURED = 4.5
+MU1_MEASURED = 3.4
+MU_EPS_MEASURED = 1.4
+
+
+def bounded_noise(signal: Signal, eps: float, seed: int = 4) -> list[float]:
+    """The samples plus uniform noise in ``[-eps, eps]`` (Levant's bounded-noise setting)."""
+    noise = np.random.default_rng(seed).uniform(-eps, eps, signal.y.shape)
+    return [float(v) for v in signal.y + noise]
+
+
+def estimate_both(diff: Differentiator, samples: Sequence[float]) -> tuple[Array, Array]:
+    """``value`` and ``rate`` after each sample (``reset`` on the first, ``dy0 = 0``)."""
+    diff.reset(samples[0], 0.0)
+    values, rates = [diff.value], [diff.rate]
+    for y in samples[1:]:
+        diff.update(y)
+        values.append(diff.value)
+        rates.append(diff.rate)
+    return np.array(values), np.array(rates)
+
+
+def max_errors(
+    diff: Differentiator, samples: Sequence[float], signal: Signal
+) -> tuple[float, float]:
+    """``max |z0 - f|`` and ``max |z1 - f'|`` after the transient (true, noise-free f)."""
+    values, rates = estimate_both(diff, samples)
+    skip = round(TRANSIENT_S / signal.period_s)
+    e0 = float(np.max(np.abs(values[skip:] - signal.y[skip:])))
+    e1 = float(np.max(np.abs(rates[skip:] - signal.dy[skip:])))
+    return e0, e1
+
+
+def slope(xs: Sequence[float], ys: Sequence[float]) -> float:
+    """Least-squares slope of ``log y`` against ``log x``."""
+    lx, ly = np.log(np.asarray(xs)), np.log(np.maximum(np.asarray(ys), 1e-300))
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+def bound_figures(steps: Sequence[float], noises: Sequence[float]) -> dict[str, Any]:
+    """Errors of every default estimator on the standard signals: quiet per step, noisy
+    at the finest step."""
+    lip = LevantConfig().lipschitz
+    quiet: dict[str, dict[str, list[tuple[float, float]]]] = {}
+    loud: dict[str, dict[str, list[tuple[float, float]]]] = {}
+    for kind in KINDS:
+        cfg = EstimatorConfig(kind=kind)
+        quiet[kind], loud[kind] = {}, {}
+        for name, make in STANDARD.items():
+            row = []
+            for t in steps:
+                sig = make(t)
+                row.append(max_errors(make_differentiator(cfg, t), [float(v) for v in sig.y], sig))
+            quiet[kind][name] = row
+            fine = make(min(steps))
+            loud[kind][name] = [
+                max_errors(make_differentiator(cfg, fine.period_s), bounded_noise(fine, eps), fine)
+                for eps in noises
+            ]
+    return {"L": lip, "steps": list(steps), "noises": list(noises), "quiet": quiet, "noisy": loud}
+
+
+def bound_tables(fig: dict[str, Any]) -> list[str]:
+    """Markdown: the measured constants mu0, mu1 per step, the scalings, the noise table."""
+    lip, steps, noises = fig["L"], fig["steps"], fig["noises"]
+    cols = ["estimator", "signal"]
+    cols += [f"T {t * 1e3:g} ms: mu0 / mu1" for t in steps]
+    cols += ["slope e0 vs T", "slope e1 vs T"]
+    lines = _header(cols)
+    for kind in KINDS:
+        for name, row in fig["quiet"][kind].items():
+            cells = [
+                f"{e0 / (lip * t * t):.2f} / {e1 / (lip * t):.2f}"
+                for (e0, e1), t in zip(row, steps, strict=True)
+            ]
+            s0 = slope(steps, [e0 for e0, _ in row])
+            s1 = slope(steps, [e1 for _, e1 in row])
+            lines.append(f"| {kind} | {name} | " + " | ".join(cells) + f" | {s0:.2f} | {s1:.2f} |")
+    t = min(steps)
+    lines += [
+        "",
+        f"With uniform noise in [-eps, eps] at T = {t * 1e3:g} ms (L T = {lip * t:.3g} 1/s):",
+        "",
+    ]
+    cols = ["estimator", "signal"]
+    cols += [f"eps {e:g}: e0/eps, e1/sqrt(L eps)" for e in noises]
+    cols += ["slope e1 vs eps (two largest)", "e1 / (3.4 L T + 1.4 sqrt(L eps)), worst"]
+    lines += _header(cols)
+    for kind in KINDS:
+        for name, row in fig["noisy"][kind].items():
+            cells = [
+                f"{e0 / e:.2f}, {e1 / math.sqrt(lip * e):.2f}"
+                for (e0, e1), e in zip(row, noises, strict=True)
+            ]
+            s1 = slope(noises[-2:], [e1 for _, e1 in row[-2:]])
+            worst = max(
+                e1 / (MU1_MEASURED * lip * t + MU_EPS_MEASURED * math.sqrt(lip * e))
+                for (_, e1), e in zip(row, noises, strict=True)
+            )
+            lines.append(
+                f"| {kind} | {name} | " + " | ".join(cells) + f" | {s1:.2f} | {worst:.2f} |"
+            )
+    return lines
+
+
+def levant_verdict(fig: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The largest constants Levant's differentiator needed, against the measured ones."""
+    lip, steps = fig["L"], fig["steps"]
+    mu0 = max(
+        e0 / (lip * t * t)
+        for row in fig["quiet"]["levant"].values()
+        for (e0, _), t in zip(row, steps, strict=True)
+    )
+    mu1 = max(
+        e1 / (lip * t)
+        for row in fig["quiet"]["levant"].values()
+        for (_, e1), t in zip(row, steps, strict=True)
+    )
+    t = min(steps)
+    noisy = max(
+        e1 / (MU1_MEASURED * lip * t + MU_EPS_MEASURED * math.sqrt(lip * e))
+        for row in fig["noisy"]["levant"].values()
+        for (_, e1), e in zip(row, fig["noises"], strict=True)
+    )
+    ok = mu0 <= MU0_MEASURED and mu1 <= MU1_MEASURED and noisy <= 1.0
+    text = (
+        f"Levant's differentiator, noise-free: max mu0 = {mu0:.2f}, max mu1 = {mu1:.2f} over "
+        f"the signals and steps (bounds |z0 - f| <= mu0 L T^2, |z1 - f'| <= mu1 L T; the "
+        f"project's measured constants {MU0_MEASURED:g} and {MU1_MEASURED:g}); with noise, "
+        f"the worst e1 / ({MU1_MEASURED:g} L T + {MU_EPS_MEASURED:g} sqrt(L eps)) = {noisy:.2f}: "
+        f"**{'within' if ok else 'outside'} the bounds**."
+    )
+    return text, {"mu0": mu0, "mu1": mu1, "noisy_ratio": noisy, "within": ok}
+
+
+def plot_bounds(fig: dict[str, Any], path: Path) -> bool:
+    """Rate error against T (quiet) and against eps (noisy), with Levant's bound lines."""
+    try:
+        import matplotlib  # noqa: PLC0415 - optional
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt  # noqa: PLC0415
+    except ImportError:
+        return False
+    lip, steps, noises = fig["L"], np.array(fig["steps"]), np.array(fig["noises"])
+    f, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    markers = {"sosm": "o", "levant": "s", "filtered_difference": "^"}
+    for kind in KINDS:
+        for name, row in fig["quiet"][kind].items():
+            a.loglog(
+                steps * 1e3,
+                [e1 for _, e1 in row],
+                marker=markers[kind],
+                lw=0.8,
+                label=f"{kind}, {name}",
+            )
+        for name, row in fig["noisy"][kind].items():
+            b.loglog(
+                noises, [e1 for _, e1 in row], marker=markers[kind], lw=0.8, label=f"{kind}, {name}"
+            )
+    a.loglog(steps * 1e3, MU1_MEASURED * lip * steps, "k--", label=f"{MU1_MEASURED:g} L T")
+    t = float(steps.min())
+    b.loglog(
+        noises,
+        MU1_MEASURED * lip * t + MU_EPS_MEASURED * np.sqrt(lip * noises),
+        "k--",
+        label=f"{MU1_MEASURED:g} L T + {MU_EPS_MEASURED:g} sqrt(L eps)",
+    )
+    a.set_xlabel("sampling step T [ms]")
+    a.set_ylabel("max |z1 - f'| [1/s]")
+    a.set_title("noise-free")
+    b.set_xlabel("noise bound eps")
+    b.set_title(f"uniform noise, T = {t * 1e3:g} ms")
+    for ax in (a, b):
+        ax.grid(True, which="both", alpha=0.3)
+    b.legend(fontsize=6, ncol=2)
+    f.tight_layout()
+    f.savefig(path, dpi=90)
+    plt.close(f)
+    return True
+
+
+def section(quick: bool = False, out: Path | None = None) -> Section:
+    """The report's section."""
+    watch = Stopwatch()
+    steps = BOUND_STEPS_S[:2] if quick else BOUND_STEPS_S
+    noises = BOUND_NOISE[-2:] if quick else BOUND_NOISE
+    fig = bound_figures(steps, noises)
+    verdict, data = levant_verdict(fig)
+    lines = [
+        "Each estimator at its default configuration (`gripperd.estimation.config`), reset "
+        "with dy0 = 0, errors after a 0.1 s transient. The bound tables normalise every "
+        f"estimator by Levant's L = {fig['L']:g} 1/s^2 (the default `levant.lipschitz`; the "
+        "signals' |f''| <= 900): mu0 = max|z0 - f| / (L T^2), mu1 = max|z1 - f'| / (L T); "
+        "Levant's theory: both bounded by constants without noise (slopes 2 and 1 against "
+        "T), and |z1 - f'| ~ sqrt(L eps) with noise bounded by eps (slope 1/2). "
+        "`python -m bench.bench_differentiators`.",
+        "",
+        verdict,
+        "",
+        *bound_tables(fig),
+        "",
+        "Gaussian LVDT-like noise (rms), standard and coil-like signals at 1, 2, 5 kHz, "
+        "max / RMS rate error [1/s] and the cost of one update:",
+        "",
+        *main_table(),
+    ]
+    plots = []
+    if out is not None and plot_bounds(fig, out / "differentiators.png"):
+        plots.append("differentiators.png")
+        lines += ["", "![rate error against T and eps](differentiators.png)"]
+    data["figures"] = fig
+    return Section(
+        "differentiators", "Differentiators alone", "\n".join(lines), data, plots, watch.seconds
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--sweep", action="store_true", help="also print the parameter sweeps")
+    parser.add_argument("--no-bounds", action="store_true", help="skip Levant's bound tables")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     lines = main_table()
+    if not args.no_bounds:
+        fig = bound_figures(BOUND_STEPS_S, BOUND_NOISE)
+        lines += ["", levant_verdict(fig)[0], "", *bound_tables(fig)]
     if args.sweep:
         lines += sweep()
     print("\n".join(lines))

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from gripperd.loop import FixedRateLoop, MonotonicClock, SleepStrategy
+from gripperd.loop import FixedRateLoop, MonotonicClock, SleepStrategy, Tick
 
 _PR_SET_TIMERSLACK = 29
 _PR_GET_TIMERSLACK = 30
@@ -123,12 +123,17 @@ def _empty_tick(_k: int, _deadline: float) -> bool:
 class Runner:
     """One case's loop, run block by block so that cases can be interleaved in time."""
 
-    def __init__(self, case: Case, seconds: float) -> None:
-        """A loop for ``case`` with room in its stats for ``seconds`` [s] of ticks."""
+    def __init__(self, case: Case, seconds: float, tick: Tick | None = None) -> None:
+        """A loop for ``case`` with room in its stats for ``seconds`` [s] of ticks.
+
+        ``tick`` replaces the case's own (empty or ~15 us busy-wait).
+        """
         self.case = case
+        if tick is None:
+            tick = _busy_tick if case.busy else _empty_tick
         self.loop = FixedRateLoop(
             1.0 / case.rate_hz,
-            _busy_tick if case.busy else _empty_tick,
+            tick,
             MonotonicClock(),
             strategy=case.strategy,
             spin_s=case.spin_s,

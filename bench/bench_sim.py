@@ -23,10 +23,12 @@ import math
 import time
 from collections.abc import Sequence
 
-from bench.common import machine_line, table
+from bench.common import ROOT, Section, Stopwatch, base_config, machine_line, table, variant
 from gripperd.model.geometry import TORQUE_DIRECTIONS
 from gripperd.model.kinematics import tilt_from_polar, torque_plane_map
 from gripperd.model.params import FingerParams
+from gripperd.sim.batch import run_scenario
+from gripperd.sim.scenario import load_scenario
 from hal.base import N_FINGERS, CoilCommand, Measurement
 from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
@@ -128,6 +130,74 @@ def time_backend(rate_hz: float, schedule: Schedule, sim: SimConfig) -> tuple[fl
 
 def _best(runs: Sequence[tuple[float, float, float]]) -> tuple[float, float, float]:
     return (min(r[0] for r in runs), min(r[1] for r in runs), max(r[2] for r in runs))
+
+
+#: Target of the earlier issues: batch simulation, three fingers at 2 kHz [x real time].
+BATCH_TARGET_X = 20.0
+
+
+def batch_speed(rates: Sequence[float], repeats: int) -> list[dict[str, float]]:
+    """The shipped step closed loop on ``config/sim.yaml`` (tilt, SOSM), per rate:
+    best and median real-time factor of ``run_scenario`` over ``repeats`` runs."""
+    step = load_scenario(ROOT / "config" / "scenarios" / "step.yaml")
+    out = []
+    for rate in rates:
+        cfg = variant(base_config(), control={"rate_hz": rate})
+        factors = sorted(run_scenario(cfg, step).realtime_factor for _ in range(repeats))
+        out.append({"rate_hz": rate, "best": factors[-1], "median": factors[len(factors) // 2]})
+    return out
+
+
+def section(quick: bool = False, matrix: dict[str, list[float]] | None = None) -> Section:
+    """Batch speed: closed loop, plant alone, and the control-quality matrix's runs."""
+    watch = Stopwatch()
+    rates = [1000.0, 2000.0, 5000.0]
+    repeats = 1 if quick else 3
+    closed = batch_speed(rates, repeats)
+    rows: list[list[object]] = []
+    for rate, c in zip(rates, closed, strict=True):
+        schedule = record(rate, 0.1 if quick else 1.0)
+        plant = _best([time_plant(rate, schedule) for _ in range(repeats)])
+        backend = _best([time_backend(rate, schedule, SimConfig()) for _ in range(repeats)])
+        m = sorted((matrix or {}).get(str(int(rate)), []))
+        med = f"{m[len(m) // 2]:.1f}x ({m[0]:.1f}-{m[-1]:.1f})" if m else "-"
+        rows.append(
+            [
+                f"{rate:g}",
+                f"{c['best']:.1f}x",
+                f"{c['median']:.1f}x",
+                med,
+                f"{backend[2]:.1f}x",
+                f"{plant[2]:.1f}x",
+            ]
+        )
+    two = closed[1]
+    met = two["best"] >= BATCH_TARGET_X
+    header = [
+        "rate Hz",
+        "closed loop, best",
+        "closed loop, median",
+        "matrix runs: median (min-max)",
+        "sim backend alone",
+        "plant alone",
+    ]
+    body = "\n".join(
+        [
+            "Simulated time / wall time, three fingers. *Closed loop*: `run_scenario` of "
+            f"config/scenarios/step.yaml on config/sim.yaml (tilt, SOSM), {repeats} run(s), one "
+            "process; *matrix runs*: every control-quality simulation at that rate (all "
+            "variants; two worker processes in parallel); *sim backend alone* and *plant "
+            "alone*: a recorded coil sequence replayed (`python -m bench.bench_sim`).",
+            "",
+            table(header, rows),
+            "",
+            f"Target (three fingers at 2 kHz >= {BATCH_TARGET_X:g}x real time): "
+            f"**{'met' if met else 'not met'}** ({two['best']:.1f}x best): the plant and the "
+            "controller are pure Python at ~20-30 us per tick each.",
+        ]
+    )
+    data = {"closed_loop": closed, "target_met": met, "matrix": matrix or {}}
+    return Section("speed", "Batch simulation speed", body, data, seconds=watch.seconds)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

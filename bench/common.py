@@ -1,17 +1,24 @@
-"""Helpers shared by the benchmarks: config variants and markdown tables."""
+"""Helpers shared by the benchmarks: config variants, markdown tables, report sections."""
 
 from __future__ import annotations
 
-import platform
+import math
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from gripperd.config.overrides import with_keys
 from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.loop.latency import machine_info
+from gripperd.loop.latency import machine_line as _machine_line
 
 ROOT = Path(__file__).resolve().parent.parent
+BENCH = Path(__file__).resolve().parent
 
 
 def base_config() -> GripperdConfig:
@@ -23,21 +30,62 @@ def variant(cfg: GripperdConfig, **sections: dict[str, Any]) -> GripperdConfig:
     return with_keys(cfg, **sections)
 
 
-def table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    def fmt(v: object) -> str:
-        if v is None:
+def fmt(v: object) -> str:
+    """A table cell: None as '-', floats to 3 significant digits (whole above 1000)."""
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if not math.isfinite(v):
             return "-"
-        if isinstance(v, float):
-            return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
-        return str(v)
+        return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+    return str(v)
 
+
+def table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)
 
 
 def machine_line() -> str:
-    return (
-        f"{platform.node()} ({platform.machine()}, {platform.processor() or 'cpu'}), "
-        f"Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M %Z')}"
-    )
+    """CPU model, cores, kernel, Python, date and load average, in one line."""
+    return _machine_line(machine_info())
+
+
+def percentiles_us(values_ns: NDArray[Any] | Sequence[float]) -> tuple[float, float]:
+    """p50 and p99 [us] of durations in nanoseconds."""
+    us = np.asarray(values_ns, dtype=np.float64) / 1e3
+    return float(np.percentile(us, 50)), float(np.percentile(us, 99))
+
+
+def spread(values: Sequence[float | None], digits: int = 3) -> str:
+    """``mean (min-max)`` of the values that exist; the mean alone if they all print alike."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return "-"
+    mean, lo, hi = (f"{x:.{digits}g}" for x in (sum(vals) / len(vals), min(vals), max(vals)))
+    return mean if lo == hi else f"{mean} ({lo}-{hi})"
+
+
+@dataclass
+class Section:
+    """One part of the report: a markdown body (after its '## title'), data and plots."""
+
+    key: str
+    title: str
+    body: str
+    data: dict[str, Any] = field(default_factory=dict)
+    plots: list[str] = field(default_factory=list)  # file names next to the report
+    seconds: float = 0.0
+    skipped: str | None = None  # why it did not run, if it did not
+
+
+class Stopwatch:
+    """Wall time since construction [s]."""
+
+    def __init__(self) -> None:
+        self._t0 = time.perf_counter()
+
+    @property
+    def seconds(self) -> float:
+        return time.perf_counter() - self._t0

@@ -14,14 +14,14 @@ import sys
 from collections.abc import Sequence
 
 from gripperd import __version__
-from gripperd.cli import check_config, node, run, simulate
+from gripperd.cli import check_config, latency_test, node, run, simulate
 from gripperd.errors import GripperdError
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
-_SUBCOMMANDS = (run, node, simulate, check_config)
+_SUBCOMMANDS = (run, node, simulate, check_config, latency_test)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,186 @@
+"""Per-tick compute for three fingers: controller, CAN codec, sim backend, the whole tick.
+
+    python -m bench.bench_compute [--ticks N]
+
+Each figure is the p50/p99 of ``time.perf_counter_ns`` around one tick's work, unpaced,
+with the garbage collector disabled while timing (as after the daemon's ``gc.freeze``):
+
+* ``controller``: ``GripperController.step`` on LVDT samples recorded from a closed-loop
+  step on the simulated gripper (``bench.bench_controller``), per coordinates and
+  estimator, exact LVDT inverse unless said;
+* ``CAN codec``: SYNC encode, the LVDT frames' decode and COMMAND encode
+  (``bench.bench_can_codec``), classic (three LVDT frames) and FD (one);
+* ``sim backend``: ``write`` + ``read`` of the simulated gripper at 2 kHz
+  (``bench.bench_sim``), with ``config/sim.yaml``'s plant (LVDT noise, coil gain errors,
+  coil lag, dead time);
+* ``whole tick on sim``: what ``gripperd run`` does per tick on ``sim``: ``ControlTick``
+  (read, supervisor checks, controller, write).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from bench import bench_can_codec, bench_controller, bench_sim
+from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
+from gripperd.cli.latency_test import record_lvdt
+from gripperd.config.schema import GripperdConfig
+from gripperd.control.gripper import GripperController
+from gripperd.daemon.supervisor import Supervisor
+from gripperd.model.params import FingerParams
+from gripperd.tick import ControlTick
+from hal.sim.backend import SimBackend
+from hal.sim.config import SimConfig
+
+#: The target of the earlier issues: controller, three fingers, median below this [us].
+CONTROLLER_TARGET_US = 30.0
+HEADER = ("component", "variant", "p50 [us]", "p99 [us]")
+
+
+def controller_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, float, float]]:
+    samples = record_lvdt(cfg, ticks)
+    rows = []
+    for coords in ("tilt", "polar"):
+        for kind in ("sosm", "levant", "filtered_difference"):
+            c = variant(cfg, control={"coordinates": coords}, estimator={"kind": kind})
+            p50, p99 = bench_controller.time_controller(c, samples)
+            rows.append(("controller", f"{coords}, {kind}", p50, p99))
+    c = variant(cfg, control={"integral_gain_per_s2": 400.0})
+    rows.append(
+        ("controller", "tilt, sosm, integral on", *bench_controller.time_controller(c, samples))
+    )
+    c = variant(cfg, control={"lvdt_inverse": "closed_form"})
+    rows.append(
+        (
+            "controller",
+            "tilt, sosm, closed-form LVDT inverse",
+            *bench_controller.time_controller(c, samples),
+        )
+    )
+    return rows
+
+
+def codec_rows(ticks: int) -> list[tuple[str, str, float, float]]:
+    counts_per_m = FingerParams().lvdt_counts_per_m
+    ours = bench_can_codec.struct_ticks(
+        bench_can_codec.make_readings(ticks, counts_per_m), counts_per_m
+    )
+    return [
+        (
+            "CAN codec",
+            f"{layout}: SYNC + LVDT decode + COMMAND",
+            *bench_can_codec.time_tick(ours[layout][0], ticks),
+        )
+        for layout in ("classic", "fd")
+    ]
+
+
+def backend_rows(cfg: GripperdConfig, seconds: float) -> list[tuple[str, str, float, float]]:
+    rate = 2000.0
+    schedule = bench_sim.record(rate, seconds)
+    rows = []
+    for name, sim in (
+        ("config/sim.yaml plant", cfg.hal.sim),
+        ("ideal plant", SimConfig()),
+    ):
+        runs = [bench_sim.time_backend(rate, schedule, sim) for _ in range(2)]
+        rows.append(
+            (
+                "sim backend",
+                f"2 kHz, {name}: write + read",
+                min(r[0] for r in runs),
+                min(r[1] for r in runs),
+            )
+        )
+    return rows
+
+
+def whole_tick_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, float, float]]:
+    envelope = math.radians(
+        min(cfg.reference.max_alpha_deg + cfg.supervisor.envelope_margin_deg, 85.0)
+    )
+    backend = SimBackend.from_config(cfg)
+    controller = GripperController(cfg)
+    tick = ControlTick(
+        backend, controller, Supervisor(cfg.supervisor, cfg.control.period_s, envelope)
+    )
+    durations = np.empty(ticks)
+    clock = time.perf_counter_ns
+    with backend:
+        tick.start()
+        for f in range(3):
+            controller.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
+        for k in range(min(ticks, 1000)):  # warm-up
+            tick(k, 0.0)
+        gc.disable()
+        try:
+            for k in range(ticks):
+                t0 = clock()
+                tick(k, 0.0)
+                durations[k] = clock() - t0
+        finally:
+            gc.enable()
+    us = durations / 1e3
+    return [
+        (
+            "whole tick on sim",
+            "ControlTick: read + supervisor + controller + write (2 kHz)",
+            float(np.percentile(us, 50)),
+            float(np.percentile(us, 99)),
+        )
+    ]
+
+
+def section(quick: bool = False) -> Section:
+    watch = Stopwatch()
+    cfg = base_config()
+    ticks = 2000 if quick else 20000
+    rows: list[tuple[str, str, float, float]] = []
+    rows += controller_rows(cfg, ticks)
+    rows += codec_rows(ticks)
+    rows += backend_rows(cfg, 0.25 if quick else 2.0)
+    rows += whole_tick_rows(cfg, ticks)
+    default = rows[0]
+    met = default[2] < CONTROLLER_TARGET_US
+    body = "\n".join(
+        [
+            f"Unpaced, {ticks} ticks per figure, gc disabled while timing; three fingers, "
+            "the default controller is tilt coordinates, SOSM, exact LVDT inverse. "
+            "`python -m bench.bench_compute`.",
+            "",
+            table(HEADER, rows),
+            "",
+            f"Target (controller, three fingers, median < {CONTROLLER_TARGET_US:g} us): "
+            f"**{'met' if met else 'not met'}** ({default[2]:.1f} us).",
+        ]
+    )
+    data: dict[str, Any] = {
+        "ticks": ticks,
+        "rows": [
+            dict(zip(("component", "variant", "p50_us", "p99_us"), r, strict=True)) for r in rows
+        ],
+        "controller_p50_us": default[2],
+        "controller_p99_us": default[3],
+        "controller_target_met": met,
+    }
+    return Section("compute", "Per-tick compute, three fingers", body, data, seconds=watch.seconds)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="2000 ticks per figure")
+    args = parser.parse_args(argv)
+    s = section(args.quick)
+    print(f"# {s.title} ({machine_line()})\n\n{s.body}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
