@@ -1,7 +1,9 @@
 """``gripperd``: the daemon's command line.
 
-Subcommands (one module each): ``run`` (the real-time loop), ``simulate`` (batch
-simulation), ``check-config`` (validate a file and print what it would run).  A user's
+Subcommands (one module each): ``run`` (the daemon: the real-time loop and the control
+socket), ``node`` (a software gripper node on the CAN bus), ``simulate`` (batch
+simulation), ``check-config`` (validate a file and print what it would run) and
+``latency-test`` (measure the machine's wake-up lateness and the highest safe rate).  A user's
 mistake (a bad file, a bad value) prints one clear message per problem and exits with
 status 2, never a traceback.
 """
