@@ -190,7 +190,8 @@ def test_refused_realtime_setup_is_one_warning_and_gripperd_runs(tmp_path: Path)
     )
     assert r.returncode == 0, r.stderr
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
-    warnings = [e for e in events if e["level"] == "warning"]
+    # One warning for the set-up (overruns, which depend on the machine's load, aside).
+    warnings = [e for e in events if e["level"] == "warning" and e["event"] != "overruns"]
     assert [e["event"] for e in warnings] == ["realtime_refused"]
     assert "SCHED_FIFO priority 80 refused" in warnings[0]["summary"]
     assert "mlockall" in warnings[0]["summary"]

@@ -178,7 +178,9 @@ def test_each_fault_trips_keeps_coils_off_latches_and_resets(
 ) -> None:
     with running(tmp_path, e2e_config(tmp_path, **sections)) as d:
         assert d("enable")["ok"]
-        assert d("jog", finger=0, alpha_deg=25.0, phi_deg=90.0)["ok"]  # coils firing
+        jog = d("jog", finger=0, alpha_deg=25.0, phi_deg=90.0)  # coils firing
+        # A 4 ms duty limit may trip while the finger is merely held, before the jog.
+        assert jog["ok"] or (code == "coil_duty" and "coil_duty" in jog["error"]), jog
         s = d.wait_for(lambda s: s["state"] == "fault", timeout_s=20)
         assert s["fault"]["code"] == code, s["fault"]
         if code == "hal":

@@ -15,7 +15,6 @@ import pwd
 import shutil
 import socket
 import stat
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,7 +28,14 @@ from gripperd.ctl import errors
 from gripperd.ctl.client import ControlClient
 from gripperd.ctl.main import build_parser, main
 from gripperd.ctl.paths import DEFAULT_SOCKET, resolve_socket
-from tests.test_gripperctl_support import CLOSE, FakeGripperd, FakeServer, always, recording_csv
+from tests.test_gripperctl_support import (
+    CLOSE,
+    FakeGripperd,
+    FakeServer,
+    always,
+    gripperctl_as_nobody,
+    recording_csv,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -116,20 +122,9 @@ def test_permission_denied_names_socket_group_and_usermod(mode: int) -> None:
         with FakeServer(path, FakeGripperd()) as srv:
             os.chown(path, 0, grp.getgrnam(group).gr_gid)
             path.chmod(mode)
-            proc = subprocess.run(
-                [
-                    *("setpriv", "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"),
-                    *(sys.executable, "-m", "gripperd.ctl.main", "--socket", str(path), "status"),
-                ],
-                capture_output=True,
-                text=True,
-                timeout=60,
-                cwd="/tmp",
-                check=False,
-            )
+            code, err = gripperctl_as_nobody(["--socket", str(path), "status"])
             assert srv.connections == 0
-        assert proc.returncode == errors.EXIT_PERMISSION == 4, proc.stderr
-        err = proc.stderr
+        assert code == errors.EXIT_PERMISSION == 4, err
         assert f"permission denied on the control socket {path}" in err
         assert f"group {group}" in err
         assert f"sudo usermod -aG {group} $USER" in err

@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from tests.test_gripperctl_support import RealDaemon, gripperctl_argv
+from tests.test_gripperctl_support import RealDaemon, gripperctl_argv, gripperctl_as_nobody
 
 CMD_TIMEOUT_S = 60
 
@@ -291,22 +291,11 @@ def test_not_running_and_stale_socket(tmp_path: Path) -> None:
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run gripperctl as nobody")
 def test_permission_denied_as_nobody(gd: RealDaemon) -> None:
     group = grp.getgrgid(gd.socket.stat().st_gid).gr_name
-    proc = subprocess.run(
-        [
-            *("setpriv", "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"),
-            *gripperctl_argv(),
-            *("--socket", str(gd.socket), "status"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=CMD_TIMEOUT_S,
-        cwd="/tmp",
-        check=False,
-    )
-    assert proc.returncode == 4, proc.stderr
-    assert f"permission denied on the control socket {gd.socket}" in proc.stderr
-    assert f"sudo usermod -aG {group} $USER" in proc.stderr
-    assert "log in again" in proc.stderr
+    code, err = gripperctl_as_nobody(["--socket", str(gd.socket), "status"])
+    assert code == 4, err
+    assert f"permission denied on the control socket {gd.socket}" in err
+    assert f"sudo usermod -aG {group} $USER" in err
+    assert "log in again" in err
 
 
 def test_socket_from_the_daemons_configuration(gd: RealDaemon) -> None:

@@ -433,3 +433,42 @@ class RealDaemon:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=15)
+
+
+def gripperctl_as_nobody(argv: list[str]) -> tuple[int, str]:
+    """``gripperctl``'s ``main(argv)`` run as ``nobody`` (no groups): exit code, stderr.
+
+    In a forked child, after setuid: the code is already in memory, so this works wherever
+    the checkout lives (a clone under a 0700 directory, which ``nobody`` could not read to
+    start a new interpreter from).  Only the socket's permissions are then in the way.
+    """
+    import os  # noqa: PLC0415
+    import pwd  # noqa: PLC0415
+
+    from gripperd.ctl.main import main  # noqa: PLC0415 - loaded before the fork
+
+    nobody = pwd.getpwnam("nobody")
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: become nobody, run the command, report through the pipe
+        code = 255
+        try:
+            os.close(r)
+            err = os.fdopen(w, "w")
+            sys.stderr = sys.stdout = err
+            os.setgroups([])
+            os.setgid(nobody.pw_gid)
+            os.setuid(nobody.pw_uid)
+            os.chdir("/")
+            try:
+                code = main(argv)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            err.flush()
+        finally:
+            os._exit(code)
+    os.close(w)
+    with os.fdopen(r) as out:
+        text = out.read()
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status), text
