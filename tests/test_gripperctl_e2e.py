@@ -337,7 +337,7 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
             str(gd.socket),
             "record",
             "--seconds",
-            "1.5",
+            "2",
             "--name",
             "e2e-step.csv",
             str(dest),
@@ -352,7 +352,9 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
             assert rec.poll() is None, rec.communicate()
             assert time.monotonic() < deadline
             time.sleep(0.05)
-        ok(gd, "jog", "1", "--alpha", "20", "--phi", "60")
+        # Straight through the socket: a gripperctl process may take a second to start
+        # on a loaded machine, and the step must happen early in the recording.
+        assert gd.call({"cmd": "jog", "finger": 1, "alpha_deg": 20, "phi_deg": 60})["ok"]
         out, err = rec.communicate(timeout=CMD_TIMEOUT_S)
     finally:
         if rec.poll() is None:
