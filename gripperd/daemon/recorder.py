@@ -18,19 +18,20 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Final
+from typing import BinaryIO, Final
 
 import numpy as np
 import structlog
 
 from gripperd.control.finger import FingerController
 from gripperd.sim.metrics import polar_deg
-from gripperd.sim.output import TRACE_COLUMNS, atomic_write
+from gripperd.sim.output import TRACE_COLUMNS, atomic_open
 from hal.base import N_FINGERS
 
 #: The recorded CSV's columns: the run trace's, plus the daemon's state (1: enabled).
 RECORD_COLUMNS: Final = (*TRACE_COLUMNS[:7], "alpha_target_deg", "phi_target_deg", "state")
 _FIELDS: Final = 9  # t, p1, p2, ref p1, ref p2, coil, target p1, target p2, enabled
+_CHUNK_ROWS: Final = 600  # ~40 KB of text: each chunk's C calls take well under 100 us
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}\.csv$")
 
 
@@ -96,18 +97,36 @@ class Recording:
         self.ticks += 1
         return self.ticks >= self.n_ticks
 
-    def csv_bytes(self) -> bytes:
-        """The recorded ticks as CSV text (degrees), one row per finger per tick."""
+    def write_csv(self, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -> int:
+        """Write the recorded ticks as CSV (degrees), one row per finger per tick.
+
+        In chunks of ``rows_per_chunk`` rows, letting other threads run between them:
+        this runs in the writer thread of the daemon, and every long C call (a big
+        conversion, encode or write) would hold the GIL the loop thread needs.  Returns
+        the number of rows.
+        """
         a = np.frombuffer(self._buf, dtype=np.float64)[: self._i].reshape(-1, _FIELDS)
-        am, fm = polar_deg(a[:, 1:3])
-        ar, fr = polar_deg(a[:, 3:5])
-        at, ft = polar_deg(a[:, 6:8])
-        finger = np.tile(np.arange(N_FINGERS), len(a) // N_FINGERS)
-        table = np.column_stack([a[:, 0], finger, am, fm, ar, fr, a[:, 5], at, ft, a[:, 8]])
-        buf = io.StringIO()
+        out.write((",".join(RECORD_COLUMNS) + "\n").encode())
         fmt = ["%.6f", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d", "%.5f", "%.5f", "%d"]
-        np.savetxt(buf, table, fmt=fmt, delimiter=",", header=",".join(RECORD_COLUMNS), comments="")
-        return buf.getvalue().encode()
+        finger_of_row = np.arange(len(a)) % N_FINGERS
+        for start in range(0, len(a), rows_per_chunk):
+            c = a[start : start + rows_per_chunk]
+            am, fm = polar_deg(c[:, 1:3])
+            ar, fr = polar_deg(c[:, 3:5])
+            at, ft = polar_deg(c[:, 6:8])
+            finger = finger_of_row[start : start + len(c)]
+            table = np.column_stack([c[:, 0], finger, am, fm, ar, fr, c[:, 5], at, ft, c[:, 8]])
+            buf = io.StringIO()
+            np.savetxt(buf, table, fmt=fmt, delimiter=",")
+            out.write(buf.getvalue().encode())
+            time.sleep(0)  # hand the GIL over if the loop is waiting for it
+        return len(a)
+
+    def csv_bytes(self) -> bytes:
+        """The whole CSV in memory (for tests and tools; the daemon streams it)."""
+        out = io.BytesIO()
+        self.write_csv(out)
+        return out.getvalue()
 
 
 class RecordWriter:
@@ -150,8 +169,8 @@ class RecordWriter:
 
     def _write(self, recording: Recording) -> None:
         try:
-            data = recording.csv_bytes()
-            atomic_write(recording.path, data, mode=self._mode, gid=self._gid)
+            with atomic_open(recording.path, mode=self._mode, gid=self._gid) as out:
+                recording.write_csv(out)
         except Exception as exc:  # a full disk must not take the daemon down
             recording.error = f"{type(exc).__name__}: {exc}"
             self._log.error("record_failed", path=str(recording.path), error=recording.error)

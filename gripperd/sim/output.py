@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -28,11 +31,14 @@ TRACE_COLUMNS = (
 )
 
 
-def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int = -1) -> None:
-    """Write ``path`` through a temporary file and a rename: never a half-written file.
+@contextlib.contextmanager
+def atomic_open(path: Path, *, mode: int | None = None, gid: int = -1) -> Iterator[BinaryIO]:
+    """A binary file that appears at ``path`` whole, or not at all.
 
-    The data is on disk (file and directory fsynced) when this returns.  ``mode`` and
-    ``gid`` (-1: unchanged) are set on the temporary file before the rename, so the file
+    The data goes to a temporary file in the same directory; on a clean exit it is
+    fsynced, renamed over ``path`` and the directory fsynced, so a reader never sees half
+    a file and a crash right after loses nothing.  On an exception the temporary file is
+    removed.  ``mode`` and ``gid`` (-1: unchanged) are set before the rename, so the file
     never appears with other permissions.
     """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
@@ -42,7 +48,7 @@ def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int =
                 os.fchown(fh.fileno(), -1, gid)
             if mode is not None:
                 os.fchmod(fh.fileno(), mode)
-            fh.write(data)
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -54,6 +60,12 @@ def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int =
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int = -1) -> None:
+    """Write ``path`` whole or not at all (``atomic_open``)."""
+    with atomic_open(path, mode=mode, gid=gid) as fh:
+        fh.write(data)
 
 
 def trace_table(result: SimResult) -> np.ndarray:
