@@ -89,6 +89,7 @@ def round_trips(seconds: float) -> list[list[object]]:
     data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
     data["control_socket"] = {"path": str(tmp / "ctl.sock"), "group": None}
     data["log"] = {"format": "json", "status_interval_s": 0}
+    data["record"] = {"directory": str(tmp / "records")}
     config = tmp / "sim.yaml"
     config.write_text(yaml.safe_dump(data))
     proc = subprocess.Popen(
@@ -138,6 +139,25 @@ def round_trips(seconds: float) -> list[list[object]]:
                     loop["overruns"] - before,
                 ]
             )
+        # A 10 s recording, then its CSV written by the writer thread (60000 rows).
+        before = client("status")["loop"]["overruns"]
+        assert client("record", seconds=10.0, name="bench.csv")["ok"]
+        t0 = time.monotonic()
+        while client("status")["recording"]["active"]:
+            time.sleep(0.1)
+        written_s = time.monotonic() - t0 - 10.0
+        time.sleep(3.0)  # the statistics window (4.1 s) now covers the write
+        loop = client("status")["loop"]
+        rows.append(
+            [
+                f"record 10 s, then its write ({written_s:.1f} s)",
+                "-",
+                "-",
+                "-",
+                loop["lateness_p99_us"],
+                loop["overruns"] - before,
+            ]
+        )
         client.close()
     finally:
         proc.terminate()
