@@ -204,8 +204,10 @@ def test_jog_absolute_with_wait_settles(gd: RealDaemon) -> None:
     assert "finger 1: settled at" in out
     f = finger(gd, 1)
     assert (f["target_alpha_deg"], f["target_phi_deg"]) == pytest.approx((20.0, 60.0), abs=0.01)
-    assert f["alpha_deg"] == pytest.approx(20.0, abs=1.5)
-    assert f["phi_deg"] == pytest.approx(60.0, abs=5.0)
+    # A held finger chatters over a few degrees at the test daemon's 500 Hz: average.
+    samples = [finger(gd, 1) for _ in range(20)]
+    assert sum(s["alpha_deg"] for s in samples) / 20 == pytest.approx(20.0, abs=1.5)
+    assert sum(s["phi_deg"] for s in samples) / 20 == pytest.approx(60.0, abs=5.0)
 
 
 def test_jog_relative_adds_up_in_the_tilt_plane(gd: RealDaemon) -> None:
@@ -382,8 +384,16 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
     f1 = [r for r in rows if r["finger"] == "1"]
     assert float(f1[0]["alpha_target_deg"]) == pytest.approx(10.0, abs=0.01)
     assert float(f1[-1]["alpha_target_deg"]) == pytest.approx(20.0, abs=0.01)  # the step
-    assert float(f1[0]["alpha_deg"]) == pytest.approx(10.0, abs=1.5)
-    assert float(f1[-1]["alpha_deg"]) == pytest.approx(20.0, abs=1.5)
+
+    # At the test daemon's 500 Hz a held finger chatters over a few degrees (16.9-20.7
+    # deg measured): compare means, before the step and over the last 0.4 s.
+    def mean_alpha(rows: list[dict[str, str]]) -> float:
+        return sum(float(r["alpha_deg"]) for r in rows) / len(rows)
+
+    before = [r for r in f1 if float(r["alpha_target_deg"]) == pytest.approx(10.0, abs=0.01)]
+    assert before
+    assert mean_alpha(before) == pytest.approx(10.0, abs=1.5)
+    assert mean_alpha(f1[-200:]) == pytest.approx(20.0, abs=1.5)
     assert {r["state"] for r in rows} == {"1"}
     png = tmp_path / "step.png"
     assert "wrote" in ok(gd, "plot", str(dest), "-o", str(png))
