@@ -420,5 +420,6 @@ def test_leaving_holds_a_moving_finger_where_it_is(daemon: RealDaemon) -> None:
     # The target is no longer the jogged one (start + 5): it is where the finger was.
     assert x < start[0] + 4.0
     f = status["fingers"][0]
-    assert math.hypot(f["x_deg"] - x, f["y_deg"] - target_xy(status, 0)[1]) < 2.0
+    # Within the chatter band of a finger held at 500 Hz (up to ~3 deg in one sample).
+    assert math.hypot(f["x_deg"] - x, f["y_deg"] - target_xy(status, 0)[1]) < 3.5
     assert os.path.exists(daemon.socket)
