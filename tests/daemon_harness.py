@@ -72,6 +72,41 @@ class Client:
         self.sock.close()
 
 
+def connect_when_ready(
+    path: Path, popen: subprocess.Popen[str], log: Callable[[], str], timeout_s: float = 60.0
+) -> Client:
+    """A client of the control socket at ``path`` once it answers past ``starting``.
+
+    ``popen`` is the daemon: its exit ends the wait (``log()`` says why).
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if popen.poll() is not None:
+            raise RuntimeError(f"gripperd exited: {log()}")
+        if path.exists():
+            with contextlib.suppress(OSError):
+                client = Client(path)
+                if client("status").get("state") not in (None, "starting"):
+                    return client
+                client.close()
+        time.sleep(0.05)
+    raise TimeoutError(f"the control socket never answered: {log()}")
+
+
+def wait_status(
+    client: Client, predicate: Callable[[dict[str, Any]], bool], timeout_s: float = 20.0
+) -> dict[str, Any]:
+    """Poll ``status`` until ``predicate(status)``; the matching status."""
+    deadline = time.monotonic() + timeout_s
+    last: dict[str, Any] = {}
+    while time.monotonic() < deadline:
+        last = client("status")
+        if predicate(last):
+            return last
+        time.sleep(0.02)
+    raise TimeoutError(f"condition not met within {timeout_s} s; last status: {last}")
+
+
 class Daemon:
     """``gripperd run --config`` in a subprocess; its JSON log lines collected by a thread."""
 
@@ -93,7 +128,7 @@ class Daemon:
         self.stderr: list[str] = []
         self._reader = threading.Thread(target=self._read, args=(self.popen.stderr,), daemon=True)
         self._reader.start()
-        self.client = self._connect()
+        self.client = connect_when_ready(self.socket, self.popen, self.log_text)
 
     def _read(self, stream: IO[str]) -> None:
         for raw in stream:
@@ -103,20 +138,6 @@ class Daemon:
                 if line.startswith("{"):
                     with contextlib.suppress(json.JSONDecodeError):
                         self.events.append(json.loads(line))
-
-    def _connect(self, timeout_s: float = 60.0) -> Client:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.popen.poll() is not None:
-                raise RuntimeError(f"gripperd exited: {self.log_text()}")
-            if self.socket.exists():
-                with contextlib.suppress(OSError):
-                    client = Client(self.socket)
-                    if client("status").get("state") not in (None, "starting"):
-                        return client
-                    client.close()
-            time.sleep(0.05)
-        raise TimeoutError(f"the control socket never answered: {self.log_text()}")
 
     def log_text(self) -> str:
         with self._lock:
@@ -136,14 +157,7 @@ class Daemon:
         self, predicate: Callable[[dict[str, Any]], bool], timeout_s: float = 20.0
     ) -> dict[str, Any]:
         """Poll ``status`` until ``predicate(status)``; the matching status."""
-        deadline = time.monotonic() + timeout_s
-        last: dict[str, Any] = {}
-        while time.monotonic() < deadline:
-            last = self.status()
-            if predicate(last):
-                return last
-            time.sleep(0.02)
-        raise TimeoutError(f"condition not met within {timeout_s} s; last status: {last}")
+        return wait_status(self.client, predicate, timeout_s)
 
     def signal(self, sig: signal.Signals) -> None:
         self.popen.send_signal(sig)

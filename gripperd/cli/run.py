@@ -20,13 +20,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import structlog
 
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
+from gripperd.daemon.recorder import Recording
 from gripperd.daemon.sdnotify import Notifier, format_status
 from gripperd.daemon.service import Daemon, rounded
 from gripperd.daemon.supervisor import Supervisor
@@ -34,16 +34,11 @@ from gripperd.errors import GripperdError
 from gripperd.logs import configure_logging
 from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.sim.driver import ScenarioDriver
-from gripperd.sim.metrics import polar_deg
-from gripperd.sim.output import TRACE_COLUMNS, atomic_write
+from gripperd.sim.output import atomic_open
 from gripperd.sim.scenario import Scenario, load_scenario
 from gripperd.tick import ControlTick
-from hal.base import N_FINGERS, HalError
+from hal.base import HalError
 from hal.registry import create_backend
-
-#: The run trace: the batch trace's columns that a controller can know (its measured
-#: pose, not the plant's true one), in the same order.
-RUN_TRACE_COLUMNS = (*TRACE_COLUMNS[:7], "alpha_target_deg", "phi_target_deg")
 
 
 def add_parser(sub: Any) -> None:
@@ -59,28 +54,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--scenario", default=None, help="closed-loop scenario: timed targets")
     p.add_argument(
-        "--trace", default=None, metavar="CSV", help="write every tick (needs --duration)"
+        "--trace",
+        default=None,
+        metavar="CSV",
+        help="write every tick, with the columns of the control socket's record (needs --duration)",
     )
     p.set_defaults(handler=handle)
-
-
-def write_run_trace(trace: list[list[float]], path: Path) -> None:
-    """The per-tick record as CSV (measured poses: the controller's view)."""
-    rows = []
-    for f, values in enumerate(trace):
-        a = np.asarray(values).reshape(-1, 8)
-        am, fm = polar_deg(a[:, 1:3])
-        ar, fr = polar_deg(a[:, 3:5])
-        at, ft = polar_deg(a[:, 6:8])
-        rows.append(np.column_stack([a[:, 0], np.full(len(a), f), am, fm, ar, fr, a[:, 5], at, ft]))
-    table = np.concatenate(rows) if rows else np.empty((0, len(RUN_TRACE_COLUMNS)))
-    table = table[np.lexsort((table[:, 1], table[:, 0]))]
-    import io  # noqa: PLC0415
-
-    buf = io.StringIO()
-    fmt = ["%.6f", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d", "%.5f", "%.5f"]
-    np.savetxt(buf, table, fmt=fmt, delimiter=",", header=",".join(RUN_TRACE_COLUMNS), comments="")
-    atomic_write(path, buf.getvalue().encode())
 
 
 def _scenario_of(args: argparse.Namespace) -> Scenario | None:
@@ -116,7 +95,7 @@ def _record_gid(config: GripperdConfig) -> int:
 def _daemon(
     config: GripperdConfig,
     scenario: Scenario | None,
-    trace: list[list[float]] | None,
+    trace: Recording | None,
     notifier: Notifier,
 ) -> Daemon:
     """The daemon on the configured backend, with its supervisor and scenario."""
@@ -183,7 +162,10 @@ def handle(args: argparse.Namespace) -> int:
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
     log = structlog.get_logger("gripperd.run")
-    trace: list[list[float]] | None = [[] for _ in range(N_FINGERS)] if args.trace else None
+    # The trace is a recording of the whole run (the `record` command's columns).
+    trace = (
+        Recording(Path(args.trace), args.duration, config.control.period_s) if args.trace else None
+    )
     notifier = Notifier.from_environment(unset_environment=True)  # a no-op outside systemd
     daemon = _daemon(config, scenario, trace, notifier)
     loop = FixedRateLoop.from_config(config.control.period_s, daemon, config.loop)
@@ -224,5 +206,6 @@ def handle(args: argparse.Namespace) -> int:
         "stopped", coils="off", seconds=round(time.monotonic() - t0, 3), **rounded(loop.figures())
     )
     if trace is not None:
-        write_run_trace(trace, Path(args.trace))
+        with atomic_open(trace.path) as out:
+            trace.write_csv(out)
     return status

@@ -37,6 +37,7 @@ from gripperd.daemon.control_socket import (
 )
 from gripperd.daemon.recorder import Recording, RecordWriter, check_name, default_name
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
+from gripperd.model.kinematics import polar_from_tilt, tip_direction_from_tilt
 from hal.base import N_FINGERS, HalError
 
 if TYPE_CHECKING:
@@ -89,32 +90,29 @@ def command_table() -> CommandTable:
 
 
 def _polar_deg(p1: float, p2: float) -> tuple[float, float]:
-    """``(alpha, phi)`` [deg] of a tilt vector; phi 0 at the centre."""
-    r = min(1.0, math.hypot(p1, p2))
-    if r == 0.0:
-        return (0.0, 0.0)
-    phi = math.degrees(math.atan2(p2, p1))
-    return (math.degrees(math.asin(r)), phi + 360.0 if phi <= -180.0 else phi)
+    """``(alpha, phi)`` [deg] of a tilt vector; phi in (-180, 180], 0 at the centre."""
+    alpha, phi = polar_from_tilt(p1, p2)
+    phi_deg = math.degrees(phi)
+    return (math.degrees(alpha), phi_deg + 360.0 if phi_deg <= -180.0 else phi_deg)
 
 
 def _plane_deg(p1: float, p2: float) -> tuple[float, float]:
     """``(x, y) = alpha (cos phi, sin phi)`` [deg]: the tilt plane, continuous at the centre."""
-    r = min(1.0, math.hypot(p1, p2))
+    r = math.hypot(p1, p2)
     if r == 0.0:
         return (0.0, 0.0)
-    alpha = math.degrees(math.asin(r))
+    alpha = math.degrees(polar_from_tilt(p1, p2)[0])
     return (alpha * p1 / r, alpha * p2 / r)
 
 
 def _tip_angle_deg(p1: float, p2: float, q1: float, q2: float) -> float:
-    """Angle [deg] between the tip directions ``(p, sqrt(1 - |p|^2))`` of two tilts."""
-    pz = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
-    qz = math.sqrt(max(0.0, 1.0 - q1 * q1 - q2 * q2))
-    cx = p2 * qz - pz * q2
-    cy = pz * q1 - p1 * qz
-    cz = p1 * q2 - p2 * q1
-    cross = math.sqrt(cx * cx + cy * cy + cz * cz)
-    return math.degrees(math.atan2(cross, p1 * q1 + p2 * q2 + pz * qz))
+    """Angle [deg] between the finger directions of two tilt vectors."""
+    ux, uy, uz = tip_direction_from_tilt(p1, p2)
+    vx, vy, vz = tip_direction_from_tilt(q1, q2)
+    cross = math.sqrt(
+        (uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2
+    )
+    return math.degrees(math.atan2(cross, ux * vx + uy * vy + uz * vz))
 
 
 class Daemon:
@@ -127,7 +125,7 @@ class Daemon:
         notifier: Notifier,
         *,
         driver: ScenarioDriver | None = None,
-        trace: list[list[float]] | None = None,
+        trace: Recording | None = None,
         start_enabled: bool | None = None,
         record_gid: int = -1,
     ) -> None:
@@ -216,8 +214,9 @@ class Daemon:
         if recording is not None and recording.add(self._fingers, tick.command.coil, tick.enabled):
             self._recording = None
             self.writer.submit(recording)
-        if self._trace is not None:
-            self._trace_tick(t)
+        trace = self._trace
+        if trace is not None and not trace.full:
+            trace.add(self._fingers, tick.command.coil, tick.enabled)
         self._watchdog.tick(keep)
         every = self._status_every
         if every and k and self.executed % every == 0:
@@ -247,17 +246,6 @@ class Daemon:
         self._tick.command.all_off()  # belt and braces: the supervisor forced them off
         self._log.error("fault", code=str(sup.fault), error=sup.message, coils="off")
         self._set_state(DaemonState.FAULT, code=str(sup.fault))
-
-    def _trace_tick(self, t: float) -> None:
-        trace = self._trace
-        assert trace is not None
-        coils = self._tick.command.coil
-        targets = self.driver.target if self.driver is not None else None
-        for f in range(N_FINGERS):
-            fc = self._fingers[f]
-            ref = fc.reference
-            tgt = targets[f] if targets is not None else (ref.target_p1, ref.target_p2)
-            trace[f] += (t, fc.p1, fc.p2, ref.p1, ref.p2, coils[f], tgt[0], tgt[1])
 
     def _status_event(self) -> None:
         loop = self.loop
@@ -343,13 +331,9 @@ class Daemon:
 
     def _jog(self, request: Request) -> Reply:
         finger = request["finger"]
-        absolute = "alpha_deg" in request or "phi_deg" in request
-        relative = "dx_deg" in request or "dy_deg" in request
-        if absolute == relative or (
-            absolute and not ("alpha_deg" in request and "phi_deg" in request)
-        ):
-            raise CommandError("jog: give alpha_deg and phi_deg, or dx_deg and dy_deg")
-        if relative and not ("dx_deg" in request and "dy_deg" in request):
+        given = {k for k in ("alpha_deg", "phi_deg", "dx_deg", "dy_deg") if k in request}
+        absolute = given == {"alpha_deg", "phi_deg"}
+        if not absolute and given != {"dx_deg", "dy_deg"}:
             raise CommandError("jog: give alpha_deg and phi_deg, or dx_deg and dy_deg")
         if not 0 <= finger < N_FINGERS:
             raise CommandError(f"jog: finger must be 0..{N_FINGERS - 1}, got {finger}")

@@ -24,7 +24,7 @@ from typing import IO, Any
 import pytest
 import yaml
 
-from tests.daemon_harness import Client
+from tests.daemon_harness import Client, connect_when_ready
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
@@ -196,28 +196,4 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
 
 def connect_socket(path: Path, run: Proc, timeout_s: float = 60.0) -> Client:
     """A client of ``run``'s control socket, once it answers past ``starting``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists():
-            try:
-                client = Client(path)
-                if client("status").get("state") not in (None, "starting"):
-                    return client
-                client.close()
-            except OSError:
-                pass
-        assert run.popen.poll() is None, "\n".join(run.raw[-20:])
-        time.sleep(0.05)
-    raise AssertionError("the control socket never answered:\n" + "\n".join(run.raw[-20:]))
-
-
-def wait_status(client: Client, predicate: Any, timeout_s: float = 30.0) -> dict[str, Any]:
-    """Poll ``status`` until ``predicate(status)``."""
-    deadline = time.monotonic() + timeout_s
-    last: dict[str, Any] = {}
-    while time.monotonic() < deadline:
-        last = client("status")
-        if predicate(last):
-            return last
-        time.sleep(0.02)
-    raise AssertionError(f"condition not met within {timeout_s} s; last status {last}")
+    return connect_when_ready(path, run.popen, lambda: "\n".join(run.raw[-20:]), timeout_s)

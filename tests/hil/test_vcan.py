@@ -24,13 +24,13 @@ from gripperd.can.config import can_budget
 from gripperd.can.protocol import FRAMES, FaultCode, FrameId
 from gripperd.config.schema import load_config
 from gripperd.sim.plot import read_trace
+from tests.daemon_harness import wait_status
 from tests.hil.conftest import (
     CHANNEL,
     HIL_RATE_HZ,
     ROOT,
     connect_socket,
     read_candump,
-    wait_status,
 )
 
 pytestmark = pytest.mark.hil

@@ -18,8 +18,8 @@ import yaml
 
 from gripperd.can.protocol import FrameId
 from hal.can.error_frames import CAN_ERR_BUSOFF
-from tests.daemon_harness import Client
-from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump, wait_status
+from tests.daemon_harness import Client, wait_status
+from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(180)]
 
