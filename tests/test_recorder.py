@@ -12,7 +12,8 @@ from typing import Any, cast
 import pytest
 
 from gripperd.control.finger import FingerController
-from gripperd.daemon.recorder import RECORD_COLUMNS, Recording, RecordWriter, check_name
+from gripperd.daemon.record_format import RECORD_COLUMNS
+from gripperd.daemon.recorder import Recording, RecordWriter, check_name
 
 
 def _finger(alpha_deg: float, phi_deg: float) -> Any:

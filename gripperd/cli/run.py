@@ -31,10 +31,10 @@ from gripperd.daemon.sdnotify import Notifier, format_status
 from gripperd.daemon.service import Daemon, rounded
 from gripperd.daemon.supervisor import Supervisor
 from gripperd.errors import GripperdError
+from gripperd.fileio import atomic_open
 from gripperd.logs import configure_logging
 from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.sim.driver import ScenarioDriver
-from gripperd.sim.output import atomic_open
 from gripperd.sim.scenario import Scenario, load_scenario
 from gripperd.tick import ControlTick
 from hal.base import HalError

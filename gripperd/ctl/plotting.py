@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
@@ -20,19 +18,10 @@ from typing import TYPE_CHECKING, Any, Final
 from gripperd.ctl import argtypes
 from gripperd.ctl.context import Context
 from gripperd.ctl.errors import EXIT_OK, UsageError
+from gripperd.daemon.record_format import RECORD_COLUMNS
+from gripperd.fileio import atomic_write, umask_mode
 
-COLUMNS: Final = (
-    "t_s",
-    "finger",
-    "alpha_deg",
-    "phi_deg",
-    "alpha_ref_deg",
-    "phi_ref_deg",
-    "coil",
-    "alpha_target_deg",
-    "phi_target_deg",
-    "state",
-)
+COLUMNS: Final = RECORD_COLUMNS
 """The recording's columns (docs/control-protocol.md, ``record``)."""
 DUTY_WINDOW_S: Final = 0.01
 
@@ -220,17 +209,5 @@ def unwrapped_deg(phi_deg: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``path`` through a temporary file in its directory and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``path`` whole or not at all, with a plain file's mode under the umask."""
+    atomic_write(path, data, mode=umask_mode())

@@ -10,11 +10,9 @@ either the old file or the whole new one.  Columns: docs/control-protocol.md.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import grp
 import os
 import shutil
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Final
@@ -30,6 +28,7 @@ from gripperd.ctl.errors import (
     WaitTimeoutError,
 )
 from gripperd.ctl.render import num
+from gripperd.fileio import atomic_open, umask_mode
 
 POLL_S: Final = 0.2
 """Seconds between two status polls while the daemon records."""
@@ -146,26 +145,8 @@ def copy_atomic(source: Path, dest: Path) -> None:
             "but there is no such file here: gripperd runs in another mount namespace "
             "(systemd PrivateTmp=, a container) or reported it before the file was there"
         ) from None
-    with fin:
-        fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fout:
-                shutil.copyfileobj(fin, fout, 1 << 20)
-                fout.flush()
-                os.fsync(fout.fileno())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, dest)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    with contextlib.suppress(OSError):  # the rename itself survives a power cut
-        dir_fd = os.open(dest.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+    with fin, atomic_open(dest, mode=umask_mode()) as fout:
+        shutil.copyfileobj(fin, fout, 1 << 20)
 
 
 def _unreadable(path: Path) -> str:

@@ -24,12 +24,11 @@ import numpy as np
 import structlog
 
 from gripperd.control.finger import FingerController
+from gripperd.daemon.record_format import RECORD_COLUMNS
+from gripperd.fileio import atomic_open
 from gripperd.sim.metrics import polar_deg
-from gripperd.sim.output import TRACE_COLUMNS, atomic_open
 from hal.base import N_FINGERS
 
-#: The recorded CSV's columns: the run trace's, plus the daemon's state (1: enabled).
-RECORD_COLUMNS: Final = (*TRACE_COLUMNS[:7], "alpha_target_deg", "phi_target_deg", "state")
 _FIELDS: Final = 9  # t, p1, p2, ref p1, ref p2, coil, target p1, target p2, enabled
 _CHUNK_ROWS: Final = 600  # ~40 KB of text: each chunk's C calls take well under 100 us
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}\.csv$")
