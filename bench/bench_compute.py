@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -103,14 +102,9 @@ def backend_rows(cfg: GripperdConfig, seconds: float) -> list[tuple[str, str, fl
 
 
 def whole_tick_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, float, float]]:
-    envelope = math.radians(
-        min(cfg.reference.max_alpha_deg + cfg.supervisor.envelope_margin_deg, 85.0)
-    )
     backend = SimBackend.from_config(cfg)
     controller = GripperController(cfg)
-    tick = ControlTick(
-        backend, controller, Supervisor(cfg.supervisor, cfg.control.period_s, envelope)
-    )
+    tick = ControlTick(backend, controller, Supervisor.from_config(cfg))
     durations = np.empty(ticks)
     clock = time.perf_counter_ns
     with backend:

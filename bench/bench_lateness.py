@@ -24,7 +24,6 @@ the hypervisor's steal time [% of all CPUs].
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from collections.abc import Sequence
@@ -70,11 +69,8 @@ class SimLoop:
 
     @classmethod
     def open(cls, cfg: GripperdConfig) -> SimLoop:
-        margin = cfg.reference.max_alpha_deg + cfg.supervisor.envelope_margin_deg
-        envelope = math.radians(min(margin, 85.0))
         backend = SimBackend.from_config(cfg)
-        sup = Supervisor(cfg.supervisor, cfg.control.period_s, envelope)
-        tick = ControlTick(backend, GripperController(cfg), sup)
+        tick = ControlTick(backend, GripperController(cfg), Supervisor.from_config(cfg))
         backend.open()
         tick.start()
         for k in range(200):  # warm-up, not recorded

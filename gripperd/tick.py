@@ -21,11 +21,10 @@ class ControlTick:
     """The tick callable the fixed-rate loop runs: owns the measurement and command buffers.
 
     Nothing is allocated per tick: the measurement and the command are filled in place.
-    With a supervisor, a read timeout counts as a stale tick and a HAL fault trips it: the
-    coils go off and the loop goes on, faulted; the next successful read tells the
-    supervisor that the HAL's cause is gone.  Without one (and for any other error) the
-    exception propagates to the caller, which must leave the coils off; ``Backend.close``
-    does that.
+    A read timeout counts as a stale tick and a HAL fault trips the supervisor: the coils
+    go off and the loop goes on, faulted; the next successful read tells the supervisor
+    that the HAL's cause is gone.  Any other error propagates to the caller, which must
+    leave the coils off; ``Backend.close`` does that.
 
     ``enabled`` False (the daemon's *disabled* state): positions are read and the
     controller runs (its estimators keep up with the fingers), but every coil is off and
@@ -43,7 +42,7 @@ class ControlTick:
     )
 
     def __init__(
-        self, backend: Backend, controller: GripperController, supervisor: Supervisor | None = None
+        self, backend: Backend, controller: GripperController, supervisor: Supervisor
     ) -> None:
         self.backend = backend
         self.controller = controller
@@ -73,37 +72,27 @@ class ControlTick:
         written[0] = written[1] = written[2] = 0
 
     def __call__(self, k: int, deadline_s: float) -> bool:  # noqa: ARG002 - loop's signature
-        m, cmd = self.measurement, self.command
-        sup = self.supervisor
-        if sup is None:
+        m, cmd, sup = self.measurement, self.command, self.supervisor
+        try:
             self.backend.read(m)
-        else:
-            try:
-                self.backend.read(m)
-            except HalTimeoutError:
-                # No fresh position: no coil this tick; stale_ticks of these latch a fault.
-                sup.check_measurement(m, False)
-                self._coils_off()
-                return True
-            except HalFaultError as exc:
-                sup.trip_hal(exc.code, exc.message)  # latched; the cause held until a read
-                self._coils_off()
-                return True
-            sup.hal_ok()
-        if sup is None:
-            self.controller.step(m, cmd)
-            if not self.enabled:
-                cmd.all_off()
-                self.controller.follow_measured()
-        else:
-            sup.check_measurement(m, True)
-            self.controller.step(m, cmd)
-            if not self.enabled:
-                cmd.all_off()
-                self.controller.follow_measured()
-            sup.check_fingers(self.controller.fingers)
-            sup.check_command(cmd)
-            sup.apply(cmd)  # coils off while a fault is latched
+        except HalTimeoutError:
+            # No fresh position: no coil this tick; stale_ticks of these latch a fault.
+            sup.check_measurement(m, False)
+            self._coils_off()
+            return True
+        except HalFaultError as exc:
+            sup.trip_hal(exc.code, exc.message)  # latched; the cause held until a read
+            self._coils_off()
+            return True
+        sup.hal_ok()
+        sup.check_measurement(m, True)
+        self.controller.step(m, cmd)
+        if not self.enabled:
+            cmd.all_off()
+            self.controller.follow_measured()
+        sup.check_fingers(self.controller.fingers)
+        sup.check_command(cmd)
+        sup.apply(cmd)  # coils off while a fault is latched
         self.backend.write(cmd)
         coil, written = cmd.coil, self.written
         written[0], written[1], written[2] = coil[0], coil[1], coil[2]

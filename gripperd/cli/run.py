@@ -74,13 +74,6 @@ def _scenario_of(args: argparse.Namespace) -> Scenario | None:
     return scenario
 
 
-def _supervisor(config: GripperdConfig) -> Supervisor:
-    envelope_deg = config.reference.max_alpha_deg + config.supervisor.envelope_margin_deg
-    return Supervisor(
-        config.supervisor, config.control.period_s, math.radians(min(envelope_deg, 85.0))
-    )
-
-
 def _record_gid(config: GripperdConfig) -> int:
     """The group of recorded files: the control socket's (its operators), if any."""
     group = config.control_socket.group
@@ -101,7 +94,7 @@ def _daemon(
     """The daemon on the configured backend, with its supervisor and scenario."""
     backend = create_backend(config)
     controller = GripperController(config)
-    tick = ControlTick(backend, controller, _supervisor(config))
+    tick = ControlTick(backend, controller, Supervisor.from_config(config))
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
         config,

@@ -134,10 +134,7 @@ class Daemon:
         self._tick = tick
         self._controller = tick.controller
         self._fingers: tuple[FingerController, ...] = tick.controller.fingers
-        sup = tick.supervisor
-        if sup is None:
-            raise ValueError("the daemon needs a supervisor")
-        self._sup = sup
+        self._sup = tick.supervisor
         self._backend = tick.backend
         self._notifier = notifier
         self.driver = driver

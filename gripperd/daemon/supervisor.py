@@ -14,10 +14,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 from gripperd.config.fields import param
 from gripperd.control.finger import FingerController
 from hal.base import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
+
+if TYPE_CHECKING:
+    from gripperd.config.schema import GripperdConfig
 
 
 class Fault(StrEnum):
@@ -96,6 +100,13 @@ class Supervisor:
     read succeeds again (``hal_ok``), an e-stop until ``release_estop`` and any other
     external cause until ``cause_gone``.
     """
+
+    @classmethod
+    def from_config(cls, config: GripperdConfig) -> Supervisor:
+        """The supervisor of ``config``: its envelope is the reference's plus the margin."""
+        envelope_deg = config.reference.max_alpha_deg + config.supervisor.envelope_margin_deg
+        envelope_rad = math.radians(min(envelope_deg, 85.0))
+        return cls(config.supervisor, config.control.period_s, envelope_rad)
 
     def __init__(self, cfg: SupervisorConfig, period_s: float, max_alpha_rad: float) -> None:
         self.cfg = cfg
