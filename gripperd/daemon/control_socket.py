@@ -124,7 +124,10 @@ class _Command:
     __slots__ = ("fn", "optional", "required")
 
     def __init__(
-        self, fn: Callable[..., Reply], required: dict[str, ArgType], optional: dict[str, ArgType]
+        self,
+        fn: Callable[..., Reply] | None,
+        required: dict[str, ArgType],
+        optional: dict[str, ArgType],
     ) -> None:
         self.fn = fn
         self.required = required
@@ -152,6 +155,8 @@ class CommandTable:
     ``{"cmd": "jog", "finger": 1}`` calls ``fn(finger=1)``.  ``int`` arguments refuse
     booleans; ``float`` ones accept whole numbers.  ``fn`` returns the reply (``"ok": true``
     is added unless it says otherwise) or raises ``CommandError`` for an error reply.
+    Without ``fn`` the table only checks the command's arguments (``check``), for a caller
+    that applies it elsewhere (the daemon hands it to the loop).
     """
 
     def __init__(self) -> None:
@@ -160,7 +165,7 @@ class CommandTable:
     def add(
         self,
         name: str,
-        fn: Callable[..., Reply],
+        fn: Callable[..., Reply] | None = None,
         *,
         required: Mapping[str, ArgType] | None = None,
         optional: Mapping[str, ArgType] | None = None,
@@ -203,6 +208,8 @@ class CommandTable:
         if error is not None:
             return error
         command = self._commands[request["cmd"]]
+        if command.fn is None:
+            return error_reply(f"{request['cmd']}: checked here, applied elsewhere")
         args = {k: v for k, v in request.items() if k != "cmd"}
         try:
             reply = command.fn(**args)

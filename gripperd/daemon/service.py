@@ -77,15 +77,11 @@ _COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
 }
 
 
-def _no_call(**_kwargs: Any) -> Reply:  # pragma: no cover - the table only checks arguments
-    raise AssertionError("commands are applied by the daemon, not by the table")
-
-
 def command_table() -> CommandTable:
     """The table that checks every request's command and arguments (the server thread)."""
     table = CommandTable()
     for name, (required, optional) in _COMMANDS.items():
-        table.add(name, _no_call, required=required, optional=optional)
+        table.add(name, required=required, optional=optional)
     return table
 
 
