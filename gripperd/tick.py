@@ -93,7 +93,12 @@ class ControlTick:
         sup.check_fingers(self.controller.fingers)
         sup.check_command(cmd)
         sup.apply(cmd)  # coils off while a fault is latched
-        self.backend.write(cmd)
+        try:
+            self.backend.write(cmd)
+        except HalFaultError as exc:  # e.g. the link went down between read and write
+            sup.trip_hal(exc.code, exc.message)
+            self._coils_off()
+            return True
         coil, written = cmd.coil, self.written
         written[0], written[1], written[2] = coil[0], coil[1], coil[2]
         return True

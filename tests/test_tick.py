@@ -110,3 +110,40 @@ def test_disabled_reads_and_estimates_but_fires_no_coil(sim_config: GripperdConf
         tick.enabled = True
         tick(50, 0.0)
         assert backend.sent[-1] != [0, 0, 0]
+
+
+class WriteFailsBackend(FlakyBackend):
+    """Reads work; the command write fails as a test says (a link that goes down mid-tick)."""
+
+    def __init__(self, config: GripperdConfig) -> None:
+        super().__init__(config)
+        self.write_fails = 0  # how many writes fail from now on
+
+    def _write(self, command: CoilCommand) -> None:
+        if self.write_fails:
+            self.write_fails -= 1
+            raise HalFaultError("bus_error", "CAN bus failed to send frame 0x020: Network is down")
+        super()._write(command)
+
+
+def test_a_failed_command_write_latches_a_hal_fault_and_the_loop_goes_on(
+    sim_config: GripperdConfig,
+) -> None:
+    backend = WriteFailsBackend(sim_config)
+    sup = Supervisor(sim_config.supervisor, sim_config.control.period_s, 0.7)
+    tick = ControlTick(backend, GripperController(sim_config), sup)
+    with backend:
+        tick.start()
+        tick.controller.set_target_deg(0, 20.0, 60.0)
+        for k in range(10):
+            tick(k, 0.0)
+        backend.write_fails = 2  # this write and the coils-off retry both fail
+        assert tick(10, 0.0)  # no exception leaves the tick: the loop goes on
+        assert sup.fault is Fault.HAL
+        assert "bus_error" in sup.message
+        assert tick.written == [0, 0, 0]
+        backend.sent.clear()
+        for k in range(11, 20):  # the link is back: latched, every command all off
+            assert tick(k, 0.0)
+        assert backend.sent and all(c == [0, 0, 0] for c in backend.sent)
+        assert sup.reset()  # reads succeed again: the HAL cause is gone
