@@ -166,6 +166,15 @@ class Backend(ABC):
         """The operator's reset edge for the hardware's own latch (``can``: ESTOP CLEAR)."""
         return True
 
+    def report_fault(self, fault: str | None, *, estop: bool = False) -> None:
+        """The daemon's latched fault changed: its code, or None once reset (healthy).
+
+        Defence in depth for hardware with its own safety: the ``can`` backend carries it
+        in gripperd's heartbeat (FAULT, or ESTOP for an e-stop), so the node drops its
+        coils while its host is faulted, whoever else sends it commands.  Called on events
+        only (a latch, a reset), never per tick; the default has nobody to tell.
+        """
+
     # -- what a backend implements -------------------------------------------------------------
     @abstractmethod
     def _open(self) -> None: ...
