@@ -40,3 +40,9 @@ the reference and the target as alpha/phi and in the tilt plane x/y [deg] (phi e
 ``gripperd.display.PHI_MIN_ALPHA_DEG``); the coil fired (0: none); the estimated rate of
 the tilt vector and the sliding vector [1/s], as the controller saw them; the raw LVDT
 readings [mm]."""
+
+RECORD_BYTES_PER_TICK: Final = 8 * (3 + 14 * 3)
+"""Memory a recording takes per tick: three float64 per tick (deadline, lateness, state)
+and fourteen per finger (pose, reference and target tilt vectors, coil, rate estimate,
+sliding vector, three LVDTs).  ``record.max_seconds`` times the rate times this is
+allocated once, at start-up."""
