@@ -104,7 +104,8 @@ def test_tick_gets_consecutive_indices_and_deadlines() -> None:
 def _charging_loop(
     period: float, cost: dict[int, float], clock: SimulatedClock
 ) -> tuple[FixedRateLoop, list[int], list[float]]:
-    """A loop whose tick ``k`` charges ``cost[k]`` periods; logs indices and lateness."""
+    """A loop whose tick ``k`` charges ``cost[k]`` periods; logs indices and the lateness
+    behind the deadline each tick was given (the slot run)."""
     indices: list[int] = []
     lateness: list[float] = []
 
@@ -115,6 +116,11 @@ def _charging_loop(
         return True
 
     return FixedRateLoop(period, tick, clock, strategy="sleep", spin_s=0.0), indices, lateness
+
+
+def _honest_lateness(loop: FixedRateLoop) -> list[float]:
+    """The loop's own lateness figures, oldest first (from the first deadline missed)."""
+    return loop.lateness.window()
 
 
 def test_overrun_skips_missed_deadline_and_counts_it() -> None:
@@ -128,7 +134,11 @@ def test_overrun_skips_missed_deadline_and_counts_it() -> None:
     assert indices == [*range(11), *range(12, 21)]  # slot 11 skipped, no burst
     assert lateness[11] == pytest.approx(0.5 * period)  # slot 12 runs at once, late
     assert all(lat == 0.0 for i, lat in enumerate(lateness) if i != 11)
-    assert loop.lateness.max == pytest.approx(0.5 * period)
+    # Honest lateness: slot 11 was due at 11 periods, the next tick started at 12.5.
+    honest = _honest_lateness(loop)
+    assert honest[11] == pytest.approx(1.5 * period)
+    assert all(lat == 0.0 for i, lat in enumerate(honest) if i != 11)
+    assert loop.lateness.max == pytest.approx(1.5 * period)
 
 
 def test_long_overrun_skips_every_passed_deadline_but_the_latest() -> None:
@@ -142,6 +152,7 @@ def test_long_overrun_skips_every_passed_deadline_but_the_latest() -> None:
     assert indices == [0, 1, 2, 3, 10, 11]
     assert lateness[4] == pytest.approx(0.25 * period)
     assert lateness[5] == 0.0
+    assert _honest_lateness(loop)[4] == pytest.approx(6.25 * period)  # slot 4 was due
 
 
 def test_persistent_overruns_never_burst() -> None:
@@ -155,6 +166,8 @@ def test_persistent_overruns_never_burst() -> None:
     assert loop.skipped == 999
     assert indices[-1] == 2000 + 999 - 1
     assert max(lateness) == pytest.approx(0.5 * period)
+    # The skipped slot's tick starts a whole period after the slot's deadline.
+    assert loop.lateness.max == pytest.approx(1.0 * period)
     assert all(b > a for a, b in itertools.pairwise(indices))
 
 
@@ -169,6 +182,28 @@ def test_late_tick_within_a_period_is_not_an_overrun() -> None:
     assert indices == [0, 1, 2, 3, 4]
     assert lateness[3] == pytest.approx(0.25 * period)
     assert lateness[4] == 0.0
+    assert _honest_lateness(loop) == lateness  # no skip: the same figures
+
+
+def test_a_frozen_loop_reports_the_whole_freeze_as_lateness() -> None:
+    """A process stopped for 2 s (SIGSTOP) at 2 kHz: 4000 deadlines missed, lateness 2 s."""
+    period = 2.0**-11
+    clock = SimulatedClock(0.0)
+    seen: list[float] = []
+    loop: FixedRateLoop
+
+    def tick(k: int, deadline: float) -> bool:
+        seen.append(loop.lateness_s)
+        if k == 5:
+            clock.advance(2.0)  # frozen inside the tick
+        return True
+
+    loop = FixedRateLoop(period, tick, clock, strategy="sleep", spin_s=0.0)
+    loop.run(max_ticks=8)
+    assert loop.overruns == 1
+    assert loop.skipped == 4096 - 1  # every deadline of the 2 s but the one run at once
+    assert seen[6] == pytest.approx(2.0 - period)  # slot 6 was due one period after 5
+    assert loop.lateness.max == pytest.approx(2.0 - period)
 
 
 # -- stopping ----------------------------------------------------------------------------

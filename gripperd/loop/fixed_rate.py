@@ -5,11 +5,12 @@ accumulating periods), so the schedule does not drift however late earlier ticks
 
 Overrun policy: when the loop reaches the next deadline ``k`` only after deadline ``k + 1``
 has passed too, slot ``k`` is lost.  The loop counts one overrun, skips every deadline
-that has already passed except the latest, ``j``, counts the ``j - k`` skipped ones and
-runs tick ``j`` at once (its lateness is then below one period).  It never bursts ticks to
-catch up: after an overrun the schedule is back on ``t0 + k * period_s``.  A tick that
-merely finishes after the next deadline is late, not an overrun: the next tick starts at
-once and its lateness records the delay.
+that has already passed except the latest, ``j``, counts the ``j - k`` skipped (missed)
+deadlines and runs tick ``j`` at once.  It never bursts ticks to catch up: after an
+overrun the schedule is back on ``t0 + k * period_s``.  A tick that merely finishes after
+the next deadline is late, not an overrun: the next tick starts at once.  Lateness is
+always measured from the first deadline that was missed (``k``, not ``j``), so a stall
+shows as long as it was (``lateness_s``, the ``lateness`` statistics).
 
 The tick callable receives the slot index ``k`` and its deadline: after skipped deadlines
 ``k`` jumps by ``1 + skipped``, so ``(k - k_prev) * period_s`` is the time the controller
@@ -51,11 +52,14 @@ class FixedRateLoop:
         strategy: SleepStrategy = _DEFAULTS.sleep,
         spin_s: float = _DEFAULTS.spin_s,
         stats_window: int = _DEFAULTS.stats_window,
+        shared_stats: tuple[memoryview[float], memoryview[float]] | None = None,
     ) -> None:
         """A loop of ``period_s`` [s] calling ``tick`` on ``clock`` (default: the real one).
 
         ``strategy`` and ``spin_s`` [s] choose how deadlines are waited for (see
-        ``LoopConfig``); ``stats_window`` is the number of ticks kept for percentiles.
+        ``LoopConfig``); ``stats_window`` is the number of ticks kept for percentiles;
+        ``shared_stats`` the lateness and compute buffers to keep them in (``LatencyStats``'s
+        ``shared``), for another process to read.
         """
         if not (period_s > 0.0 and math.isfinite(period_s)):
             raise ValueError(f"period_s must be finite and > 0, got {period_s}")
@@ -68,16 +72,25 @@ class FixedRateLoop:
         self.spin_s: Final = spin_s
         self._tick = tick
         self._clock: Clock = MonotonicClock() if clock is None else clock
-        self.lateness: Final = LatencyStats(stats_window)
-        self.compute: Final = LatencyStats(stats_window)
+        lateness, compute = (None, None) if shared_stats is None else shared_stats
+        self.lateness: Final = LatencyStats(stats_window, lateness)
+        self.compute: Final = LatencyStats(stats_window, compute)
         self._ticks = 0
         self._overruns = 0
         self._skipped = 0
         self._stop = False
+        #: How late the tick being run started [s], from the first deadline it missed:
+        #: after a 2 s freeze this is 2 s, although the slot run is the latest one.
+        self.lateness_s = 0.0
 
     @classmethod
     def from_config(
-        cls, period_s: float, tick: Tick, config: LoopConfig, clock: Clock | None = None
+        cls,
+        period_s: float,
+        tick: Tick,
+        config: LoopConfig,
+        clock: Clock | None = None,
+        shared_stats: tuple[memoryview[float], memoryview[float]] | None = None,
     ) -> FixedRateLoop:
         """A loop of ``period_s`` [s] with the strategy, spin and window of ``config``."""
         return cls(
@@ -87,6 +100,7 @@ class FixedRateLoop:
             strategy=config.sleep,
             spin_s=config.spin_s,
             stats_window=config.stats_window,
+            shared_stats=shared_stats,
         )
 
     @property
@@ -151,7 +165,8 @@ class FixedRateLoop:
         n = 0
         try:
             while not self._stop:
-                if now >= t0 + (k + 1) * period:
+                due = t0 + k * period
+                if now >= due + period:
                     k = self._skip_to(k, now, t0)
                 deadline = t0 + k * period
                 if now < deadline:
@@ -161,7 +176,9 @@ class FixedRateLoop:
                     else:
                         sleep_until(deadline)
                 start = now_fn()
-                record_lateness(start - deadline)
+                lateness = start - due  # from the first deadline missed, not the one run
+                self.lateness_s = lateness
+                record_lateness(lateness)
                 keep = tick(k, deadline)
                 now = now_fn()
                 record_compute(now - start)
