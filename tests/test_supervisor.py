@@ -150,42 +150,79 @@ def test_external_fault_resets_only_after_its_cause_is_gone() -> None:
     assert cmd.coil == [1, 2, 3]
 
 
-def test_overruns_trip_at_the_budget_within_the_window() -> None:
-    sup = _sup(max_overruns=3, overrun_window_s=0.1)  # 200 ticks at 2 kHz
+def test_missed_deadlines_trip_at_the_budget_within_the_window() -> None:
+    sup = _sup(max_overruns=5, overrun_window_s=0.1)  # 200 ticks at 2 kHz
     k = 0
-    for _ in range(2):  # two overruns: within budget
-        sup.check_overrun(k)
-        k += 3  # two deadlines skipped
-    sup.check_overrun(k)
+    for _ in range(2):  # two overruns of two missed deadlines each: 4, within budget
+        sup.check_schedule(k, 0.0)
+        k += 3
+    sup.check_schedule(k, 0.0)
     assert not sup.faulted
     for _ in range(500):  # on schedule for longer than the window
         k += 1
-        sup.check_overrun(k)
+        sup.check_schedule(k, 0.0)
     k += 3
-    sup.check_overrun(k)  # a third overrun, but the first two are out of the window
+    sup.check_schedule(k, 0.0)  # two more, but the first four are out of the window
     assert not sup.faulted
-    k += 2
-    sup.check_overrun(k)
-    k += 2
-    sup.check_overrun(k)  # three within 0.1 s
+    k += 4
+    sup.check_schedule(k, 0.0)  # three more: five within 0.1 s
     assert sup.fault is Fault.OVERRUN
+    assert "5 missed deadlines" in sup.message
     assert not sup.reset()  # the cause holds for a whole window after the last one
     for _ in range(200):
         k += 1
-        sup.check_overrun(k)
+        sup.check_schedule(k, 0.0)
     assert not sup.reset()
     k += 1
-    sup.check_overrun(k)
+    sup.check_schedule(k, 0.0)
     assert sup.reset()
 
 
-def test_a_budget_of_one_trips_on_the_first_overrun() -> None:
-    sup = _sup(max_overruns=1)
-    sup.check_overrun(0)
-    sup.check_overrun(1)
-    assert not sup.faulted
-    sup.check_overrun(3)
+def test_one_long_overrun_counts_every_deadline_it_missed() -> None:
+    """The budget counts missed deadlines, not overrun events: one freeze of 100 ticks is
+    100 missed deadlines (it was counted as one overrun before)."""
+    sup = _sup(max_overruns=50, max_stall_s=1.0)
+    sup.check_schedule(0, 0.0)
+    sup.check_schedule(101, 0.0)
     assert sup.fault is Fault.OVERRUN
+
+
+def test_a_budget_of_one_trips_on_the_first_missed_deadline() -> None:
+    sup = _sup(max_overruns=1)
+    sup.check_schedule(0, 0.0)
+    sup.check_schedule(1, 0.0)
+    assert not sup.faulted
+    sup.check_schedule(3, 0.0)
+    assert sup.fault is Fault.OVERRUN
+
+
+def test_a_stall_latches_before_the_tick_writes_anything() -> None:
+    sup = _sup(max_stall_s=0.05, max_overruns=100_000)
+    sup.check_schedule(0, 0.0)
+    sup.check_schedule(1, 0.049)  # late, within the bound
+    assert not sup.faulted
+    sup.check_schedule(2, 0.051)
+    assert sup.fault is Fault.STALL
+    assert "0.051 s" in sup.message
+    cmd = CoilCommand()
+    cmd.coil[:] = [1, 2, 3]
+    sup.apply(cmd)
+    assert cmd.coil == [0, 0, 0]
+    assert sup.causes() == ["schedule"]
+    for k in range(3, 2004):  # a whole window on time: the cause is gone
+        sup.check_schedule(k, 0.0)
+    assert sup.reset()
+
+
+def test_reset_blocked_ignores_what_the_reset_itself_releases() -> None:
+    sup = _sup()
+    sup.estop("e-stop from the control socket")
+    assert sup.cause_active
+    assert not sup.reset_blocked
+    sup.trip_hal("node_estop_remote", "the node is in ESTOP")
+    assert not sup.reset_blocked  # the reset's ESTOP CLEAR releases the node's
+    sup.trip_hal("node_leak", "the node is in FAULT (LEAK)")
+    assert sup.reset_blocked
 
 
 def test_hal_faults_hold_until_a_read_succeeds_and_estops_are_estops() -> None:

@@ -2,7 +2,7 @@
 
 Pure logic on plain floats, stepped once per tick by the daemon: ``check_measurement``,
 ``check_fingers`` and ``check_command`` look at what the loop read and is about to write,
-``check_overrun`` at the loop's schedule; ``trip_hal``, ``estop`` and ``trip`` take faults
+``check_schedule`` at the loop's schedule; ``trip_hal``, ``estop`` and ``trip`` take faults
 found elsewhere (the backend, an operator, the daemon).
 The first fault latches with its code and message; ``reset`` clears it only when asked
 and only once its cause is gone (the reset edge of LinuxCNC's ``estop_latch``).
@@ -34,9 +34,22 @@ class Fault(StrEnum):
     ENVELOPE = "envelope"
     COIL_DUTY = "coil_duty"
     OVERRUN = "overrun"  # the loop missed more deadlines than its budget
+    STALL = "stall"  # one tick started more than max_stall_s late: the loop was frozen
     ESTOP = "estop"  # an operator (control socket) or the node (CAN) stopped the gripper
     HAL = "hal"  # the backend reports a fault: bus-off, heartbeat loss, node fault, ...
     EXTERNAL = "external"  # tripped by the daemon for any other reason
+
+
+#: The causes a fault can hold by, in the order of ``Supervisor.cause_bits``.
+CAUSE_NAMES: tuple[str, ...] = (
+    "measurement",
+    "envelope",
+    "coil_duty",
+    "schedule",
+    "hal",
+    "estop",
+    "external",
+)
 
 
 def _is_estop(code: str) -> bool:
@@ -79,8 +92,8 @@ class SupervisorConfig:
     )
     max_overruns: int = param(
         50,
-        doc="Overruns (a deadline reached only after the next one passed) within "
-        "overrun_window_s that trip OVERRUN",
+        doc="Missed deadlines (ticks that could not run on time, counted one per deadline: "
+        "a 2 s freeze at 2 kHz misses 4000) within overrun_window_s that trip OVERRUN",
         ge=1,
     )
     overrun_window_s: float = param(
@@ -88,6 +101,14 @@ class SupervisorConfig:
         doc="Window of the overrun budget; the cause is gone after a whole window without one",
         unit="s",
         gt=0,
+    )
+    max_stall_s: float = param(
+        0.1,
+        doc="A tick that starts later than this after its deadline (the loop was frozen: "
+        "SIGSTOP, a swap-in, a starved CPU) trips STALL before anything is written",
+        unit="s",
+        gt=0,
+        le=1.0,
     )
 
 
@@ -112,6 +133,7 @@ class Supervisor:
         self.cfg = cfg
         self._dt = period_s
         self._max_on_ticks = max(1, math.ceil(cfg.max_coil_on_s / period_s))
+        self._max_stall_s = cfg.max_stall_s
         self._max_sin2 = math.sin(max_alpha_rad) ** 2
         self._max_alpha_deg = math.degrees(max_alpha_rad)
         self._stale = 0
@@ -121,8 +143,9 @@ class Supervisor:
         self._measurement_bad = False
         self._envelope_bad = False
         self._duty_bad = False
-        self._overrun_bad = False
+        self._schedule_bad = False
         self._hal_bad = False
+        self._hal_estop = False
         self._estop = False
         self._external = False
         # The slots of the last max_overruns overruns (-1: none yet), as a ring.
@@ -145,24 +168,49 @@ class Supervisor:
             self._measurement_bad
             or self._envelope_bad
             or self._duty_bad
-            or self._overrun_bad
+            or self._schedule_bad
             or self._hal_bad
             or self._estop
             or self._external
         )
 
+    @property
+    def reset_blocked(self) -> bool:
+        """Whether a reset would be refused now: a cause holds that the reset itself does
+        not release (it releases the operator's e-stop, and asks the node to release its
+        own with ESTOP CLEAR)."""
+        return (
+            self._measurement_bad
+            or self._envelope_bad
+            or self._duty_bad
+            or self._schedule_bad
+            or (self._hal_bad and not self._hal_estop)
+            or self._external
+        )
+
+    def _flags(self) -> tuple[bool, ...]:
+        return (
+            self._measurement_bad,
+            self._envelope_bad,
+            self._duty_bad,
+            self._schedule_bad,
+            self._hal_bad,
+            self._estop,
+            self._external,
+        )
+
     def causes(self) -> list[str]:
         """The causes that still hold, by name (for an operator's refused reset)."""
-        flags = (
-            ("measurement", self._measurement_bad),
-            ("envelope", self._envelope_bad),
-            ("coil_duty", self._duty_bad),
-            ("overrun", self._overrun_bad),
-            ("hal", self._hal_bad),
-            ("estop", self._estop),
-            ("external", self._external),
-        )
-        return [name for name, held in flags if held]
+        return [name for name, held in zip(CAUSE_NAMES, self._flags(), strict=True) if held]
+
+    @property
+    def cause_bits(self) -> int:
+        """The causes that still hold as a bit mask (bit i: ``CAUSE_NAMES[i]``)."""
+        bits = 0
+        for i, held in enumerate(self._flags()):
+            if held:
+                bits |= 1 << i
+        return bits
 
     def _latch(self, fault: Fault, message: str) -> None:
         if self.fault is None:
@@ -184,7 +232,8 @@ class Supervisor:
         The cause holds until ``hal_ok``: backends raise for as long as the condition lasts.
         """
         self._hal_bad = True
-        self._latch(Fault.ESTOP if _is_estop(code) else Fault.HAL, f"{code}: {message}")
+        self._hal_estop = _is_estop(code)
+        self._latch(Fault.ESTOP if self._hal_estop else Fault.HAL, f"{code}: {message}")
 
     def hal_ok(self) -> None:
         """A read succeeded: whatever the backend raised before is over."""
@@ -210,32 +259,48 @@ class Supervisor:
         return True
 
     # -- per tick ----------------------------------------------------------------------------
-    def check_overrun(self, k: int) -> None:
-        """Tick slot ``k`` is about to run: a jump of more than one slot was an overrun.
+    def check_schedule(self, k: int, lateness_s: float) -> None:
+        """Tick slot ``k`` is about to run, ``lateness_s`` after the first deadline it missed.
 
-        ``max_overruns`` of them within ``overrun_window_s`` latch OVERRUN; the cause is
-        gone once a whole window has passed since the last one.
+        A lateness beyond ``max_stall_s`` latches STALL: the loop was frozen and the
+        estimators, the reference and the coils are stale.  Every deadline skipped since
+        the last tick is one missed deadline; ``max_overruns`` of them within
+        ``overrun_window_s`` latch OVERRUN.  Both causes are gone once a whole window has
+        passed without a missed deadline.
         """
         last = self._last_k
         self._last_k = k
-        if last < 0 or k - last <= 1:
-            if self._overrun_bad and k - self._last_overrun_k > self._window_ticks:
-                self._overrun_bad = False
+        if lateness_s > self._max_stall_s:
+            self._schedule_bad = True
+            self._last_overrun_k = k
+            self._latch(
+                Fault.STALL,
+                f"the control loop stalled for {lateness_s:.3f} s (limit "
+                f"{self.cfg.max_stall_s:g} s, supervisor.max_stall_s)",
+            )
+        missed = k - last - 1 if last >= 0 else 0
+        if missed <= 0:
+            if self._schedule_bad and k - self._last_overrun_k > self._window_ticks:
+                self._schedule_bad = False
             return
         ring = self._overrun_ring
         n = len(ring)
         i = self._overrun_i
-        ring[i] = k
-        i = (i + 1) % n
+        # The slots of the last n missed deadlines (k - missed .. k - 1), oldest first.
+        for slot in range(k - min(missed, n), k):
+            ring[i] = slot
+            i += 1
+            if i == n:
+                i = 0
         self._overrun_i = i
         self._last_overrun_k = k
-        oldest = ring[i]  # the first of the last n overruns, this one included
+        oldest = ring[i]  # the first of the last n missed deadlines
         if oldest >= 0 and k - oldest <= self._window_ticks:
-            self._overrun_bad = True
+            self._schedule_bad = True
             self._latch(
                 Fault.OVERRUN,
-                f"{len(ring)} overruns within {self.cfg.overrun_window_s:g} s "
-                f"(the last skipped {k - last - 1} deadlines)",
+                f"{n} missed deadlines within {self.cfg.overrun_window_s:g} s "
+                f"(the last overrun missed {missed})",
             )
 
     def check_measurement(self, m: Measurement, fresh: bool) -> None:
