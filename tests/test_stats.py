@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gripperd.loop.stats import LatencyStats
+from gripperd.loop.stats import LatencyStats, shared_summary
 
 _values = st.lists(
     st.floats(min_value=-1e-3, max_value=1e-2, allow_nan=False, allow_infinity=False),
@@ -120,3 +120,19 @@ def test_max_keeps_the_worst_value_after_it_leaves_the_window() -> None:
     assert stats.percentile(100) == 5e-6
     assert stats.max == 9e-3
     assert stats.summary()["max_us"] == pytest.approx(9000.0)
+
+
+def test_statistics_kept_in_shared_memory_read_the_same_from_outside() -> None:
+    """The control process reads the loop's statistics from the shared mapping."""
+    shared = memoryview(bytearray(8 * (64 + 2))).cast("d")
+    stats = LatencyStats(64, shared)
+    mine = LatencyStats(64)
+    values = [((i * 37) % 101) * 1e-6 for i in range(150)]  # wraps the window
+    for v in values:
+        stats.record(v)
+        mine.record(v)
+    assert shared_summary(shared) == mine.summary() == stats.summary()
+    assert shared_summary(shared)["max_us"] == pytest.approx(100.0)
+    stats.reset()
+    assert shared_summary(shared)["count"] == 0.0
+    assert math.isnan(shared_summary(shared)["p50_us"])

@@ -21,17 +21,34 @@ class LatencyStats:
     the most recent ``min(count, capacity)`` values.
     """
 
-    __slots__ = ("_buf", "_capacity", "_count", "_max", "_pos")
+    __slots__ = ("_buf", "_capacity", "_count", "_header", "_max", "_pos")
 
-    def __init__(self, capacity: int) -> None:
-        """``capacity``: the number of most recent values kept for percentiles (> 0)."""
+    def __init__(self, capacity: int, shared: memoryview[float] | None = None) -> None:
+        """``capacity``: the number of most recent values kept for percentiles (> 0).
+
+        ``shared``: ``capacity + 2`` float64 to keep the statistics in (count, max, then
+        the window), e.g. in memory another process reads with ``shared_summary``.
+        """
         if capacity <= 0:
             raise ValueError(f"capacity must be > 0, got {capacity}")
         self._capacity = capacity
-        self._buf = array("d", bytes(8 * capacity))
+        if shared is None:
+            self._header: memoryview[float] | array[float] = array("d", bytes(16))
+            self._buf: memoryview[float] | array[float] = array("d", bytes(8 * capacity))
+        else:
+            if shared.format != "d" or len(shared) != capacity + 2:
+                raise ValueError(f"shared must be {capacity + 2} float64, got {len(shared)}")
+            self._header = shared[:2]
+            self._buf = shared[2:]
         self._pos = 0
         self._count = 0
         self._max = -math.inf
+        self._publish()
+
+    def _publish(self) -> None:
+        header = self._header
+        header[0] = float(self._count)
+        header[1] = self._max
 
     @property
     def capacity(self) -> int:
@@ -58,22 +75,29 @@ class LatencyStats:
         self._buf[pos] = value
         pos += 1
         self._pos = 0 if pos == self._capacity else pos
-        self._count += 1
-        self._max = max(self._max, value)
+        count = self._count + 1
+        self._count = count
+        header = self._header
+        header[0] = count
+        if value > self._max:
+            self._max = value
+            header[1] = value
 
     def reset(self) -> None:
         """Forget every value (the buffer is kept)."""
         self._pos = 0
         self._count = 0
         self._max = -math.inf
+        self._publish()
 
     def window(self) -> list[float]:
         """A copy of the window's values [s], oldest first."""
         n = len(self)
+        buf = self._buf
         if self._count <= self._capacity:
-            return self._buf[:n].tolist()
+            return [float(v) for v in buf[:n]]
         pos = self._pos
-        return self._buf[pos:].tolist() + self._buf[:pos].tolist()
+        return [float(v) for v in buf[pos:]] + [float(v) for v in buf[:pos]]
 
     def percentile(self, q: float) -> float:
         """The ``q``-th percentile (0 <= q <= 100) [s] of the window; NaN if empty.
@@ -85,22 +109,35 @@ class LatencyStats:
         n = len(self)
         if n == 0:
             return math.nan
-        return _linear(np.sort(np.frombuffer(self._buf, dtype=np.float64, count=n)), q)
+        return _linear(np.sort(np.frombuffer(memoryview(self._buf), dtype=np.float64, count=n)), q)
 
     def summary(self) -> dict[str, float]:
         """``count`` and the window's ``p50_us``, ``p99_us`` and all-time ``max_us`` [us]."""
-        n = len(self)
-        if n:
-            window = np.sort(np.frombuffer(self._buf, dtype=np.float64, count=n))
-            p50, p99 = _linear(window, 50.0), _linear(window, 99.0)
-        else:
-            p50 = p99 = math.nan
-        return {
-            "count": float(self._count),
-            "p50_us": p50 * 1e6,
-            "p99_us": p99 * 1e6,
-            "max_us": self.max * 1e6,
-        }
+        return _summary(self._buf, self._count, self._capacity, self.max)
+
+
+def shared_summary(shared: memoryview[float]) -> dict[str, float]:
+    """``LatencyStats.summary`` of statistics kept in ``shared`` by another process.
+
+    The other process may record while this reads: a value or two of the window may be
+    one tick newer than the count says, which moves no percentile that matters.
+    """
+    capacity = len(shared) - 2
+    count = int(shared[0])
+    max_s = shared[1] if count else math.nan
+    return _summary(shared[2:], count, capacity, max_s)
+
+
+def _summary(
+    buf: memoryview[float] | array[float], count: int, capacity: int, max_s: float
+) -> dict[str, float]:
+    n = min(count, capacity)
+    if n:
+        window = np.sort(np.frombuffer(memoryview(buf), dtype=np.float64, count=n))
+        p50, p99 = _linear(window, 50.0), _linear(window, 99.0)
+    else:
+        p50 = p99 = math.nan
+    return {"count": float(count), "p50_us": p50 * 1e6, "p99_us": p99 * 1e6, "max_us": max_s * 1e6}
 
 
 def _linear(values: NDArray[np.float64], q: float) -> float:
