@@ -3,11 +3,13 @@
     python -m bench.bench_daemon [--ticks N] [--requests N]
 
 1. The same closed loop on the simulated gripper, ticked by ``ControlTick`` alone and by
-   the ``Daemon`` around it (mailbox check, overrun budget, recording hook, watchdog
-   gate, state), enabled and disabled: p50/p99 per tick [us].
+   the ``Daemon`` around it (e-stop counter, request hint, schedule checks, recording
+   hook, watchdog gate, status publication), enabled and disabled: p50/p99 per tick [us].
 2. A real ``gripperd run --config config/sim.yaml`` (2 kHz, the default spinning wait),
    its socket in a temporary directory: request -> reply round trips of ``status``
-   (answered in the server thread) and ``jog`` (applied by the loop between two ticks).
+   (answered by the control process) and ``jog`` (applied by the loop between two
+   ticks), connections opened and closed without pause, refused recordings, and a 10 s
+   recording and its write; with the loop's lateness and missed deadlines meanwhile.
 """
 
 from __future__ import annotations
@@ -27,16 +29,16 @@ import yaml
 from bench.common import ROOT, base_config, machine_line, table
 from gripperd.cli.run import _daemon
 from gripperd.daemon.sdnotify import Notifier
-from tests.daemon_harness import Client
+from gripperd.daemon.shared import SharedRegion
+from tests.daemon_harness import Client, connect_when_ready
 
-_K = [0]  # tick slots continue across blocks (the overrun budget sees no jump)
 
-
-def _durations(fn: Callable[[int, float], object], ticks: int) -> list[float]:
-    """Each call's duration [us]."""
+def _durations(fn: Callable[[int, float], object], ticks: int, slot: list[int]) -> list[float]:
+    """Each call's duration [us]; ``slot`` continues across blocks of the same ``fn``, so
+    its schedule checks see no jump."""
     out = [0.0] * ticks
     clock = time.perf_counter_ns
-    k = _K[0]
+    k = slot[0]
     gc.disable()
     try:
         for i in range(ticks):
@@ -45,7 +47,7 @@ def _durations(fn: Callable[[int, float], object], ticks: int) -> list[float]:
             out[i] = (clock() - t0) / 1e3
     finally:
         gc.enable()
-    _K[0] = k + ticks
+    slot[0] = k + ticks
     return out
 
 
@@ -54,7 +56,8 @@ def tick_costs(ticks: int, blocks: int = 10) -> list[list[object]]:
     rows: list[list[object]] = []
     cfg = base_config()
     for enabled in (True, False):
-        daemon = _daemon(cfg, None, None, Notifier(None))
+        shared = SharedRegion(cfg.loop.stats_window, 0)
+        daemon = _daemon(cfg, None, None, Notifier(None), shared, None)
         tick = daemon.tick
         with tick.backend:
             tick.start()
@@ -65,9 +68,10 @@ def tick_costs(ticks: int, blocks: int = 10) -> list[list[object]]:
                     daemon.apply({"cmd": "jog", "finger": f, "alpha_deg": 20.0, "phi_deg": 60.0})
             bare: list[float] = []
             wrapped: list[float] = []
+            bare_slot, daemon_slot = [0], [0]
             for _ in range(blocks):
-                bare += _durations(tick, ticks // blocks)
-                wrapped += _durations(daemon, ticks // blocks)
+                bare += _durations(tick, ticks // blocks, bare_slot)
+                wrapped += _durations(daemon, ticks // blocks, daemon_slot)
             daemon.stopped()
         b = np.percentile(bare, [50, 99])
         w = np.percentile(wrapped, [50, 99])
@@ -80,7 +84,7 @@ def round_trips(seconds: float) -> list[list[object]]:
     """Round trips of one client's requests, and the loop's lateness meanwhile.
 
     A client asking without pause keeps a core busy itself: with the spinning loop and
-    the server thread that is three busy threads on this machine's two cores.
+    the control process that is three busy processes on this machine's two cores.
 
     Each phase lasts longer than the loop's 8192-tick statistics window (4.1 s at 2 kHz),
     so the lateness figures of the status that ends it cover that phase alone.
@@ -90,6 +94,8 @@ def round_trips(seconds: float) -> list[list[object]]:
     data["control_socket"] = {"path": str(tmp / "ctl.sock"), "group": None}
     data["log"] = {"format": "json", "status_interval_s": 0}
     data["record"] = {"directory": str(tmp / "records")}
+    # Measure, do not fault: a loaded machine may miss deadlines in bursts.
+    data["supervisor"] = {"max_overruns": 2000, "max_stall_s": 1.0}
     config = tmp / "sim.yaml"
     config.write_text(yaml.safe_dump(data))
     proc = subprocess.Popen(
@@ -97,19 +103,15 @@ def round_trips(seconds: float) -> list[list[object]]:
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        text=True,
     )
     rows: list[list[object]] = []
     try:
-        deadline = time.monotonic() + 60
-        while not (tmp / "ctl.sock").exists():
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("gripperd did not start")
-            time.sleep(0.05)
-        client = Client(tmp / "ctl.sock")
-        client("enable")
+        client = connect_when_ready(tmp / "ctl.sock", proc, lambda: "see its log")
+        assert client("enable")["ok"]
         time.sleep(seconds)
         idle = client("status")["loop"]
-        rows.append(["(no requests)", "-", "-", "-", idle["lateness_p99_us"], idle["overruns"]])
+        rows.append(["(no requests)", "-", "-", "-", idle["lateness_p99_us"], idle["skipped"]])
         for name, args, pause_s in (
             ("status, 10 per second (gripperctl status --watch)", {}, 0.1),
             ("status, 100 per second", {}, 0.01),
@@ -117,7 +119,7 @@ def round_trips(seconds: float) -> list[list[object]]:
             ("jog, without pause", {"finger": 0, "dx_deg": 0.0, "dy_deg": 0.0}, 0.0),
         ):
             cmd = name.split(",")[0]
-            before = client("status")["loop"]["overruns"]
+            before = client("status")["loop"]["skipped"]
             xs: list[float] = []
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
@@ -136,11 +138,13 @@ def round_trips(seconds: float) -> list[list[object]]:
                     float(np.percentile(ms, 99)),
                     float(ms.max()),
                     loop["lateness_p99_us"],
-                    loop["overruns"] - before,
+                    loop["skipped"] - before,
                 ]
             )
-        # A 10 s recording, then its CSV written by the writer thread (60000 rows).
-        before = client("status")["loop"]["overruns"]
+        rows.append(_connections(tmp / "ctl.sock", client, seconds))
+        rows.append(_refused_recordings(client, seconds))
+        # A 10 s recording, then its CSV written by the control process (60000 rows).
+        before = client("status")["loop"]["skipped"]
         assert client("record", seconds=10.0, name="bench.csv")["ok"]
         t0 = time.monotonic()
         while client("status")["recording"]["active"]:
@@ -155,7 +159,7 @@ def round_trips(seconds: float) -> list[list[object]]:
                 "-",
                 "-",
                 loop["lateness_p99_us"],
-                loop["overruns"] - before,
+                loop["skipped"] - before,
             ]
         )
         client.close()
@@ -163,6 +167,45 @@ def round_trips(seconds: float) -> list[list[object]]:
         proc.terminate()
         proc.wait(30)
     return rows
+
+
+def _connections(path: Path, client: Client, seconds: float) -> list[object]:
+    """Connections opened and closed without pause (issue 10: 10000 cost 620 overruns)."""
+    before = client("status")["loop"]["skipped"]
+    n = full = 0
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        try:
+            c = Client(path)
+        except BlockingIOError:  # the listen backlog is full: the control process is behind
+            full += 1
+            time.sleep(0.001)
+            continue
+        c.close()
+        n += 1
+    loop = client("status")["loop"]
+    return [
+        f"connect/close x {n}",
+        "-",
+        "-",
+        "-",
+        loop["lateness_p99_us"],
+        loop["skipped"] - before,
+    ]
+
+
+def _refused_recordings(client: Client, seconds: float) -> list[object]:
+    """One short recording and 40 refused ones (issue 10: each request allocated 26 MB in
+    the loop's process and cost about 49 ms of missed deadlines)."""
+    before = client("status")["loop"]["skipped"]
+    assert client("record", seconds=seconds, name="short.csv")["ok"]
+    for i in range(40):
+        assert not client("record", seconds=60.0, name=f"big{i}.csv")["ok"]  # busy
+    while client("status")["recording"]["active"]:
+        time.sleep(0.05)
+    loop = client("status")["loop"]
+    what = f"record {seconds:g} s + 40 of 60 s refused"
+    return [what, "-", "-", "-", loop["lateness_p99_us"], loop["skipped"] - before]
 
 
 def main() -> None:
@@ -179,8 +222,8 @@ def main() -> None:
         )
     )
     print("\nControl socket round trips against gripperd run at 2 kHz, one client [ms],")
-    print("and the loop's lateness p99 [us] and overruns meanwhile:\n")
-    header = ["requests", "p50", "p99", "max", "loop lateness p99", "overruns"]
+    print("and the loop's lateness p99 [us] and missed deadlines meanwhile:\n")
+    header = ["requests", "p50", "p99", "max", "loop lateness p99", "missed deadlines"]
     print(table(header, round_trips(args.seconds)))
 
 

@@ -28,7 +28,7 @@ daemon:
   start_enabled: false     # start with coils off; `gripperctl enable` arms the controller
 
 control_socket:            # for gripperctl; the installed service uses /run/gripperd
-  path: /tmp/gripperd-sim.sock
+  path: /tmp/gripperd-sim/control.sock   # gripperd makes /tmp/gripperd-sim private (0700)
   group: null              # no operators' group on a development machine
   mode: 0600               # only this user
 

@@ -24,7 +24,7 @@ NAN: Final = math.nan
 def alpha_deg(p1: float, p2: float) -> float:
     """The tilt [deg] of a tilt vector: NaN if unknown, 90 at most."""
     r = math.hypot(p1, p2)
-    if r != r:  # NaN: min(1.0, nan) would be 1.0, a tilt of 90 deg
+    if math.isnan(r):  # min(1.0, nan) would be 1.0: a tilt of 90 deg
         return NAN
     return math.degrees(math.asin(r)) if r < 1.0 else 90.0
 

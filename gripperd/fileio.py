@@ -17,36 +17,72 @@ def umask_mode() -> int:
     return 0o666 & ~umask
 
 
+class PendingFile:
+    """A file that will appear at ``path`` whole, or not at all.
+
+    The temporary file is made in ``path``'s directory at once, so a directory that cannot
+    be written is found before any data is gathered; ``commit`` fsyncs it, gives it its
+    name and fsyncs the directory, so a reader never sees half a file and a crash right
+    after loses nothing.  ``mode`` (None: mkstemp's 0600) and ``gid`` (-1: unchanged) are
+    set before the file has its name, so it never appears with other permissions.  With
+    ``replace`` False an existing file is never replaced: ``commit`` raises
+    ``FileExistsError`` and the data stays under ``temporary`` for whoever wants it.
+    """
+
+    def __init__(
+        self, path: Path, *, mode: int | None = None, gid: int = -1, replace: bool = True
+    ) -> None:
+        self.path = path
+        self.replace = replace
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        self.temporary = Path(tmp)
+        try:
+            if gid != -1:
+                os.fchown(fd, -1, gid)
+            if mode is not None:
+                os.fchmod(fd, mode)
+            self.file: BinaryIO = os.fdopen(fd, "wb")
+        except BaseException:
+            os.close(fd)
+            self.temporary.unlink(missing_ok=True)
+            raise
+
+    def commit(self) -> None:
+        """Flush, fsync, and give the file its name."""
+        fh = self.file
+        fh.flush()
+        os.fsync(fh.fileno())
+        fh.close()
+        if self.replace:
+            os.replace(self.temporary, self.path)
+        else:
+            os.link(self.temporary, self.path)  # FileExistsError: never replaced
+            self.temporary.unlink()
+        with contextlib.suppress(OSError):  # the new name itself survives a power cut
+            dir_fd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+
+    def discard(self) -> None:
+        """Remove the temporary file (idempotent)."""
+        with contextlib.suppress(OSError):
+            self.file.close()
+        self.temporary.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def atomic_open(path: Path, *, mode: int | None = None, gid: int = -1) -> Iterator[BinaryIO]:
-    """A binary file that appears at ``path`` whole, or not at all.
-
-    The data goes to a temporary file in the same directory; on a clean exit it is
-    fsynced, renamed over ``path`` and the directory fsynced, so a reader never sees half
-    a file and a crash right after loses nothing.  On an exception the temporary file is
-    removed.  ``mode`` (None: mkstemp's 0600) and ``gid`` (-1: unchanged) are set before
-    the rename, so the file never appears with other permissions.
-    """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """A binary file that appears at ``path`` whole, or not at all (``PendingFile``); on an
+    exception the temporary file is removed."""
+    pending = PendingFile(path, mode=mode, gid=gid)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            if gid != -1:
-                os.fchown(fh.fileno(), -1, gid)
-            if mode is not None:
-                os.fchmod(fh.fileno(), mode)
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        yield pending.file
+        pending.commit()
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        pending.discard()
         raise
-    with contextlib.suppress(OSError):  # the rename itself survives a power cut
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
 
 
 def atomic_write(path: Path, data: bytes, *, mode: int | None = None, gid: int = -1) -> None:

@@ -166,7 +166,7 @@ class Backend(ABC):
         """The operator's reset edge for the hardware's own latch (``can``: ESTOP CLEAR)."""
         return True
 
-    def report_fault(self, fault: str | None, *, estop: bool = False) -> None:
+    def report_fault(self, fault: str | None, *, estop: bool = False) -> None:  # noqa: B027 - an optional hook
         """The daemon's latched fault changed: its code, or None once reset (healthy).
 
         Defence in depth for hardware with its own safety: the ``can`` backend carries it

@@ -22,10 +22,16 @@ GRIPPERD = [sys.executable, "-m", "gripperd.cli.main"]
 
 
 def e2e_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
-    """A light configuration for tests: 500 Hz, plain sleep (2 cores), socket in ``tmp``."""
+    """A light configuration for tests: 500 Hz, plain sleep (2 cores), socket in ``tmp``.
+
+    The schedule's limits are wide (a stall of up to 1 s, half the deadlines of a second
+    missed): the machine running the suite is shared, and only the tests of those limits
+    set them tight.
+    """
     config: dict[str, Any] = {
         "control": {"rate_hz": 500},
         "loop": {"sleep": "sleep"},
+        "supervisor": {"max_stall_s": 1.0, "max_overruns": 250},
         "hal": {
             "backend": "sim",
             "sim": {"seed": 1, "initial_pose_deg": [[10, 0], [10, 120], [10, 240]]},

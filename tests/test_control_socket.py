@@ -1,12 +1,16 @@
 """``gripperd.daemon.control_socket`` against real ``AF_UNIX`` stream sockets in a temp dir.
 
-Every client here is a plain blocking socket with a timeout, so a server that stalls
-fails the test with ``TimeoutError`` instead of hanging it.  The loop side of
-``LoopMailbox`` is simulated by a thread ticking at 1 kHz.
+The server runs its asyncio loop in a background thread here (in gripperd, in the control
+process).  Every client is a plain blocking socket with a timeout, so a server that stalls
+fails the test with ``TimeoutError`` instead of hanging it.  No test asserts that
+something is fast; a few assert that something takes at least a time (a throttle), which
+a loaded machine can only make longer.
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import grp
 import json
 import os
@@ -17,35 +21,68 @@ import stat
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from gripperd.config.loader import load_text
-from gripperd.daemon.control_socket import (
-    CommandError,
-    CommandTable,
-    ControlServer,
-    LoopMailbox,
-    Reply,
-    Request,
-    parse_request,
-)
+from gripperd.daemon.commands import CommandError, CommandTable, Reply, Request, parse_request
+from gripperd.daemon.control_socket import OVERFLOW_SLOTS, ControlServer
 from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.errors import ConfigError, GripperdError
 
 TIMEOUT_S = 5.0
+AsyncHandler = Callable[[Request], Awaitable[Reply]]
 
 
-def echo(request: Request) -> Reply:
+async def echo(request: Request) -> Reply:
     return {"ok": True, "echo": request}
 
 
 def make_cfg(path: Path, **kw: Any) -> ControlSocketConfig:
     kw.setdefault("group", None)
     return ControlSocketConfig(path=str(path), **kw)
+
+
+class Serving:
+    """A ``ControlServer`` bound here and served by an event loop in a thread."""
+
+    def __init__(self, cfg: ControlSocketConfig, handler: AsyncHandler = echo) -> None:
+        self.server = ControlServer(cfg, handler)
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        asyncio.set_event_loop(self.loop)
+        self.loop.create_task(self.server.serve())
+        self.loop.run_forever()
+
+    def __enter__(self) -> ControlServer:
+        self.server.bind()
+        self.thread.start()
+        return self.server
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.loop.is_closed():
+            return
+        if self.thread.is_alive():
+            future = asyncio.run_coroutine_threadsafe(self.server.close(), self.loop)
+            future.result(TIMEOUT_S)
+            self.loop.call_soon_threadsafe(self.loop.stop)
+            self.thread.join(TIMEOUT_S)
+        self.loop.close()
+
+
+def sync(fn: Callable[[Request], Any]) -> AsyncHandler:
+    async def handler(request: Request) -> Any:
+        return fn(request)
+
+    return handler
 
 
 class Client:
@@ -88,6 +125,13 @@ class Client:
         self.sock.close()
 
 
+def wait_until(predicate: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.01)
+
+
 @pytest.fixture
 def sock_path(tmp_path: Path) -> Path:
     return tmp_path / "control.sock"
@@ -95,7 +139,7 @@ def sock_path(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def server(sock_path: Path) -> Iterator[ControlServer]:
-    with ControlServer(make_cfg(sock_path), echo) as srv:
+    with Serving(make_cfg(sock_path)) as srv:
         yield srv
 
 
@@ -137,7 +181,7 @@ def test_many_concurrent_clients_all_get_replies(sock_path: Path) -> None:
         results[i] = [c.call({"cmd": "status", "i": i, "n": n})["echo"]["n"] for n in range(10)]
         c.close()
 
-    with ControlServer(make_cfg(sock_path, max_clients=32), echo):
+    with Serving(make_cfg(sock_path, max_clients=32)):
         threads = [threading.Thread(target=client, args=(i,)) for i in range(20)]
         for t in threads:
             t.start()
@@ -168,7 +212,7 @@ def test_bad_requests_get_error_replies_and_change_nothing(
         seen.append(request)
         return {"ok": True}
 
-    with ControlServer(make_cfg(sock_path), handler) as srv:
+    with Serving(make_cfg(sock_path), sync(handler)) as srv:
         c = Client(srv.path)
         c.send(line + b"\n")
         reply = c.reply()
@@ -180,7 +224,7 @@ def test_bad_requests_get_error_replies_and_change_nothing(
 
 
 def test_oversized_line_gets_error_and_is_closed(sock_path: Path) -> None:
-    with ControlServer(make_cfg(sock_path, max_request_bytes=100), echo) as srv:
+    with Serving(make_cfg(sock_path, max_request_bytes=100)) as srv:
         other = Client(srv.path)
         big = Client(srv.path)
         big.send(b'{"cmd": "x", "pad": "' + b"y" * 200 + b'"}\n{"cmd": "after"}\n')
@@ -204,61 +248,117 @@ def test_handler_exception_and_bad_reply_are_error_replies(sock_path: Path) -> N
             return {"ok": True, "value": {1, 2}}  # not JSON
         return "not a dict"
 
-    with ControlServer(make_cfg(sock_path), handler) as srv:
+    with Serving(make_cfg(sock_path), sync(handler)) as srv:
         c = Client(srv.path)
         assert "kaput" in c.call({"cmd": "boom"})["error"]
         assert "not JSON" in c.call({"cmd": "set"})["error"]
         assert "not an object" in c.call({"cmd": "str"})["error"]
 
 
-def test_too_many_clients_are_told_and_disconnected(sock_path: Path) -> None:
-    with ControlServer(make_cfg(sock_path, max_clients=2), echo) as srv:
+def test_beyond_the_table_only_an_estop_is_served(sock_path: Path) -> None:
+    with Serving(make_cfg(sock_path, max_clients=2)) as srv:
         a, b = Client(srv.path), Client(srv.path)
         assert a.call({"cmd": "s"})["ok"]
         assert b.call({"cmd": "s"})["ok"]
         c = Client(srv.path)
-        assert c.reply() == {"ok": False, "error": "too many clients"}
+        reply = c.call({"cmd": "status"})
+        assert reply["ok"] is False
+        assert "too many clients (2 connected): only estop" in reply["error"]
         assert c.at_eof()
+        e = Client(srv.path)
+        assert e.call({"cmd": "estop"}) == {"ok": True, "echo": {"cmd": "estop"}}
+        assert e.at_eof()  # one request per extra connection
         a.close()
-        deadline = time.monotonic() + TIMEOUT_S
-        while srv.client_count > 1 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: srv.client_count <= 1)
         d = Client(srv.path)
         assert d.call({"cmd": "s"})["ok"] is True
 
 
+def test_an_estop_gets_through_a_table_full_of_hostile_clients(sock_path: Path) -> None:
+    """Issue 10: 16 connections that sent `{` and nothing else locked the e-stop out."""
+    estops: list[Request] = []
+
+    def handler(request: Request) -> Reply:
+        if request["cmd"] == "estop":
+            estops.append(request)
+        return {"ok": True, "state": "fault"}
+
+    with Serving(make_cfg(sock_path, max_clients=16), sync(handler)) as srv:
+        hostile = [Client(srv.path) for _ in range(16)]
+        for h in hostile:
+            h.send(b"{")
+        extra = [Client(srv.path) for _ in range(3 * OVERFLOW_SLOTS)]  # idle extras too
+        wait_until(lambda: srv.client_count >= 16 + OVERFLOW_SLOTS)
+        c = Client(srv.path)
+        assert c.call({"cmd": "estop"}) == {"ok": True, "state": "fault"}
+        # And without a trailing newline, closing its side: still served.
+        d = Client(srv.path)
+        d.send(b'{"cmd": "estop"}')
+        d.sock.shutdown(socket.SHUT_WR)
+        assert d.reply() == {"ok": True, "state": "fault"}
+        assert len(estops) == 2
+        for x in (*hostile, *extra):
+            x.close()
+
+
+def test_a_begun_line_must_end_in_time_and_idle_clients_are_closed(sock_path: Path) -> None:
+    cfg = make_cfg(sock_path, request_timeout_s=0.2, idle_timeout_s=1.0)
+    with Serving(cfg) as srv:
+        half = Client(srv.path)
+        half.send(b'{"cmd": "sta')
+        reply = half.reply()
+        assert reply["ok"] is False
+        assert "not finished within 0.2 s" in reply["error"]
+        assert half.at_eof()
+        idle = Client(srv.path)
+        t0 = time.monotonic()
+        assert idle.at_eof()  # closed without a word after idle_timeout_s
+        assert time.monotonic() - t0 >= 0.9
+        busy = Client(srv.path)
+        for _ in range(3):
+            time.sleep(0.4)
+            assert busy.call({"cmd": "status"})["ok"] is True  # each request restarts it
+
+
+def test_requests_beyond_the_rate_wait_and_estops_do_not(sock_path: Path) -> None:
+    cfg = make_cfg(sock_path, max_requests_per_s=20)  # a burst of 5, then one per 50 ms
+    with Serving(cfg) as srv:
+        c = Client(srv.path)
+        t0 = time.monotonic()
+        c.send(b'{"cmd": "status"}\n' * 25)
+        for _ in range(25):
+            assert c.reply()["ok"] is True
+        assert time.monotonic() - t0 >= (25 - 5 - 1) / 20  # throttled, none refused
+        other = Client(srv.path)
+        t1 = time.monotonic()
+        for _ in range(20):
+            assert other.call({"cmd": "estop"})["ok"] is True
+        flooded = time.monotonic() - t1
+        assert flooded < (20 - 5 - 1) / 20  # an e-stop never waits for a token
+
+
 def test_client_that_never_reads_does_not_stall_others(sock_path: Path) -> None:
-    cfg = make_cfg(sock_path, max_output_bytes=4096)
-    with ControlServer(cfg, echo) as srv:
+    cfg = make_cfg(sock_path, max_output_bytes=4096, max_requests_per_s=10000)
+    with Serving(cfg) as srv:
         idle = Client(srv.path)  # connects, never sends, never reads
         flooder = Client(srv.path, timeout_s=0.2)
         flood = b'{"cmd": "status", "pad": "' + b"p" * 200 + b'"}\n'
         stop = threading.Event()
-        dropped = threading.Event()
 
         def flood_forever() -> None:
-            try:
+            with contextlib.suppress(OSError):  # a full buffer, or dropped by the server
                 while not stop.is_set():
                     flooder.send(flood * 50)
-            except TimeoutError:
-                pass  # our send buffer is full: keep the socket, never read
-            except OSError:
-                dropped.set()  # the server dropped us
 
         t = threading.Thread(target=flood_forever, daemon=True)
         t.start()
-        good = Client(srv.path, timeout_s=2.0)
-        t0 = time.monotonic()
+        good = Client(srv.path, timeout_s=TIMEOUT_S)
         for n in range(50):
             assert good.call({"cmd": "status", "n": n})["echo"]["n"] == n
-        assert time.monotonic() - t0 < 2.0
         stop.set()
         t.join(TIMEOUT_S)
         # The flooder never read its replies: it was dropped once they passed 4096 bytes.
-        deadline = time.monotonic() + TIMEOUT_S
-        while srv.client_count > 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert srv.client_count == 2  # idle and good
+        wait_until(lambda: srv.client_count == 2)  # idle and good
         assert good.call({"cmd": "status"})["ok"] is True
         idle.close()
 
@@ -267,20 +367,37 @@ def test_half_line_then_stall_does_not_block_others(server: ControlServer) -> No
     stalled = Client(server.path)
     stalled.send(b'{"cmd": "sta')
     others = [Client(server.path) for _ in range(3)]
-    t0 = time.monotonic()
     for c in others:
         assert c.call({"cmd": "status"})["ok"] is True
-    assert time.monotonic() - t0 < 1.0
     stalled.send(b'tus"}\n')  # the line completes later: then it is served
     assert stalled.reply()["echo"] == {"cmd": "status"}
 
 
-def test_partial_line_at_eof_is_dropped(server: ControlServer) -> None:
+def test_the_last_line_without_a_newline_is_answered(server: ControlServer) -> None:
     c = Client(server.path)
-    c.send(b'{"cmd": "a"}\n{"cmd": "b"')
+    c.send(b'{"cmd": "a"}\n{"cmd": "b"}')
     c.sock.shutdown(socket.SHUT_WR)
     assert c.reply()["echo"] == {"cmd": "a"}
+    assert c.reply()["echo"] == {"cmd": "b"}
     assert c.at_eof()
+
+
+def test_a_full_listen_backlog_is_not_a_refusal(sock_path: Path) -> None:
+    """More connections at once than the old backlog of 16: each is accepted and served."""
+    with Serving(make_cfg(sock_path, max_clients=64)) as srv:
+        socks = []
+        for _ in range(40):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.setblocking(False)
+            s.connect(str(sock_path))  # non-blocking: EAGAIN if the backlog were full
+            socks.append(s)
+        for s in socks:
+            s.setblocking(True)
+            s.settimeout(TIMEOUT_S)
+            s.sendall(b'{"cmd": "s"}\n')
+            assert json.loads(s.recv(4096).split(b"\n")[0])["ok"] is True
+            s.close()
+        assert srv.path == str(sock_path)
 
 
 # ----------------------------------------------------------------------------- file
@@ -288,7 +405,7 @@ def test_partial_line_at_eof_is_dropped(server: ControlServer) -> None:
 
 def test_socket_mode_and_group_are_set(sock_path: Path) -> None:
     group = grp.getgrgid(os.getgid()).gr_name
-    with ControlServer(make_cfg(sock_path, mode=0o640, group=group), echo):
+    with Serving(make_cfg(sock_path, mode=0o640, group=group)):
         st = os.stat(sock_path)
         assert stat.S_ISSOCK(st.st_mode)
         assert stat.S_IMODE(st.st_mode) == 0o640
@@ -298,9 +415,8 @@ def test_socket_mode_and_group_are_set(sock_path: Path) -> None:
 def test_missing_group_is_a_clear_error(sock_path: Path) -> None:
     srv = ControlServer(make_cfg(sock_path, group="no-such-group-4711"), echo)
     with pytest.raises(GripperdError, match="'no-such-group-4711' does not exist"):
-        srv.start()
+        srv.bind()
     assert not sock_path.exists()
-    srv.close()
 
 
 def test_stale_socket_file_is_replaced(sock_path: Path) -> None:
@@ -308,38 +424,89 @@ def test_stale_socket_file_is_replaced(sock_path: Path) -> None:
     stale.bind(str(sock_path))
     stale.close()  # the file stays, nobody listens
     assert stat.S_ISSOCK(os.lstat(sock_path).st_mode)
-    with ControlServer(make_cfg(sock_path), echo) as srv:
+    with Serving(make_cfg(sock_path)) as srv:
         assert Client(srv.path).call({"cmd": "s"})["ok"] is True
+
+
+def test_a_stale_socket_that_cannot_be_removed_is_a_clear_error(
+    sock_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 10: another user's stale socket gave a PermissionError traceback."""
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(sock_path))
+    stale.close()
+
+    def refuse(path: Any) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "unlink", refuse)
+    with pytest.raises(GripperdError, match="cannot remove the stale socket"):
+        ControlServer(make_cfg(sock_path), echo).bind()
 
 
 def test_regular_file_or_live_socket_at_path_is_refused(sock_path: Path) -> None:
     sock_path.write_text("precious")
     with pytest.raises(GripperdError, match="not a socket"):
-        ControlServer(make_cfg(sock_path), echo).start()
+        ControlServer(make_cfg(sock_path), echo).bind()
     assert sock_path.read_text() == "precious"
     sock_path.unlink()
     with (
-        ControlServer(make_cfg(sock_path), echo),
+        Serving(make_cfg(sock_path)),
         pytest.raises(GripperdError, match="another process is listening"),
     ):
-        ControlServer(make_cfg(sock_path), echo).start()
+        ControlServer(make_cfg(sock_path), echo).bind()
 
 
-def test_missing_directory_is_a_clear_error(tmp_path: Path) -> None:
-    with pytest.raises(GripperdError, match="cannot bind"):
-        ControlServer(make_cfg(tmp_path / "nope" / "c.sock"), echo).start()
+def test_the_socket_directory_is_made_private(tmp_path: Path) -> None:
+    path = tmp_path / "gripperd-sim" / "control.sock"
+    with Serving(make_cfg(path)) as srv:
+        assert Client(srv.path).call({"cmd": "s"})["ok"] is True
+    st = os.stat(path.parent)
+    assert stat.S_IMODE(st.st_mode) == 0o700
+    assert st.st_uid == os.geteuid()
+    with pytest.raises(GripperdError, match="cannot create its directory"):
+        ControlServer(make_cfg(tmp_path / "a" / "b" / "c.sock"), echo).bind()
+
+
+@pytest.mark.parametrize("mode", [0o777, 0o1777, 0o770, 0o722])
+def test_a_directory_others_can_write_is_refused(tmp_path: Path, mode: int) -> None:
+    """Issue 10: in /tmp another user could listen first and pose as gripperd."""
+    d = tmp_path / "shared"
+    d.mkdir()
+    d.chmod(mode)
+    with pytest.raises(GripperdError, match="writable by others"):
+        ControlServer(make_cfg(d / "c.sock"), echo).bind()
+    assert not (d / "c.sock").exists()
+
+
+def test_a_symlinked_directory_is_refused(tmp_path: Path) -> None:
+    real = tmp_path / "real"
+    real.mkdir(mode=0o700)
+    (tmp_path / "link").symlink_to(real)
+    with pytest.raises(GripperdError, match="symbolic link"):
+        ControlServer(make_cfg(tmp_path / "link" / "c.sock"), echo).bind()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to give a directory away")
+def test_a_directory_owned_by_another_user_is_refused(tmp_path: Path) -> None:
+    d = tmp_path / "theirs"
+    d.mkdir(mode=0o755)
+    os.chown(d, pwd.getpwnam("nobody").pw_uid, -1)
+    with pytest.raises(GripperdError, match="belongs to uid"):
+        ControlServer(make_cfg(d / "c.sock"), echo).bind()
 
 
 def test_close_removes_file_and_is_idempotent(sock_path: Path) -> None:
-    srv = ControlServer(make_cfg(sock_path), echo).start()
+    serving = Serving(make_cfg(sock_path))
+    srv = serving.__enter__()
     c = Client(srv.path)
     assert c.call({"cmd": "s"})["ok"]
-    srv.close()
+    serving.close()
     assert not sock_path.exists()
     assert c.at_eof()
-    srv.close()
+    serving.close()
     with pytest.raises(GripperdError):
-        srv.start()
+        srv.bind()
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to setuid to nobody")
@@ -373,7 +540,7 @@ def test_user_outside_the_group_is_refused() -> None:
             return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
 
         cfg = ControlSocketConfig(path=str(path), mode=0o660, group=allowed)
-        with ControlServer(cfg, echo):
+        with Serving(cfg):
             assert as_nobody(other_gid) == 1  # outside the group: EACCES
             assert as_nobody(grp.getgrnam(allowed).gr_gid) == 0  # in the group: served
     finally:
@@ -419,160 +586,3 @@ def test_command_table_checks_arguments() -> None:
 def test_parse_request() -> None:
     assert parse_request(b'{"cmd": "s", "a": [1]}') == {"cmd": "s", "a": [1]}
     assert isinstance(parse_request(b"{"), str)
-
-
-# ----------------------------------------------------------------------------- mailbox
-
-
-class SimLoop:
-    """A loop thread ticking at ``rate_hz`` that drains the mailbox each tick."""
-
-    def __init__(self, mailbox: LoopMailbox, apply: Callable[[Request], Reply], rate_hz: float):
-        self.mailbox = mailbox
-        self.apply = apply
-        self.period = 1.0 / rate_hz
-        self.draining = True
-        self.stop = False
-        self.ticks = 0
-        self.thread = threading.Thread(target=self.run, daemon=True)
-
-    def run(self) -> None:
-        t0 = time.monotonic()
-        mailbox = self.mailbox
-        while not self.stop:
-            self.ticks += 1
-            if self.draining and mailbox:
-                mailbox.drain(self.apply)
-            delay = t0 + self.ticks * self.period - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-
-
-def test_mailbox_requests_through_the_socket_drained_by_a_1khz_loop(sock_path: Path) -> None:
-    state = {"enabled": False}
-    thread_names: set[str] = set()
-
-    def apply(request: Request) -> Reply:
-        thread_names.add(threading.current_thread().name)
-        if request["cmd"] == "enable":
-            state["enabled"] = True
-        return {"ok": True, "enabled": state["enabled"]}
-
-    mailbox = LoopMailbox(max_per_tick=2)
-    loop = SimLoop(mailbox, apply, 1000.0)
-    loop.thread.name = "sim-loop"
-    loop.thread.start()
-    try:
-        with ControlServer(make_cfg(sock_path), mailbox.handler(1.0)) as srv:
-            c = Client(srv.path)
-            assert c.call({"cmd": "status"}) == {"ok": True, "enabled": False}
-            assert c.call({"cmd": "enable"}) == {"ok": True, "enabled": True}
-            replies: list[bool] = []
-
-            def client() -> None:
-                cc = Client(srv.path)
-                replies.extend(cc.call({"cmd": "status"})["enabled"] for _ in range(5))
-
-            threads = [threading.Thread(target=client) for _ in range(10)]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join(TIMEOUT_S)
-            assert replies == [True] * 50
-    finally:
-        loop.stop = True
-        loop.thread.join(TIMEOUT_S)
-    assert thread_names == {"sim-loop"}  # commands run in the loop thread only
-
-
-def test_mailbox_times_out_when_the_loop_stops_draining(sock_path: Path) -> None:
-    applied: list[Request] = []
-
-    def apply(request: Request) -> Reply:
-        applied.append(request)
-        return {"ok": True}
-
-    mailbox = LoopMailbox()
-    loop = SimLoop(mailbox, apply, 1000.0)
-    loop.thread.start()
-    try:
-        with ControlServer(make_cfg(sock_path), mailbox.handler(0.2)) as srv:
-            c = Client(srv.path)
-            assert c.call({"cmd": "first"}) == {"ok": True}
-            loop.draining = False  # the loop is stuck (or busy) from now on
-            t0 = time.monotonic()
-            reply = c.call({"cmd": "late"})
-            elapsed = time.monotonic() - t0
-            assert reply["ok"] is False
-            assert "timeout" in reply["error"]
-            assert 0.15 < elapsed < 2.0
-            loop.draining = True  # it recovers: the timed-out request is never applied
-            assert c.call({"cmd": "third"}) == {"ok": True}
-    finally:
-        loop.stop = True
-        loop.thread.join(TIMEOUT_S)
-    assert [r["cmd"] for r in applied] == ["first", "third"]
-
-
-def test_mailbox_drain_does_at_most_n_per_tick() -> None:
-    mailbox = LoopMailbox(max_per_tick=3, capacity=10)
-    replies: list[Reply] = []
-    threads = [
-        threading.Thread(target=lambda i=i: replies.append(mailbox.submit({"cmd": str(i)}, 5.0)))
-        for i in range(10)
-    ]
-    for t in threads:
-        t.start()
-    deadline = time.monotonic() + TIMEOUT_S
-    while len(mailbox) < 10 and time.monotonic() < deadline:
-        time.sleep(0.001)
-    assert mailbox.submit({"cmd": "extra"}, 5.0)["error"].startswith("busy")
-    applied: list[str] = []
-
-    def apply(request: Request) -> Reply:
-        applied.append(request["cmd"])
-        if request["cmd"] == "0":
-            raise RuntimeError("bug in a command")
-        return {"ok": True, "cmd": request["cmd"]}
-
-    counts = []
-    while mailbox:
-        before = len(applied)
-        mailbox.drain(apply)
-        counts.append(len(applied) - before)
-    for t in threads:
-        t.join(TIMEOUT_S)
-    assert counts == [3, 3, 3, 1]
-    assert sorted(applied) == sorted(str(i) for i in range(10))
-    assert len(replies) == 10
-    errors = [r for r in replies if not r["ok"]]
-    assert len(errors) == 1
-    assert "bug in a command" in errors[0]["error"]
-    mailbox.drain(apply)  # empty: nothing happens
-    assert len(applied) == 10
-
-
-def test_mailbox_applies_a_deferred_request_again_until_it_answers() -> None:
-    mailbox = LoopMailbox(max_per_tick=2, capacity=10)
-    replies: list[Reply] = []
-    waiting = threading.Thread(target=lambda: replies.append(mailbox.submit({"cmd": "r"}, 0.2)))
-    waiting.start()
-    deadline = time.monotonic() + TIMEOUT_S
-    while not mailbox and time.monotonic() < deadline:
-        time.sleep(0.001)
-    attempts: list[int] = []
-
-    def apply(request: Request) -> Reply | None:
-        attempts.append(1)
-        request["n"] = request.get("n", 0) + 1
-        return None if request["n"] < 5 else {"ok": True, "tries": request["n"]}
-
-    for _ in range(4):
-        mailbox.drain(apply)
-        time.sleep(0.1)  # longer than submit's timeout: a taken request is never cancelled
-        assert mailbox  # still pending
-    mailbox.drain(apply)
-    waiting.join(TIMEOUT_S)
-    assert replies == [{"ok": True, "tries": 5}]
-    assert len(attempts) == 5
-    assert not mailbox

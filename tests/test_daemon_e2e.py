@@ -194,12 +194,15 @@ def test_each_fault_trips_keeps_coils_off_latches_and_resets(
         assert code in refused["error"]
         assert not d("jog", finger=0, alpha_deg=5.0, phi_deg=0.0)["ok"]
         if held:
-            assert d.status()["fault"]["cause_active"]
+            fault = d.status()["fault"]
+            assert fault["causes"]
+            # cause_active: a cause the reset itself does not release (an e-stop's it does).
+            assert fault["cause_active"] is (code != "estop")
             refused = d("reset")
             assert not refused["ok"]
             assert "cause is still present" in refused["error"]
             assert refused["state"] == "fault"
-        d.wait_for(lambda s: not s["fault"]["cause_active"], timeout_s=20)
+        d.wait_for(lambda s: not s["fault"]["causes"], timeout_s=20)
         assert d.status()["state"] == "fault"  # the cause has gone, the latch has not
         assert d("reset") == {"ok": True, "state": "disabled"}
         assert d.status()["fault"] is None

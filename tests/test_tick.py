@@ -145,5 +145,6 @@ def test_a_failed_command_write_latches_a_hal_fault_and_the_loop_goes_on(
         backend.sent.clear()
         for k in range(11, 20):  # the link is back: latched, every command all off
             assert tick(k, 0.0)
-        assert backend.sent and all(c == [0, 0, 0] for c in backend.sent)
+        assert backend.sent
+        assert all(c == [0, 0, 0] for c in backend.sent)
         assert sup.reset()  # reads succeed again: the HAL cause is gone

@@ -1,21 +1,18 @@
 """``gripperd run``: the daemon, in the foreground or under systemd (Type=notify).
 
-It opens the backend, reads every finger's position, starts *disabled* (coils off) unless
-``daemon.start_enabled``, serves the control socket (docs/control-protocol.md) and runs
-the fixed-rate loop (``gripperd.daemon.service``).  SIGINT (Ctrl-C) and SIGTERM stop the
-loop at the next tick; the backend is then closed, which commands every coil off.  An
-error in the loop also ends with the coils off.  With ``--scenario`` the fingers follow a
-scenario's timed targets (control enabled from the start); with ``--trace`` the measured
-and reference poses and the coils of every tick are written to a CSV file.
+It forks the control process first (the control socket, status, recordings:
+``gripperd.daemon.control_process``), then opens the backend, reads every finger's
+position, starts *disabled* (coils off) unless ``daemon.start_enabled``, and runs the
+fixed-rate loop (``gripperd.daemon.service``) in a process of its own.  Every signal ends
+with the coils off (``gripperd.daemon.signals``); so does an error in the loop.  With
+``--scenario`` the fingers follow a scenario's timed targets (control enabled from the
+start); with ``--trace`` every tick is written to a CSV file.  docs/daemon.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import grp
 import math
-import signal
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -24,11 +21,15 @@ import structlog
 
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
-from gripperd.daemon.control_socket import ControlServer
+from gripperd.daemon.channel import ChannelEnd
+from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
-from gripperd.daemon.recorder import Recording
+from gripperd.daemon.recorder import RecordBuffer, write_csv
 from gripperd.daemon.sdnotify import Notifier, format_status
-from gripperd.daemon.service import Daemon, rounded
+from gripperd.daemon.service import Daemon
+from gripperd.daemon.shared import SharedRegion
+from gripperd.daemon.signals import SignalPolicy, StopRequested
+from gripperd.daemon.status import rounded
 from gripperd.daemon.supervisor import Supervisor
 from gripperd.errors import GripperdError
 from gripperd.fileio import atomic_open
@@ -74,22 +75,18 @@ def _scenario_of(args: argparse.Namespace) -> Scenario | None:
     return scenario
 
 
-def _record_gid(config: GripperdConfig) -> int:
-    """The group of recorded files: the control socket's (its operators), if any."""
-    group = config.control_socket.group
-    if not config.control_socket.enabled or group is None:
-        return -1
-    try:
-        return grp.getgrnam(group).gr_gid
-    except KeyError:
-        return -1  # the control socket refuses to start and says so
+def record_ticks(config: GripperdConfig) -> int:
+    """The longest recording [ticks]: the shared buffer is this long."""
+    return math.ceil(config.record.max_seconds * config.control.rate_hz)
 
 
 def _daemon(
     config: GripperdConfig,
     scenario: Scenario | None,
-    trace: Recording | None,
+    trace: RecordBuffer | None,
     notifier: Notifier,
+    shared: SharedRegion,
+    channel: ChannelEnd | None,
 ) -> Daemon:
     """The daemon on the configured backend, with its supervisor and scenario."""
     backend = create_backend(config)
@@ -100,105 +97,153 @@ def _daemon(
         config,
         tick,
         notifier,
+        shared,
+        channel,
         driver=driver,
         trace=trace,
         # A scenario drives the targets: it needs control from the first tick.
         start_enabled=True if driver is not None else None,
-        record_gid=_record_gid(config),
     )
 
 
-def _serve(
+def _run_loop(
     daemon: Daemon,
     loop: FixedRateLoop,
-    server: ControlServer | None,
+    signals: SignalPolicy,
     notifier: Notifier,
     config_path: str,
     max_ticks: int | None,
 ) -> None:
-    """Socket, backend, first positions, real-time set-up, READY, then the loop."""
+    """Backend, first positions, real-time set-up, READY, then the loop."""
     config = daemon.config
     log = structlog.get_logger("gripperd.run")
     tick = daemon.tick
-    # First the socket: a wrong group or path is found before the hardware is touched.
-    if server is not None:
-        server.start()
-    try:
-        with tick.backend:
-            tick.start()
-            if daemon.driver is not None:
-                daemon.driver.start()
-            daemon.started()
-            # After start-up allocations and threads, before the first tick.
-            warn_refusals(apply_realtime(config.realtime), log)
-            log.info(
-                "started",
-                backend=config.hal.backend,
-                rate_hz=config.control.rate_hz,
-                config=config_path,
-                state=str(daemon.state),
-                socket=server.path if server is not None else None,
-            )
-            # READY only now: the link is up, every finger's position has been read and
-            # the control socket answers.
-            notifier.ready(format_status(str(daemon.state), rate_hz=config.control.rate_hz))
-            loop.run(max_ticks)
-        # Leaving `with backend` has commanded every coil off.
-    finally:
-        daemon.stopped()
-        if server is not None:
-            server.close()
+    with tick.backend:
+        tick.start()
+        if daemon.driver is not None:
+            daemon.driver.start()
+        daemon.started()
+        # After start-up allocations, before the first tick; this process only (the
+        # control process keeps its own scheduling and memory).
+        warn_refusals(apply_realtime(config.realtime), log)
+        log.info(
+            "started",
+            backend=config.hal.backend,
+            rate_hz=config.control.rate_hz,
+            config=config_path,
+            state=str(daemon.state),
+            socket=config.control_socket.path if config.control_socket.enabled else None,
+        )
+        # READY only now: the link is up, every finger's position has been read and
+        # the control socket answers.
+        notifier.ready(format_status(str(daemon.state), rate_hz=config.control.rate_hz))
+        signals.running()
+        loop.run(max_ticks)
+        signals.stopping()
+    # Leaving `with backend` has commanded every coil off.
 
 
 def handle(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
-    log = structlog.get_logger("gripperd.run")
-    # The trace is a recording of the whole run (the `record` command's columns).
-    trace = (
-        Recording(Path(args.trace), args.duration, config.control.period_s) if args.trace else None
-    )
-    notifier = Notifier.from_environment(unset_environment=True)  # a no-op outside systemd
-    daemon = _daemon(config, scenario, trace, notifier)
-    loop = FixedRateLoop.from_config(config.control.period_s, daemon, config.loop)
-    daemon.loop = loop
-    server = (
-        ControlServer(config.control_socket, daemon.handle)
-        if config.control_socket.enabled
-        else None
-    )
-    # The busy-waiting loop holds the GIL; the socket's server thread gets it within this
-    # (gripperd/daemon/control_socket.py), and can delay a tick by about as much: a tenth
-    # of the period, at most 100 us (bench/bench_daemon.py measures what a client costs).
-    sys.setswitchinterval(min(100e-6, max(20e-6, config.control.period_s / 10)))
-
-    def _stop(_signum: int, _frame: object) -> None:
-        loop.request_stop()
-
-    previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    max_ticks = None if args.duration is None else round(args.duration * config.control.rate_hz)
-    status = 0
-    t0 = time.monotonic()
+    signals = SignalPolicy()
+    signals.install()
     try:
-        _serve(daemon, loop, server, notifier, str(args.config), max_ticks)
-    except HalError as exc:
-        log.error("fault", error=str(exc), code=getattr(exc, "code", type(exc).__name__))
-        status = 1
-    except GripperdError:
-        raise  # a user's mistake (the socket's group, its path): a message, exit 2
-    except Exception as exc:
-        # `with backend` has already commanded every coil off on the way out.
-        log.exception("loop_exception", error=repr(exc), coils="off")
-        status = 1
+        return _Run(config, args, scenario, signals).run()
     finally:
-        notifier.stopping("coils off")
-        for s, h in previous.items():
-            signal.signal(s, h)
-    log.info(
-        "stopped", coils="off", seconds=round(time.monotonic() - t0, 3), **rounded(loop.figures())
-    )
-    if trace is not None:
-        with atomic_open(trace.path) as out:
-            trace.write_csv(out)
-    return status
+        signals.restore()
+
+
+class _Run:
+    """One ``gripperd run``: its processes, its loop and the order they stop in."""
+
+    def __init__(
+        self,
+        config: GripperdConfig,
+        args: argparse.Namespace,
+        scenario: Scenario | None,
+        signals: SignalPolicy,
+    ) -> None:
+        self.config = config
+        self.args = args
+        self.scenario = scenario
+        self.signals = signals
+        self.log = structlog.get_logger("gripperd.run")
+        # The trace is a recording of the whole run (the `record` command's columns).
+        rate = config.control.rate_hz
+        self.trace = RecordBuffer(math.ceil(args.duration * rate)) if args.trace else None
+        self.notifier = Notifier.from_environment(unset_environment=True)  # no-op outside systemd
+        self.shared = SharedRegion(config.loop.stats_window, record_ticks(config))
+        self.control: ControlProcess | None = None
+        self.daemon: Daemon | None = None
+        self.loop: FixedRateLoop | None = None
+
+    def run(self) -> int:
+        log = self.log
+        t0 = time.monotonic()
+        status = 0
+        try:
+            status = self._start_and_loop()
+        except StopRequested as stop:
+            log.info("start_abandoned", signal=stop.signal_name, coils="off")
+        except HalError as exc:
+            log.error("fault", error=str(exc), code=getattr(exc, "code", type(exc).__name__))
+            status = 1
+        except GripperdError:
+            raise  # a user's mistake (the socket's group, its path): a message, exit 2
+        except Exception as exc:
+            # `with backend` has already commanded every coil off on the way out.
+            log.exception("loop_exception", error=repr(exc), coils="off")
+            status = 1
+        finally:
+            self._stop_everything()
+        figures = rounded(self.loop.figures()) if self.loop is not None else {}
+        log.info(
+            "stopped",
+            coils="off",
+            seconds=round(time.monotonic() - t0, 3),
+            signal=self.signals.stop_signal,
+            **figures,
+        )
+        if self.trace is not None:
+            with atomic_open(Path(self.args.trace)) as out:
+                write_csv(self.trace.values(), out)
+        return status
+
+    def _start_and_loop(self) -> int:
+        config, shared = self.config, self.shared
+        # First the control process and its socket, while this process is a single
+        # thread: a wrong group or path is found before the hardware is touched.
+        if config.control_socket.enabled:
+            self.control = ControlProcess.spawn(config, shared, self.notifier)
+        channel = self.control.channel if self.control is not None else None
+        daemon = self.daemon = _daemon(
+            config, self.scenario, self.trace, self.notifier, shared, channel
+        )
+        loop = self.loop = FixedRateLoop.from_config(
+            config.control.period_s,
+            daemon,
+            config.loop,
+            shared_stats=(shared.lateness, shared.compute),
+        )
+        daemon.loop = loop
+        self.signals.attach(daemon, loop)
+        max_ticks = (
+            None
+            if self.args.duration is None
+            else round(self.args.duration * config.control.rate_hz)
+        )
+        _run_loop(daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks)
+        return 1 if daemon.failure is not None else 0
+
+    def _stop_everything(self) -> None:
+        """Coils are off by now; hand the recording over, let the control process finish."""
+        self.signals.stopping()
+        if self.daemon is not None:
+            self.daemon.stopped()  # the recording under way is handed over, then "shutdown"
+        elif self.control is not None:
+            self.control.channel.send({"event": "shutdown"})
+        self.notifier.stopping("coils off")
+        if self.control is not None:
+            self.control.finish()

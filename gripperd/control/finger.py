@@ -23,6 +23,7 @@ from gripperd.control.simplex import select_coil
 from gripperd.estimation.config import scaled_for_phi
 from gripperd.estimation.differentiators import make_differentiator
 from gripperd.estimation.input_filter import LowPass
+from gripperd.model.kinematics import tilt_rate_from_polar
 from gripperd.model.lvdt import ExactInverse, tilt_from_bellows
 
 if TYPE_CHECKING:
@@ -59,8 +60,9 @@ class FingerController:
         self._lift = PolarLift()
         self._lift_ref = PolarLift()
         self._i1 = self._i2 = 0.0
-        #: Measured tilt vector and its estimated rate (tilt mode) of the last tick.
+        #: Measured tilt vector of the last tick, and its estimated rate [1/s].
         self.p1 = self.p2 = 0.0
+        self.v1 = self.v2 = 0.0
         #: The sliding vector in the torque plane (s*) of the last tick.
         self.sx = self.sy = 0.0
         #: The coil chosen at the last tick (0 = none).
@@ -97,6 +99,7 @@ class FingerController:
             self._diff1.reset(p1)
             self._diff2.reset(p2)
         self._i1 = self._i2 = 0.0
+        self.v1 = self.v2 = 0.0
         self.sx = self.sy = 0.0
         self.coil = 0
 
@@ -133,6 +136,7 @@ class FingerController:
         ref = self.reference
         v1 = self._diff1.update(p1)
         v2 = self._diff2.update(p2)
+        self.v1, self.v2 = v1, v2
         e1 = p1 - ref.p1
         e2 = p2 - ref.p2
         j1, j2 = self._integrate(e1, e2)
@@ -150,6 +154,7 @@ class FingerController:
         lift.update(p1, p2)
         alpha_dot = self._diff1.update(lift.alpha)
         phi_dot = self._diff2.update(lift.phi)
+        self.v1, self.v2 = tilt_rate_from_polar(lift.alpha, lift.phi, alpha_dot, phi_dot)
         lref = self._lift_ref
         lref.update(ref.p1, ref.p2)
         alpha_ref_dot, phi_ref_dot = lref.rates(ref.v1, ref.v2)

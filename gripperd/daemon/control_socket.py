@@ -1,347 +1,115 @@
-"""The control socket: line-delimited JSON requests and replies over a Unix stream socket.
+"""The control socket's transport: line-delimited JSON over a Unix stream socket (asyncio).
 
-Three pieces, each usable alone:
+It runs in the control process (``gripperd.daemon.control_process``), never in the loop's,
+so nothing a client does takes the loop's time.  ``ControlServer`` owns the socket:
 
-* ``ControlServer`` owns the socket: it binds it (replacing a stale socket file, refusing
-  any other file), gives it its mode and group *before* ``listen()`` (so no client can
-  connect while the permissions are still the umask's), and serves every client from ONE
-  background thread with ``selectors`` and non-blocking sockets.  Each line is one JSON
-  object ``{"cmd": "<name>", ...}``; the reply is one JSON object line.  Malformed, non-
-  object, ``cmd``-less or oversized requests get ``{"ok": false, "error": "..."}`` and never
-  reach the handler; an oversized line also closes that connection.  Replies a client does
-  not read are buffered up to ``max_output_bytes``, then the client is dropped: no client,
-  slow, stuck or flooding, can block the server thread (every socket is non-blocking, and
-  at most ``_LINES_PER_ROUND`` requests of one client are handled before the others').
-* ``CommandTable`` maps command names to callables and checks their arguments; unknown
-  commands, missing, unexpected or mistyped arguments get an error reply.
-* ``LoopMailbox`` hands requests to the fixed-rate loop without ever making it wait: the
-  server thread ``submit()``s a request and waits (with a timeout) on that request's own
-  ``threading.Event``; the loop thread calls ``drain(apply)`` once per tick, which pops at
-  most ``max_per_tick`` requests from a ``collections.deque``, applies them and sets their
-  events.  Checking an empty mailbox is one ``len()`` (``if mailbox:``).
-
-Wiring (the daemon)::
-
-    table = CommandTable()
-    table.add("jog", jog, required={"finger": int, "alpha_deg": float})
-    mailbox = LoopMailbox(max_per_tick=4)
-    def handler(request):                    # server thread
-        return table.check(request) or mailbox.submit(request, timeout_s=0.5)
-    with ControlServer(config.control_socket, handler):
-        ...  # in the tick: ``if mailbox: mailbox.drain(table)``
-
-The GIL.  The server thread spends nearly all its time blocked in ``select()``, which
-releases the GIL, so it costs the loop nothing while no client talks.  When a request
-arrives the server thread needs the GIL for a few tens of microseconds (recv, a <= 4 KiB
-JSON parse, the reply).  The loop's busy-wait (``loop.sleep: sleep_spin``) holds the GIL
-and only gives it up when another thread has asked for it for ``sys.getswitchinterval()``
-(5 ms by default): so by default a reply can wait ~5 ms per GIL hand-over, and a server
-thread holding the GIL can in the worst case delay a tick by up to one switch interval.
-This module sets no global switch interval (it is process-wide).  The daemon should, once
-in the main thread before starting the server, call ``sys.setswitchinterval(s)`` with
-``s`` about a quarter to half of the loop period (e.g. ``250e-6`` at 2 kHz): the server
-then gets the GIL within ``s`` of asking and can delay a tick by at most about ``s``; it
-asks rarely (once per request), so the extra hand-overs cost the loop nothing measurable.
-Handlers must stay short: everything they do runs with the GIL in the server thread, and
-``drain``'s ``apply`` runs inside a tick.
+- ``bind()`` checks the socket's directory (it must be private: owned by this user or
+  root and writable by nobody else, or an impostor could listen there first; the last
+  component is created if missing), replaces a stale socket file, refuses anything else
+  in the way, and sets the mode and group *before* ``listen()``.  Every problem is a
+  ``GripperdError`` that says what to do.
+- ``serve()`` serves every client: one request per line, replies in order.  Limits, each
+  from ``control_socket``: ``max_request_bytes`` per line (longer: an error reply, then
+  the connection is closed); ``request_timeout_s`` to finish a line once begun;
+  ``idle_timeout_s`` without a request; ``max_requests_per_s`` per client (the rest wait:
+  a flooding client slows itself down); ``max_output_bytes`` of replies a client has not
+  read (then it is dropped).  The last line of a client that closes its side without a
+  newline is still answered.
+- **The e-stop cannot be locked out**: beyond ``max_clients`` a connection is still
+  accepted, on one of ``OVERFLOW_SLOTS`` extra slots (the oldest one is closed to make
+  room), for one request within ``request_timeout_s``: an ``estop`` is served, anything
+  else is told the table is full.  E-stops are never throttled.
 """
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import contextlib
-import errno
 import grp
-import json
 import os
-import selectors
 import socket
 import stat
-import threading
-from collections.abc import Callable, Mapping
-from types import TracebackType
-from typing import Any, Final, Self
+import time
+from collections.abc import Awaitable, Callable, Collection
+from typing import Final
 
 import structlog
 
+from gripperd.daemon.commands import Reply, Request, encode_reply, error_reply, parse_request
 from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.errors import GripperdError
 
-Request = dict[str, Any]
-Reply = dict[str, Any]
-Handler = Callable[[Request], Reply]
-"""``handler(request) -> reply``, called in the server thread for every valid request."""
+Handler = Callable[[Request], Awaitable[Reply]]
+"""``await handler(request) -> reply`` for every request that parses."""
 
-_LINES_PER_ROUND: Final = 8
-"""Requests of one client handled per ``select()`` round, so a flood cannot starve others."""
+OVERFLOW_SLOTS: Final = 8
+"""Connections accepted beyond ``max_clients``, each for one e-stop."""
 _RECV_BYTES: Final = 65536
-_SEND_FLAGS: Final = getattr(socket, "MSG_NOSIGNAL", 0)
 
 
-class CommandError(GripperdError):
-    """A command's own refusal: its message becomes the error reply's ``error``."""
+class _Conn:
+    __slots__ = ("overflow", "refilled", "tokens", "writer")
+
+    def __init__(self, writer: asyncio.StreamWriter, overflow: bool, now: float, burst: float):
+        self.writer = writer
+        self.overflow = overflow
+        self.tokens = burst
+        self.refilled = now
 
 
-def error_reply(message: str) -> Reply:
-    """``{"ok": false, "error": message}``."""
-    return {"ok": False, "error": message}
-
-
-def _encode(reply: Reply) -> bytes:
+def _group_id(group: str) -> int:
     try:
-        text = json.dumps(reply, allow_nan=False, separators=(",", ":"))
-    except (TypeError, ValueError) as exc:
-        text = json.dumps(error_reply(f"internal error: reply is not JSON ({exc})"))
-    return text.encode() + b"\n"
+        return grp.getgrnam(group).gr_gid
+    except KeyError:
+        raise GripperdError(
+            f"control socket group {group!r} does not exist (create it, e.g. "
+            f"'groupadd --system {group}', or set control_socket.group)"
+        ) from None
 
 
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not valid JSON")
+def private_directory(path: str, gid: int) -> None:
+    """Make sure the socket's directory exists and nobody else can put a socket there.
 
-
-def parse_request(line: bytes) -> Request | str:
-    """One request line to its object, or the error message for the reply."""
+    The last component is created if missing (mode 0700, or 0750 with the operators'
+    group ``gid`` so they can reach the socket).  An existing one must be a real
+    directory, owned by this user or root, writable by nobody else.
+    """
+    directory = os.path.dirname(os.path.abspath(path))
     try:
-        value = json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
-    except UnicodeDecodeError:
-        return "malformed request: not UTF-8"
-    except (ValueError, RecursionError) as exc:
-        return f"malformed request: {exc}"
-    if not isinstance(value, dict):
-        return f"request must be a JSON object, got {type(value).__name__}"
-    cmd = value.get("cmd")
-    if not isinstance(cmd, str):
-        return 'request needs "cmd": a string'
-    return value
-
-
-# ----------------------------------------------------------------------------- commands
-
-ArgType = type | tuple[type, ...]
-
-
-class _Command:
-    __slots__ = ("fn", "optional", "required")
-
-    def __init__(
-        self,
-        fn: Callable[..., Reply] | None,
-        required: dict[str, ArgType],
-        optional: dict[str, ArgType],
-    ) -> None:
-        self.fn = fn
-        self.required = required
-        self.optional = optional
-
-
-def _type_ok(value: Any, tp: ArgType) -> bool:
-    types = tp if isinstance(tp, tuple) else (tp,)
-    if isinstance(value, bool):
-        return bool in types
-    if float in types and isinstance(value, int):
-        return True  # JSON 1 is a fine 1.0
-    return isinstance(value, types)
-
-
-def _type_text(tp: ArgType) -> str:
-    types = tp if isinstance(tp, tuple) else (tp,)
-    return " or ".join(t.__name__ for t in types)
-
-
-class CommandTable:
-    """Command name -> callable, with each command's arguments checked before the call.
-
-    ``add("jog", fn, required={"finger": int}, optional={"speed": float})``: a request
-    ``{"cmd": "jog", "finger": 1}`` calls ``fn(finger=1)``.  ``int`` arguments refuse
-    booleans; ``float`` ones accept whole numbers.  ``fn`` returns the reply (``"ok": true``
-    is added unless it says otherwise) or raises ``CommandError`` for an error reply.
-    Without ``fn`` the table only checks the command's arguments (``check``), for a caller
-    that applies it elsewhere (the daemon hands it to the loop).
-    """
-
-    def __init__(self) -> None:
-        self._commands: dict[str, _Command] = {}
-
-    def add(
-        self,
-        name: str,
-        fn: Callable[..., Reply] | None = None,
-        *,
-        required: Mapping[str, ArgType] | None = None,
-        optional: Mapping[str, ArgType] | None = None,
-    ) -> None:
-        if name in self._commands:
-            raise ValueError(f"command {name!r} is already registered")
-        req = dict(required or {})
-        opt = dict(optional or {})
-        if "cmd" in req or "cmd" in opt or set(req) & set(opt):
-            raise ValueError(f"command {name!r}: bad argument names")
-        self._commands[name] = _Command(fn, req, opt)
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(sorted(self._commands))
-
-    def check(self, request: Request) -> Reply | None:
-        """The error reply for a request this table would refuse, else None (no call)."""
-        cmd = request.get("cmd")
-        command = self._commands.get(cmd) if isinstance(cmd, str) else None
-        if command is None:
-            known = ", ".join(self.names)
-            return error_reply(f"unknown command {cmd!r} (known: {known})")
-        args = {k: v for k, v in request.items() if k != "cmd"}
-        unexpected = sorted(set(args) - set(command.required) - set(command.optional))
-        if unexpected:
-            return error_reply(f"{cmd}: unexpected argument(s) {', '.join(unexpected)}")
-        missing = sorted(set(command.required) - set(args))
-        if missing:
-            return error_reply(f"{cmd}: missing argument(s) {', '.join(missing)}")
-        for key, value in args.items():
-            tp = command.required.get(key) or command.optional[key]
-            if not _type_ok(value, tp):
-                return error_reply(f"{cmd}: {key} must be {_type_text(tp)}, got {value!r}")
-        return None
-
-    def __call__(self, request: Request) -> Reply:
-        """Check then run the request's command; every failure is an error reply."""
-        error = self.check(request)
-        if error is not None:
-            return error
-        command = self._commands[request["cmd"]]
-        if command.fn is None:
-            return error_reply(f"{request['cmd']}: checked here, applied elsewhere")
-        args = {k: v for k, v in request.items() if k != "cmd"}
+        st = os.lstat(directory)
+    except FileNotFoundError:
         try:
-            reply = command.fn(**args)
-        except CommandError as exc:
-            return error_reply(str(exc))
-        if "ok" not in reply:
-            reply = {"ok": True, **reply}
-        return reply
-
-
-# ----------------------------------------------------------------------------- mailbox
-
-
-class _Pending:
-    """One request on its way to the loop; whoever pops ``token`` first owns it."""
-
-    __slots__ = ("done", "reply", "request", "token")
-
-    def __init__(self, request: Request) -> None:
-        self.request = request
-        self.reply: Reply | None = None
-        self.done = threading.Event()
-        # list.pop() is atomic: the loop pops it to take the request, a timed-out
-        # submit() pops it to cancel, so a request is either applied and answered or
-        # cancelled and never applied, never applied with its reply lost.
-        self.token = [True]
-
-
-class LoopMailbox:
-    """Requests from the server thread to the loop thread, without the loop ever waiting.
-
-    Server side: ``submit(request, timeout_s)`` queues the request and waits on its event
-    (the loop is never waited on by anything but this).  If the loop has not *taken* the
-    request within ``timeout_s``, it is cancelled (it will never be applied) and an error
-    reply returned; once taken, it is applied and its real reply returned.  At most
-    ``capacity`` requests (cancelled ones included, until a tick drops them) wait at once;
-    beyond that ``submit`` answers "busy" at once.
-
-    Loop side: ``if mailbox: mailbox.drain(apply)`` once per tick.  ``drain`` pops at most
-    ``max_per_tick`` requests (non-blocking ``deque.popleft``), calls ``apply(request)``
-    for each in the loop thread (it must be short: it runs inside the tick) and wakes the
-    waiting server thread with ``Event.set()``.  An exception in ``apply`` becomes an error
-    reply; it never reaches the loop.  ``apply`` returning None means "not yet": the
-    request (already taken, so never cancelled) is applied again at the next ``drain``,
-    before new ones; a command that waits for something (a reset waiting for its cause to
-    go) must itself give up after a bounded number of ticks.
-    """
-
-    def __init__(self, *, max_per_tick: int = 4, capacity: int = 64) -> None:
-        if max_per_tick < 1 or capacity < 1:
-            raise ValueError("max_per_tick and capacity must be >= 1")
-        self.max_per_tick: Final = max_per_tick
-        self.capacity: Final = capacity
-        self._queue: collections.deque[_Pending] = collections.deque()
-        self._deferred: collections.deque[_Pending] = collections.deque()
-
-    def __len__(self) -> int:
-        return len(self._queue) + len(self._deferred)
-
-    def __bool__(self) -> bool:
-        return bool(self._queue) or bool(self._deferred)
-
-    def submit(self, request: Request, timeout_s: float) -> Reply:
-        """Server side: the loop's reply to ``request``, or an error reply after ``timeout_s``."""
-        if len(self._queue) >= self.capacity:
-            return error_reply("busy: too many requests waiting for the control loop")
-        pending = _Pending(request)
-        self._queue.append(pending)
-        if not pending.done.wait(timeout_s):
-            try:
-                pending.token.pop()
-            except IndexError:
-                pass  # the loop took it just now: its reply follows within the tick
-            else:
-                return error_reply(
-                    f"timeout: the control loop did not take the request within {timeout_s} s"
-                )
-            pending.done.wait()
-        reply = pending.reply
-        return reply if reply is not None else error_reply("internal error: no reply")
-
-    def handler(self, timeout_s: float) -> Handler:
-        """``submit`` with a fixed timeout, as a ``ControlServer`` handler."""
-
-        def handle(request: Request) -> Reply:
-            return self.submit(request, timeout_s)
-
-        return handle
-
-    def drain(self, apply: Callable[[Request], Reply | None]) -> None:
-        """Loop side: apply at most ``max_per_tick`` waiting requests and wake their senders."""
-        queue = self._queue
-        deferred = self._deferred
-        budget = self.max_per_tick
-        for _ in range(len(deferred)):  # taken earlier, "not yet": ask again, first
-            if budget == 0:
-                return
-            budget -= 1
-            self._apply(deferred.popleft(), apply)
-        for _ in range(budget):
-            if not queue:
-                return
-            pending = queue.popleft()
-            try:
-                pending.token.pop()
-            except IndexError:
-                continue  # cancelled by a timed-out submit(): never applied
-            self._apply(pending, apply)
-
-    def _apply(self, pending: _Pending, apply: Callable[[Request], Reply | None]) -> None:
-        try:
-            reply = apply(pending.request)
-        except Exception as exc:  # a command's bug must not stop the loop
-            reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
-        if reply is None:
-            self._deferred.append(pending)
-            return
-        pending.reply = reply
-        pending.done.set()
-
-
-# ----------------------------------------------------------------------------- server
-
-
-class _Client:
-    __slots__ = ("closing", "inbuf", "outbuf", "sock")
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self.inbuf = bytearray()
-        self.outbuf = bytearray()
-        self.closing = False  # no more reading: close once outbuf is sent
+            os.mkdir(directory, 0o750 if gid != -1 else 0o700)
+            if gid != -1:
+                os.chown(directory, -1, gid)
+        except OSError as exc:
+            raise GripperdError(
+                f"control socket {path}: cannot create its directory {directory}: "
+                f"{exc.strerror or exc} (control_socket.path; its parent must exist)"
+            ) from None
+        st = os.lstat(directory)
+    except OSError as exc:
+        raise GripperdError(
+            f"control socket {path}: cannot reach its directory: {exc.strerror or exc}"
+        ) from None
+    where = f"control socket {path}: its directory {directory}"
+    advice = "put control_socket.path in a directory of its own, e.g. /run/gripperd"
+    if stat.S_ISLNK(st.st_mode):
+        raise GripperdError(f"{where} is a symbolic link; {advice}")
+    if not stat.S_ISDIR(st.st_mode):
+        raise GripperdError(f"{where} is not a directory")
+    if st.st_uid not in (os.geteuid(), 0):
+        raise GripperdError(
+            f"{where} belongs to uid {st.st_uid}, not to this user (uid {os.geteuid()}): "
+            f"whoever owns it could pose as gripperd; {advice}"
+        )
+    mode = stat.S_IMODE(st.st_mode)
+    if mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise GripperdError(
+            f"{where} is writable by others (mode {mode:04o}): another user could listen "
+            f"there first and pose as gripperd; {advice}"
+        )
 
 
 def _bind_path(path: str) -> None:
@@ -350,6 +118,8 @@ def _bind_path(path: str) -> None:
         st = os.lstat(path)
     except FileNotFoundError:
         return
+    except OSError as exc:
+        raise GripperdError(f"control socket {path}: {exc.strerror or exc}") from None
     if not stat.S_ISSOCK(st.st_mode):
         raise GripperdError(f"control socket {path}: a file that is not a socket is in the way")
     probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -366,43 +136,46 @@ def _bind_path(path: str) -> None:
         raise GripperdError(f"control socket {path}: another process is listening on it")
     finally:
         probe.close()
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(path)
-
-
-def _group_id(group: str) -> int:
     try:
-        return grp.getgrnam(group).gr_gid
-    except KeyError:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
         raise GripperdError(
-            f"control socket group {group!r} does not exist (create it, e.g. "
-            f"'groupadd --system {group}', or set control_socket.group)"
+            f"control socket {path}: cannot remove the stale socket left there (owner uid "
+            f"{st.st_uid}): {exc.strerror or exc}"
         ) from None
 
 
 class ControlServer:
-    """The control socket's server: one background thread, any number of short handlers.
+    """The control socket's server; see the module's docstring.
 
-    ``start()`` (or ``with``) binds ``cfg.path``, sets ``cfg.mode`` and ``cfg.group``,
-    listens and starts the thread; a problem (missing group, a file in the way, missing
-    directory) is a ``GripperdError`` and leaves no socket file.  ``handler`` is called
-    in the server thread for each valid request and its dict is the reply; an exception
-    in it becomes an error reply.  ``close()`` stops the thread, disconnects every client
-    and removes the socket file; it is idempotent.
+    ``bind()`` (synchronous, in the control process before its event loop runs), then
+    ``await serve()`` until ``close()``.  ``overflow_commands`` are the commands served on
+    an extra connection when the table is full (and never throttled).
     """
 
-    def __init__(self, cfg: ControlSocketConfig, handler: Handler) -> None:
+    def __init__(
+        self,
+        cfg: ControlSocketConfig,
+        handler: Handler,
+        *,
+        overflow_commands: Collection[str] = ("estop",),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.cfg: Final = cfg
         self._handler = handler
+        self._overflow_commands = frozenset(overflow_commands)
+        self._clock = clock
         self._log = structlog.get_logger("gripperd.control_socket")
         self._listener: socket.socket | None = None
         self._inode: tuple[int, int] | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = False
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._clients: dict[int, _Client] = {}
+        self._server: asyncio.AbstractServer | None = None
+        self._regular: set[_Conn] = set()
+        self._overflow: collections.deque[_Conn] = collections.deque()
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._rate = float(cfg.max_requests_per_s)
+        self._burst = max(1.0, self._rate / 4.0)
         self._closed = False
 
     @property
@@ -411,13 +184,16 @@ class ControlServer:
 
     @property
     def client_count(self) -> int:
-        return len(self._clients)
+        """Connected clients, the extra e-stop connections included."""
+        return len(self._regular) + len(self._overflow)
 
-    def start(self) -> Self:
-        if self._closed or self._thread is not None:
-            raise GripperdError("control socket: start() once, before close()")
+    # -- the socket file ------------------------------------------------------------------
+    def bind(self) -> None:
+        if self._listener is not None or self._closed:
+            raise GripperdError("control socket: bind() once, before close()")
         cfg = self.cfg
         gid = _group_id(cfg.group) if cfg.group is not None else -1
+        private_directory(cfg.path, gid)
         _bind_path(cfg.path)
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         bound = False
@@ -441,7 +217,7 @@ class ControlServer:
                     f"control socket {cfg.path}: cannot set group {cfg.group!r} / mode "
                     f"{cfg.mode:o}: {exc.strerror} (the daemon's user must be in the group)"
                 ) from None
-            listener.listen(max(8, cfg.max_clients))
+            listener.listen(socket.SOMAXCONN)
             listener.setblocking(False)
         except BaseException:
             listener.close()
@@ -451,215 +227,195 @@ class ControlServer:
             raise
         self._listener = listener
         self._inode = (st.st_dev, st.st_ino)
-        self._thread = threading.Thread(target=self._serve, name="gripperd-control", daemon=True)
-        self._thread.start()
-        self._log.info("control_socket_listening", path=cfg.path, mode=f"{cfg.mode:o}")
-        return self
-
-    def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self._stop = True
-        with contextlib.suppress(OSError):
-            self._wake_w.send(b"x")
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        for client in list(self._clients.values()):
-            client.sock.close()
-        self._clients.clear()
-        if self._listener is not None:
-            self._listener.close()
-            self._remove_own_file()
-        self._wake_r.close()
-        self._wake_w.close()
 
     def _remove_own_file(self) -> None:
         """Remove the socket file only if it is still ours (not a successor's)."""
         try:
             st = os.lstat(self.cfg.path)
-        except FileNotFoundError:
+        except OSError:
             return
         if (st.st_dev, st.st_ino) == self._inode:
-            with contextlib.suppress(FileNotFoundError):
+            with contextlib.suppress(OSError):
                 os.unlink(self.cfg.path)
 
-    def __enter__(self) -> Self:
-        return self.start()
+    # -- serving ----------------------------------------------------------------------------
+    async def serve(self) -> None:
+        """Accept and serve clients until ``close()``."""
+        if self._listener is None:
+            raise GripperdError("control socket: bind() first")
+        self._server = await asyncio.start_unix_server(
+            self._accepted, sock=self._listener, backlog=socket.SOMAXCONN
+        )
+        self._log.info("control_socket_listening", path=self.cfg.path, mode=f"{self.cfg.mode:o}")
+        async with self._server:
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._server.serve_forever()
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+    async def close(self) -> None:
+        """Stop accepting, disconnect every client, remove the socket file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._server is not None:
+            self._server.close()
+        for task in list(self._tasks):
+            task.cancel()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._listener is not None:
+            self._listener.close()
+            self._remove_own_file()
 
-    # -- the server thread
+    def _accepted(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.get_running_loop().create_task(self._client(reader, writer))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
-    def _serve(self) -> None:
-        listener = self._listener
-        assert listener is not None
-        sel = selectors.DefaultSelector()
-        sel.register(listener, selectors.EVENT_READ, None)
-        sel.register(self._wake_r, selectors.EVENT_READ, None)
-        try:
-            while not self._stop:
-                # Clients with complete lines left over from a capped round: no waiting.
-                backlog = any(b"\n" in c.inbuf for c in self._clients.values() if not c.closing)
-                for key, events in sel.select(0.0 if backlog else None):
-                    self._dispatch(sel, listener, key, events)
-                if backlog:
-                    for client in list(self._clients.values()):
-                        if not client.closing and b"\n" in client.inbuf:
-                            self._process(sel, client)
-        except Exception:
-            self._log.exception("control_socket_failed")
-        finally:
-            sel.close()
-
-    def _dispatch(
-        self,
-        sel: selectors.BaseSelector,
-        listener: socket.socket,
-        key: selectors.SelectorKey,
-        events: int,
-    ) -> None:
-        if key.fileobj is listener:
-            self._accept(sel, listener)
-        elif key.fileobj is self._wake_r:
-            with contextlib.suppress(OSError):
-                self._wake_r.recv(64)
+    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        overflow = len(self._regular) >= self.cfg.max_clients
+        conn = _Conn(writer, overflow, self._clock(), self._burst)
+        if overflow:
+            if len(self._overflow) >= OVERFLOW_SLOTS:
+                oldest = self._overflow.popleft()
+                oldest.writer.transport.abort()
+            self._overflow.append(conn)
         else:
-            client = self._clients.get(key.fd)
-            if client is None or client.sock is not key.fileobj:
-                return  # dropped earlier in this round
-            if events & selectors.EVENT_WRITE:
-                self._flush(sel, client)
-            if events & selectors.EVENT_READ and self._clients.get(key.fd) is client:
-                self._read(sel, client)
-
-    def _accept(self, sel: selectors.BaseSelector, listener: socket.socket) -> None:
-        for _ in range(64):
-            try:
-                sock, _addr = listener.accept()
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:
-                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
-                    self._log.warning("control_socket_accept_failed", error=str(exc))
-                return
-            sock.setblocking(False)
-            if len(self._clients) >= self.cfg.max_clients:
-                with contextlib.suppress(OSError):
-                    sock.send(_encode(error_reply("too many clients")), _SEND_FLAGS)
-                sock.close()
-                continue
-            client = _Client(sock)
-            self._clients[sock.fileno()] = client
-            sel.register(sock, selectors.EVENT_READ, None)
-
-    def _drop(self, sel: selectors.BaseSelector, client: _Client) -> None:
-        fd = client.sock.fileno()
-        if self._clients.pop(fd, None) is not None:
-            with contextlib.suppress(KeyError, ValueError):
-                sel.unregister(client.sock)
-        client.sock.close()
-
-    def _read(self, sel: selectors.BaseSelector, client: _Client) -> None:
-        if client.closing or b"\n" in client.inbuf:
-            return  # closing, or lines left from a capped round: no reading ahead
+            self._regular.add(conn)
+        with contextlib.suppress(OSError):
+            writer.transport.set_write_buffer_limits(high=self.cfg.max_output_bytes)
         try:
-            data = client.sock.recv(_RECV_BYTES)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            self._drop(sel, client)
-            return
-        if not data:  # EOF: answer the complete lines (a partial one is dropped), close
-            if self._process(sel, client, limit=None):
-                self._close_after_flush(sel, client)
-            return
-        client.inbuf += data
-        self._process(sel, client)
+            await self._converse(conn, reader)
+        except (ConnectionError, OSError):
+            pass
+        finally:
+            self._regular.discard(conn)
+            with contextlib.suppress(ValueError):
+                self._overflow.remove(conn)
+            writer.close()
 
-    def _process(
-        self, sel: selectors.BaseSelector, client: _Client, limit: int | None = _LINES_PER_ROUND
-    ) -> bool:
-        """Answer up to ``limit`` complete lines; False if the client is gone or closing."""
+    async def _converse(self, conn: _Conn, reader: asyncio.StreamReader) -> None:
+        clock = self._clock
         max_bytes = self.cfg.max_request_bytes
-        handled = 0
-        while limit is None or handled < limit:
-            nl = client.inbuf.find(b"\n")
-            if nl < 0:
-                if len(client.inbuf) > max_bytes:  # a partial line already too long
-                    self._refuse_oversized(sel, client)
-                    return False
-                return True
-            line = bytes(client.inbuf[:nl]).strip()
-            del client.inbuf[: nl + 1]
-            if nl > max_bytes:
-                self._refuse_oversized(sel, client)
-                return False
-            if not line:
+        buf = bytearray()
+        begun = 0.0  # when the partial line in buf began
+        last = clock()  # the last complete request (or the connection)
+        while True:
+            nl = buf.find(b"\n")
+            if nl >= 0:
+                line = bytes(buf[:nl])
+                del buf[: nl + 1]
+                if nl > max_bytes:
+                    await self._refuse_oversized(conn)
+                    return
+                begun = last = clock()
+                if not line.strip():
+                    continue
+                if not await self._request(conn, line) or conn.overflow:
+                    return
                 continue
-            handled += 1
-            if not self._queue_reply(sel, client, self._answer(line)):
-                return False
-        return True
+            if len(buf) > max_bytes:
+                await self._refuse_oversized(conn)
+                return
+            now = clock()
+            limit = self._wait_limit(conn, partial=bool(buf), begun=begun, last=last)
+            if now >= limit:
+                await self._timed_out(conn, bool(buf))
+                return
+            try:
+                async with asyncio.timeout(limit - now):
+                    data = await reader.read(_RECV_BYTES)
+            except TimeoutError:
+                continue
+            if not data:  # end of file: the last line may lack its newline
+                if buf.strip() and len(buf) <= max_bytes:
+                    await self._request(conn, bytes(buf))
+                return
+            if not buf:
+                begun = clock()
+            buf += data
 
-    def _answer(self, line: bytes) -> Reply:
+    def _wait_limit(self, conn: _Conn, *, partial: bool, begun: float, last: float) -> float:
+        """Until when to wait for more: a line begun must end within ``request_timeout_s``
+        (an extra connection's one request too); otherwise ``idle_timeout_s``."""
+        cfg = self.cfg
+        if partial:
+            return begun + cfg.request_timeout_s
+        if conn.overflow:
+            return last + cfg.request_timeout_s
+        return last + cfg.idle_timeout_s
+
+    async def _request(self, conn: _Conn, line: bytes) -> bool:
+        """Answer one request line; False when the connection is to be closed."""
         request = parse_request(line)
         if isinstance(request, str):
-            return error_reply(request)
+            return await self._send(conn, error_reply(request))
+        cmd = request["cmd"]
+        privileged = cmd in self._overflow_commands
+        if conn.overflow and not privileged:
+            served = ", ".join(sorted(self._overflow_commands))
+            await self._send(
+                conn,
+                error_reply(
+                    f"too many clients ({self.cfg.max_clients} connected): only {served} is "
+                    "served on an extra connection; try again when one disconnects"
+                ),
+            )
+            return False
+        if not privileged:
+            await self._throttle(conn)
         try:
-            reply = self._handler(request)
+            reply = await self._handler(request)
         except Exception as exc:
-            self._log.exception("control_socket_handler_failed", cmd=request.get("cmd"))
-            return error_reply(f"internal error: {type(exc).__name__}: {exc}")
+            self._log.exception("control_socket_handler_failed", cmd=cmd)
+            reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
         if not isinstance(reply, dict):
-            return error_reply("internal error: the handler's reply is not an object")
-        return reply
+            reply = error_reply("internal error: the handler's reply is not an object")
+        return await self._send(conn, reply)
 
-    def _refuse_oversized(self, sel: selectors.BaseSelector, client: _Client) -> None:
-        client.inbuf.clear()
-        message = f"request longer than {self.cfg.max_request_bytes} bytes; closing"
-        if self._queue_reply(sel, client, error_reply(message)):
-            self._close_after_flush(sel, client)
+    async def _throttle(self, conn: _Conn) -> None:
+        """At most ``max_requests_per_s`` per client: wait for a token (a token bucket)."""
+        now = self._clock()
+        rate = self._rate
+        tokens = min(self._burst, conn.tokens + (now - conn.refilled) * rate)
+        conn.refilled = now
+        if tokens < 1.0:
+            await asyncio.sleep((1.0 - tokens) / rate)
+            tokens = 1.0
+            conn.refilled = self._clock()
+        conn.tokens = tokens - 1.0
 
-    def _close_after_flush(self, sel: selectors.BaseSelector, client: _Client) -> None:
-        """Read no more; close once the buffered replies are sent (or at once if none)."""
-        client.inbuf.clear()
-        client.closing = True
-        self._flush(sel, client)
-
-    def _queue_reply(self, sel: selectors.BaseSelector, client: _Client, reply: Reply) -> bool:
-        """Buffer and try to send ``reply``; False if the client was dropped."""
-        client.outbuf += _encode(reply)
-        if len(client.outbuf) > self.cfg.max_output_bytes:
+    async def _send(self, conn: _Conn, reply: Reply) -> bool:
+        """Write one reply; False (and the client dropped) if it does not read them."""
+        writer = conn.writer
+        writer.write(encode_reply(reply))
+        if writer.transport.get_write_buffer_size() > self.cfg.max_output_bytes:
             self._log.warning("control_socket_client_dropped", reason="not reading its replies")
-            self._drop(sel, client)
+            writer.transport.abort()
             return False
-        return self._flush(sel, client)
-
-    def _flush(self, sel: selectors.BaseSelector, client: _Client) -> bool:
-        """Send what the socket takes now; (un)register for writing; False if dropped."""
         try:
-            while client.outbuf:
-                sent = client.sock.send(client.outbuf, _SEND_FLAGS)
-                del client.outbuf[:sent]
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError:
-            self._drop(sel, client)
+            async with asyncio.timeout(self.cfg.idle_timeout_s):
+                await writer.drain()
+        except TimeoutError:
+            self._log.warning("control_socket_client_dropped", reason="not reading its replies")
+            writer.transport.abort()
             return False
-        if not client.outbuf and client.closing:
-            self._drop(sel, client)
-            return False
-        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if client.outbuf else 0)
-        if client.closing:
-            events &= ~selectors.EVENT_READ
-        with contextlib.suppress(KeyError, ValueError):
-            if sel.get_key(client.sock).events != events:
-                sel.modify(client.sock, events)
         return True
+
+    async def _refuse_oversized(self, conn: _Conn) -> None:
+        message = f"request longer than {self.cfg.max_request_bytes} bytes; closing"
+        with contextlib.suppress(ConnectionError, OSError):
+            await self._send(conn, error_reply(message))
+
+    async def _timed_out(self, conn: _Conn, partial: bool) -> None:
+        """Close a connection that sent nothing (or half a line) for too long."""
+        if conn.overflow and not partial:
+            text = "too many clients: an extra connection must send its estop at once; closing"
+        elif partial:
+            text = (
+                f"request not finished within {self.cfg.request_timeout_s:g} s "
+                "(control_socket.request_timeout_s); closing"
+            )
+        else:
+            return  # idle: closed without a word (a reply nobody asked for would confuse)
+        with contextlib.suppress(ConnectionError, OSError):
+            await self._send(conn, error_reply(text))

@@ -1,42 +1,48 @@
-"""Recordings of per-tick data: filled by the loop in place, written to CSV by a thread.
+"""Recordings of per-tick data: stored by the loop in place, written to CSV elsewhere.
 
-A ``Recording`` is allocated whole before the loop sees it (by the control socket's
-server thread), so the loop's per-tick ``add`` only stores floats into a preallocated
-``array('d')``.  When it is full the loop hands it to the ``RecordWriter`` thread, which
-converts the tilt vectors to degrees and writes the CSV atomically (temporary file, fsync,
-rename): the loop never does file I/O, and a reader never sees half a file.
+``RecordBuffer`` is preallocated once (for the daemon, in the memory it shares with the
+control process, ``gripperd.daemon.shared``), so the loop's per-tick ``add`` only stores
+floats.  ``write_csv`` turns what was stored into the columns of
+``gripperd.daemon.record_format`` (degrees, phi only where it is defined, NaN as an empty
+field), in chunks, so the process writing it never holds the interpreter for long.
+``check_name`` is the rule for the names operators give.
 """
 
 from __future__ import annotations
 
-import array
 import io
 import math
-import queue
 import re
-import threading
 import time
+from array import array
 from collections.abc import Sequence
-from pathlib import Path
 from typing import BinaryIO, Final
 
 import numpy as np
-import structlog
+from numpy.typing import NDArray
 
 from gripperd.control.finger import FingerController
-from gripperd.daemon.record_format import RECORD_COLUMNS
-from gripperd.fileio import atomic_open
-from gripperd.sim.metrics import polar_deg
-from hal.base import N_FINGERS
+from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK, RECORD_COLUMNS
+from gripperd.display import PHI_MIN_ALPHA_DEG
+from hal.base import COILS_PER_FINGER, N_FINGERS
 
-_FIELDS: Final = 9  # t, p1, p2, ref p1, ref p2, coil, target p1, target p2, enabled
-_CHUNK_ROWS: Final = 600  # ~40 KB of text: each chunk's C calls take well under 100 us
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}\.csv$")
+VALUES_PER_TICK: Final = RECORD_BYTES_PER_TICK // 8
+_TICK: Final = 3  # deadline [s], lateness [s], state (1 enabled)
+_FINGER: Final = 14  # p, ref p, target p (2 each), coil, p rate (2), sliding (2), 3 LVDTs [m]
+_CHUNK_ROWS: Final = 600  # ~60 KB of text: each chunk's C calls take well under 100 us
+_NAME: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}\.csv")
+_FORMATS: Final = (
+    ["%.6f", "%.1f", "%d", "%d"] + ["%.5f"] * 12 + ["%d"] + ["%.6g"] * 4 + ["%.6f"] * 3
+)
+assert _TICK + N_FINGERS * _FINGER == VALUES_PER_TICK
+assert len(_FORMATS) == len(RECORD_COLUMNS)
+
+Array = NDArray[np.float64]
 
 
 def check_name(name: str) -> str:
     """A recording's file name: a plain name ending in ``.csv``, or ``ValueError``."""
-    if not _NAME.match(name) or ".." in name:
+    if not _NAME.fullmatch(name) or ".." in name:
         raise ValueError(
             f"record name {name!r} must be a plain file name ending in .csv "
             "(letters, digits, '.', '_', '-'; no directories)"
@@ -49,134 +55,132 @@ def default_name() -> str:
     return time.strftime("record-%Y%m%dT%H%M%SZ.csv", time.gmtime())
 
 
-class Recording:
-    """``seconds`` of per-tick data of the three fingers, to be written to ``path``."""
+class RecordBuffer:
+    """Up to ``capacity`` ticks of the three fingers, in ``buf`` (``VALUES_PER_TICK``
+    float64 per tick; allocated here when not given)."""
 
-    __slots__ = ("_buf", "_i", "_period_s", "error", "n_ticks", "path", "rows", "seconds", "ticks")
+    __slots__ = ("_buf", "capacity", "limit", "ticks")
 
-    def __init__(self, path: Path, seconds: float, period_s: float) -> None:
-        self.path = path
-        self.seconds = seconds
-        self._period_s = period_s
-        self.n_ticks = max(1, math.ceil(seconds / period_s))
-        self._buf = array.array("d", bytes(8 * self.n_ticks * N_FINGERS * _FIELDS))
-        self._i = 0
+    def __init__(self, capacity: int, buf: memoryview[float] | None = None) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1 tick, got {capacity}")
+        need = capacity * VALUES_PER_TICK
+        if buf is None:
+            self._buf: memoryview[float] | array[float] = array("d", bytes(8 * need))
+        elif buf.format != "d" or len(buf) < need:
+            raise ValueError(f"buf must hold {need} float64, got {len(buf)}")
+        else:
+            self._buf = buf
+        self.capacity = capacity
+        self.limit = capacity  # ticks of the recording under way
         self.ticks = 0
-        self.rows = 0  # set once written
-        self.error: str | None = None
+
+    def start(self, ticks: int) -> None:
+        """A new recording of ``ticks`` ticks (at most ``capacity``)."""
+        if not 1 <= ticks <= self.capacity:
+            raise ValueError(f"a recording of {ticks} ticks does not fit ({self.capacity})")
+        self.limit = ticks
+        self.ticks = 0
 
     @property
     def full(self) -> bool:
-        return self.ticks >= self.n_ticks
+        return self.ticks >= self.limit
 
-    @property
-    def elapsed_s(self) -> float:
-        return self.ticks * self._period_s
-
-    def add(self, fingers: Sequence[FingerController], coils: Sequence[int], enabled: bool) -> bool:
+    def add(
+        self,
+        deadline_s: float,
+        lateness_s: float,
+        enabled: bool,
+        fingers: Sequence[FingerController],
+        coils: Sequence[int],
+        lvdt_m: Sequence[float],
+    ) -> bool:
         """Loop side, once per tick: store this tick; True once the recording is full."""
         buf = self._buf
-        i = self._i
-        t = self.ticks * self._period_s
-        state = 1.0 if enabled else 0.0
+        i = self.ticks * VALUES_PER_TICK
+        buf[i] = deadline_s
+        buf[i + 1] = lateness_s
+        buf[i + 2] = 1.0 if enabled else 0.0
+        i += _TICK
         for f in range(N_FINGERS):
             fc = fingers[f]
             ref = fc.reference
-            buf[i] = t
-            buf[i + 1] = fc.p1
-            buf[i + 2] = fc.p2
-            buf[i + 3] = ref.p1
-            buf[i + 4] = ref.p2
-            buf[i + 5] = coils[f]
-            buf[i + 6] = ref.target_p1
-            buf[i + 7] = ref.target_p2
-            buf[i + 8] = state
-            i += _FIELDS
-        self._i = i
-        self.ticks += 1
-        return self.ticks >= self.n_ticks
+            z = COILS_PER_FINGER * f
+            buf[i] = fc.p1
+            buf[i + 1] = fc.p2
+            buf[i + 2] = ref.p1
+            buf[i + 3] = ref.p2
+            buf[i + 4] = ref.target_p1
+            buf[i + 5] = ref.target_p2
+            buf[i + 6] = coils[f]
+            buf[i + 7] = fc.v1
+            buf[i + 8] = fc.v2
+            buf[i + 9] = fc.sx
+            buf[i + 10] = fc.sy
+            buf[i + 11] = lvdt_m[z]
+            buf[i + 12] = lvdt_m[z + 1]
+            buf[i + 13] = lvdt_m[z + 2]
+            i += _FINGER
+        ticks = self.ticks + 1
+        self.ticks = ticks
+        return ticks >= self.limit
 
-    def write_csv(self, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -> int:
-        """Write the recorded ticks as CSV (degrees), one row per finger per tick.
-
-        In chunks of ``rows_per_chunk`` rows, letting other threads run between them:
-        this runs in the writer thread of the daemon, and every long C call (a big
-        conversion, encode or write) would hold the GIL the loop thread needs.  Returns
-        the number of rows.
-        """
-        a = np.frombuffer(self._buf, dtype=np.float64)[: self._i].reshape(-1, _FIELDS)
-        out.write((",".join(RECORD_COLUMNS) + "\n").encode())
-        fmt = ["%.6f", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d", "%.5f", "%.5f", "%d"]
-        finger_of_row = np.arange(len(a)) % N_FINGERS
-        for start in range(0, len(a), rows_per_chunk):
-            c = a[start : start + rows_per_chunk]
-            am, fm = polar_deg(c[:, 1:3])
-            ar, fr = polar_deg(c[:, 3:5])
-            at, ft = polar_deg(c[:, 6:8])
-            finger = finger_of_row[start : start + len(c)]
-            table = np.column_stack([c[:, 0], finger, am, fm, ar, fr, c[:, 5], at, ft, c[:, 8]])
-            buf = io.StringIO()
-            np.savetxt(buf, table, fmt=fmt, delimiter=",")
-            out.write(buf.getvalue().encode())
-            time.sleep(0)  # hand the GIL over if the loop is waiting for it
-        return len(a)
-
-    def csv_bytes(self) -> bytes:
-        """The whole CSV in memory (for tests and tools; the daemon streams it)."""
-        out = io.BytesIO()
-        self.write_csv(out)
-        return out.getvalue()
+    def values(self, ticks: int | None = None) -> Array:
+        """The first ``ticks`` ticks (default: all stored) as an array (ticks, values)."""
+        n = self.ticks if ticks is None else min(ticks, self.capacity)
+        flat = np.frombuffer(memoryview(self._buf), dtype=np.float64, count=n * VALUES_PER_TICK)
+        return flat.reshape(n, VALUES_PER_TICK)
 
 
-class RecordWriter:
-    """One thread that writes finished recordings; ``last`` is the latest one handed over."""
+def pose_columns(p: Array) -> tuple[Array, Array, Array, Array]:
+    """``(alpha, phi, x, y)`` [deg] of tilt vectors ``p`` (..., 2), as ``gripperd.display``:
+    phi NaN below ``PHI_MIN_ALPHA_DEG`` (and wherever p is unknown)."""
+    r = np.hypot(p[..., 0], p[..., 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha = np.degrees(np.arcsin(np.minimum(r, 1.0)))
+        phi = np.degrees(np.arctan2(p[..., 1], p[..., 0]))
+        phi = np.where(phi <= -180.0, phi + 360.0, phi)
+        phi = np.where(alpha >= PHI_MIN_ALPHA_DEG, phi, math.nan)
+        scale = np.where(r > 0.0, alpha / np.where(r > 0.0, r, 1.0), 0.0)
+    return alpha, phi, scale * p[..., 0], scale * p[..., 1]
 
-    def __init__(self, file_mode: int, gid: int = -1) -> None:
-        self._mode = file_mode
-        self._gid = gid
-        self._queue: queue.SimpleQueue[Recording | None] = queue.SimpleQueue()
-        self._log = structlog.get_logger("gripperd.record")
-        self._thread = threading.Thread(target=self._run, name="gripperd-record", daemon=True)
-        self._started = False
-        #: The latest recording handed over, and whether its file is written.
-        self.last: Recording | None = None
-        self.last_written = threading.Event()
 
-    def start(self) -> None:
-        self._thread.start()
-        self._started = True
+def write_csv(values: Array, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -> int:
+    """Write ``values`` (``RecordBuffer.values``) as the CSV of ``RECORD_COLUMNS``.
 
-    def submit(self, recording: Recording) -> None:
-        """Loop side: hand a full (or cut short) recording over; no I/O here."""
-        self.last_written.clear()
-        self.last = recording
-        self._queue.put(recording)
-
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Write what was handed over, then stop the thread."""
-        if self._started:
-            self._queue.put(None)
-            self._thread.join(timeout_s)
-            self._started = False
-
-    def _run(self) -> None:
-        while True:
-            recording = self._queue.get()
-            if recording is None:
-                return
-            self._write(recording)
-
-    def _write(self, recording: Recording) -> None:
-        try:
-            with atomic_open(recording.path, mode=self._mode, gid=self._gid) as out:
-                recording.write_csv(out)
-        except Exception as exc:  # a full disk must not take the daemon down
-            recording.error = f"{type(exc).__name__}: {exc}"
-            self._log.error("record_failed", path=str(recording.path), error=recording.error)
-        else:
-            recording.rows = recording.ticks * N_FINGERS
-            self._log.info(
-                "recorded", path=str(recording.path), rows=recording.rows, seconds=recording.seconds
-            )
-        if recording is self.last:
-            self.last_written.set()
+    One row per finger per tick; ``t_s`` from the first tick's deadline.  In chunks,
+    letting other threads run between them.  Returns the number of rows.
+    """
+    out.write((",".join(RECORD_COLUMNS) + "\n").encode())
+    ticks = len(values)
+    if not ticks:
+        return 0
+    t0 = values[0, 0]
+    per_chunk = max(1, rows_per_chunk // N_FINGERS)
+    for start in range(0, ticks, per_chunk):
+        block = values[start : start + per_chunk]
+        n = len(block)
+        head = np.repeat(block[:, :_TICK], N_FINGERS, axis=0)
+        fingers = block[:, _TICK:].reshape(n * N_FINGERS, _FINGER)
+        pose = np.column_stack(pose_columns(fingers[:, 0:2]))
+        ref = np.column_stack(pose_columns(fingers[:, 2:4]))
+        target = np.column_stack(pose_columns(fingers[:, 4:6]))
+        table = np.column_stack(
+            [
+                head[:, 0] - t0,
+                head[:, 1] * 1e6,
+                np.tile(np.arange(N_FINGERS), n),
+                head[:, 2],
+                pose,
+                ref,
+                target,
+                fingers[:, 6],
+                fingers[:, 7:11],
+                fingers[:, 11:14] * 1e3,
+            ]
+        )
+        text = io.StringIO()
+        np.savetxt(text, table, fmt=_FORMATS, delimiter=",")
+        out.write(text.getvalue().replace("nan", "").encode())
+        time.sleep(0)  # let another thread have the interpreter between chunks
+    return ticks * N_FINGERS

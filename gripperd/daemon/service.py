@@ -1,43 +1,39 @@
-"""The daemon: its states, the operators' commands, and the tick the fixed-rate loop runs.
+"""The daemon's loop side: its states, the commands it applies, and the tick it runs.
 
 States (``DaemonState``, docs/control-protocol.md): ``starting`` until the backend is open
 and every finger's position has been read; then ``disabled`` (positions read, estimators
-running, coils off) or, with ``daemon.start_enabled``, ``enabled`` (control active);
-``fault`` whenever the supervisor has latched a fault (coils off) until a ``reset``
-succeeds, which always lands in ``disabled``; ``shutdown`` once the loop has stopped.
+running, coils off) or, with ``daemon.start_enabled``, ``enabled``; ``fault`` whenever the
+supervisor has latched a fault (coils off) until a ``reset`` succeeds, which always lands
+in ``disabled``; ``shutdown`` once the loop has stopped.
 
-Threads.  Everything that touches the controller, the supervisor or the backend runs in
-the loop thread: the control socket's server thread only checks a request's arguments,
-builds the status reply from values the loop has published (plain attribute reads), and
-hands every other command to the loop through a ``LoopMailbox``, which the tick drains
-before it reads.  A recording is allocated by the server thread, filled by the loop with
-plain float stores, and written to disk by the ``RecordWriter`` thread.  Nothing in the
-tick blocks, allocates per tick or logs, except on an event (a state change, a command).
+This runs in the loop's process, which has no other thread.  The control process
+(``gripperd.daemon.control_process``) serves the socket and talks to it only through the
+shared memory (``gripperd.daemon.shared``: the status this publishes, the e-stop counter,
+the recording buffer) and the channel's pipes (commands in, replies and events out), all
+non-blocking here.  docs/daemon.md has the whole picture.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
+import signal
 import time
+from collections import deque
 from enum import StrEnum
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 import structlog
 
 from gripperd.control.gripper import TargetError
-from gripperd.daemon.control_socket import (
-    CommandError,
-    CommandTable,
-    LoopMailbox,
-    Reply,
-    Request,
-    error_reply,
-)
-from gripperd.daemon.recorder import Recording, RecordWriter, check_name, default_name
+from gripperd.daemon import shared as sh
+from gripperd.daemon.channel import ChannelEnd, Message
+from gripperd.daemon.commands import CommandError, Reply, error_reply
+from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
-from gripperd.model.kinematics import polar_from_tilt, tip_direction_from_tilt
+from gripperd.daemon.supervisor import CAUSE_NAMES, Fault
+from gripperd.display import plane_deg, polar_deg
 from hal.base import N_FINGERS, HalError
 
 if TYPE_CHECKING:
@@ -46,10 +42,6 @@ if TYPE_CHECKING:
     from gripperd.loop.fixed_rate import FixedRateLoop
     from gripperd.sim.driver import ScenarioDriver
     from gripperd.tick import ControlTick
-
-
-#: How old the percentiles in a ``status`` reply may be [s] (counters are always fresh).
-_FIGURES_MAX_AGE_S: Final = 0.25
 
 
 class DaemonState(StrEnum):
@@ -62,209 +54,335 @@ class DaemonState(StrEnum):
     SHUTDOWN = "shutdown"
 
 
-#: The commands of the control socket, with their arguments (docs/control-protocol.md).
-_COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
-    "status": ({}, {}),
-    "enable": ({}, {}),
-    "disable": ({}, {}),
-    "estop": ({}, {}),
-    "reset": ({}, {}),
-    "jog": (
-        {"finger": int},
-        {"alpha_deg": float, "phi_deg": float, "dx_deg": float, "dy_deg": float},
-    ),
-    "record": ({"seconds": float}, {"name": str}),
-}
+#: The states in the order their index is published (``shared.STATE``).
+STATES: Final = tuple(DaemonState)
+FAULTS: Final = tuple(Fault)
 
-
-def command_table() -> CommandTable:
-    """The table that checks every request's command and arguments (the server thread)."""
-    table = CommandTable()
-    for name, (required, optional) in _COMMANDS.items():
-        table.add(name, required=required, optional=optional)
-    return table
-
-
-def _polar_deg(p1: float, p2: float) -> tuple[float, float]:
-    """``(alpha, phi)`` [deg] of a tilt vector; phi in (-180, 180], 0 at the centre."""
-    alpha, phi = polar_from_tilt(p1, p2)
-    phi_deg = math.degrees(phi)
-    return (math.degrees(alpha), phi_deg + 360.0 if phi_deg <= -180.0 else phi_deg)
-
-
-def _plane_deg(p1: float, p2: float) -> tuple[float, float]:
-    """``(x, y) = alpha (cos phi, sin phi)`` [deg]: the tilt plane, continuous at the centre."""
-    r = math.hypot(p1, p2)
-    if r == 0.0:
-        return (0.0, 0.0)
-    alpha = math.degrees(polar_from_tilt(p1, p2)[0])
-    return (alpha * p1 / r, alpha * p2 / r)
-
-
-def _tip_angle_deg(p1: float, p2: float, q1: float, q2: float) -> float:
-    """Angle [deg] between the finger directions of two tilt vectors."""
-    ux, uy, uz = tip_direction_from_tilt(p1, p2)
-    vx, vy, vz = tip_direction_from_tilt(q1, q2)
-    cross = math.sqrt(
-        (uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2
-    )
-    return math.degrees(math.atan2(cross, ux * vx + uy * vy + uz * vz))
+#: How often the loop looks at the command pipe even without a hint [s].
+_POLL_EVERY_S: Final = 0.1
+#: Shortest interval between two publications of the status [s].
+_PUBLISH_EVERY_S: Final = 0.001
 
 
 class Daemon:
-    """The loop's tick (``__call__``), the commands it applies, and the status it shows."""
+    """The loop's tick (``__call__``), the commands it applies, what it publishes."""
 
     def __init__(
         self,
         config: GripperdConfig,
         tick: ControlTick,
         notifier: Notifier,
+        shared: sh.SharedRegion,
+        channel: ChannelEnd | None = None,
         *,
         driver: ScenarioDriver | None = None,
-        trace: Recording | None = None,
+        trace: RecordBuffer | None = None,
         start_enabled: bool | None = None,
-        record_gid: int = -1,
     ) -> None:
         self.config = config
         self.tick = tick
-        self._tick = tick
         self._controller = tick.controller
         self._fingers: tuple[FingerController, ...] = tick.controller.fingers
         self._sup = tick.supervisor
         self._backend = tick.backend
         self._notifier = notifier
+        self._shared = shared
+        self._ints = shared.ints
+        self._channel = channel
         self.driver = driver
         self._trace = trace
         self._dt = config.control.period_s
+        self._rate_hz = config.control.rate_hz
         self._start_enabled = (
             config.daemon.start_enabled if start_enabled is None else start_enabled
         )
-        self._status_every = round(config.log.status_interval_s * config.control.rate_hz)
         self._reset_timeout_s = config.daemon.reset_timeout_s
-        self._settled_deg = config.daemon.settled_tolerance_deg
+        self._per_tick = config.daemon.commands_per_tick
         self._log = structlog.get_logger("gripperd.daemon")
-        self.mailbox = LoopMailbox(max_per_tick=config.daemon.commands_per_tick)
-        self.table = command_table()
-        self.writer = RecordWriter(config.record.file_mode, record_gid)
-        self._record_dir = Path(config.record.directory)
-        self._recording: Recording | None = None
+        self._record = (
+            RecordBuffer(shared.record_ticks, shared.record) if shared.record_ticks else None
+        )
+        self._recording = False
         # Pinged only from this loop's own progress: a stalled loop stops the pings.
         # A latched fault does NOT stop them: a restart would lose the latch.
         self._watchdog = WatchdogGate(notifier)
         self.loop: FixedRateLoop | None = None
         self.state = DaemonState.STARTING
+        self._state_index = STATES.index(self.state)
         self.executed = 0
-        self._t_start = time.monotonic()
+        self._queue: deque[Message] = deque()
+        self._deferred: deque[Message] = deque()
+        self._outbox: deque[Message] = deque()
+        self._hint_seen = 0
+        self._estops_seen = 0
+        self._next_poll = 0
+        self._poll_every = max(1, round(_POLL_EVERY_S * self._rate_hz))
+        self._publish_every = max(1, math.ceil(_PUBLISH_EVERY_S * self._rate_hz))
+        self._next_publish = 0
+        self._published_fault: Fault | None = None
         self._overruns_logged = 0
         self._next_overrun_log = 0
-        self._figures: dict[str, float | int | None] | None = None
-        self._figures_at = 0.0
+        #: Set from a signal handler: the reason of an e-stop or a suspension (Ctrl-Z).
+        self.signal_estop: str | None = None
+        self.suspend_requested = False
+        #: Why the daemon must stop on its own (the control process died), else None.
+        self.failure: str | None = None
 
     # -- lifecycle (loop thread) --------------------------------------------------------------
     def started(self) -> None:
         """The backend is open and the first positions are read: leave ``starting``."""
-        self.writer.start()
-        self._t_start = time.monotonic()
+        self._shared.status[sh.STARTED_S] = time.monotonic()
         self._set_state(DaemonState.ENABLED if self._start_enabled else DaemonState.DISABLED)
+        self._publish(time.monotonic())
 
     def stopped(self) -> None:
-        """The loop has stopped (the backend is being closed: coils off)."""
-        if self._recording is not None:  # keep what was recorded: no lost data
-            self.writer.submit(self._recording)
-            self._recording = None
+        """The loop has stopped (the backend is closed: coils off): tell the control process."""
+        if self._recording:  # keep what was recorded: no lost data
+            self._recording_done(cut_short=True)
         self._set_state(DaemonState.SHUTDOWN)
-        self.writer.close()
+        self._publish(time.monotonic())
+        self._send_replies()
+        if self._channel is not None:
+            self._channel.send({"event": "shutdown"})
 
     def _set_state(self, state: DaemonState, **why: Any) -> None:
         if state is self.state:
             return
         previous = self.state
         self.state = state
-        self._tick.enabled = state is DaemonState.ENABLED
+        self._state_index = STATES.index(state)
+        self.tick.enabled = state is DaemonState.ENABLED
+        self._next_publish = 0  # publish at once
         self._log.info("state", state=str(state), previous=str(previous), **why)
         if previous is not DaemonState.STARTING:  # READY=1 carries the first state
-            self._notifier.status(format_status(str(state), rate_hz=self.config.control.rate_hz))
+            self._notifier.status(format_status(str(state), rate_hz=self._rate_hz))
 
     # -- the tick (loop thread) ---------------------------------------------------------------
     def __call__(self, k: int, deadline_s: float) -> bool:
-        mailbox = self.mailbox
-        if mailbox:
-            mailbox.drain(self.apply)
+        ints = self._ints
+        if ints[sh.ESTOP_REQUESTS] != self._estops_seen or self.signal_estop is not None:
+            self._outside_estop()
+        channel = self._channel
+        if channel is not None and (
+            ints[sh.REQUEST_HINT] != self._hint_seen or k >= self._next_poll
+        ):
+            self._poll(k)
+        if self._queue or self._deferred:
+            self._drain()
         sup = self._sup
-        sup.check_overrun(k)
+        loop = self.loop
+        lateness = loop.lateness_s if loop is not None else 0.0
+        sup.check_schedule(k, lateness)
         # Controller time: executed ticks times the period.  The reference, the estimators
         # and a tick-driven plant (sim, the CAN node) all advance one period per executed
         # tick, so after skipped deadlines a scenario stays in step with them.
         t = self.executed * self._dt
         self.executed += 1
-        tick = self._tick
+        tick = self.tick
         if self.driver is not None and self.state is DaemonState.ENABLED:
             self.driver.apply(t, tick.command)
         keep = tick(k, deadline_s)
         if sup.fault is not None and self.state is not DaemonState.FAULT:
             self._fault_latched()
-        recording = self._recording
-        if recording is not None and recording.add(self._fingers, tick.command.coil, tick.enabled):
-            self._recording = None
-            self.writer.submit(recording)
+        enabled = tick.enabled
+        record = self._record
+        if self._recording and record is not None:
+            full = record.add(
+                deadline_s, lateness, enabled, self._fingers, tick.written, tick.measurement.lvdt_m
+            )
+            ints[sh.RECORD_TICKS] = record.ticks
+            if full:
+                self._recording_done(cut_short=False)
         trace = self._trace
         if trace is not None and not trace.full:
-            trace.add(self._fingers, tick.command.coil, tick.enabled)
+            trace.add(
+                deadline_s, lateness, enabled, self._fingers, tick.written, tick.measurement.lvdt_m
+            )
         self._watchdog.tick(keep)
-        every = self._status_every
-        if every and k and self.executed % every == 0:
-            self._status_event()
-        loop = self.loop
+        if (k >= self._next_publish or self._outbox) and self._publish(deadline_s):
+            self._next_publish = k + self._publish_every
+            if self._outbox:
+                self._send_replies()
         if (
             loop is not None
-            and loop.overruns != self._overruns_logged
+            and loop.skipped != self._overruns_logged
             and self.executed >= self._next_overrun_log
         ):
             self._overrun_event(loop)
-        return keep
+        if self.suspend_requested:
+            self._suspend()
+        return keep and self.failure is None
 
     def _overrun_event(self, loop: FixedRateLoop) -> None:
         """At most one event a second, however many overruns: an event, never per tick."""
         self._log.warning(
             "overruns",
-            new=loop.overruns - self._overruns_logged,
-            total=loop.overruns,
-            skipped=loop.skipped,
+            missed=loop.skipped - self._overruns_logged,
+            missed_total=loop.skipped,
+            overruns_total=loop.overruns,
+            lateness_max_us=round(loop.lateness.max * 1e6, 1),
         )
-        self._overruns_logged = loop.overruns
-        self._next_overrun_log = self.executed + round(self.config.control.rate_hz)
+        self._overruns_logged = loop.skipped
+        self._next_overrun_log = self.executed + round(self._rate_hz)
 
     def _fault_latched(self) -> None:
         sup = self._sup
-        self._tick.command.all_off()  # belt and braces: the supervisor forced them off
+        self.tick.command.all_off()  # belt and braces: the supervisor forced them off
         self._log.error("fault", code=str(sup.fault), error=sup.message, coils="off")
         self._set_state(DaemonState.FAULT, code=str(sup.fault))
+        with contextlib.suppress(HalError):
+            self._backend.report_fault(str(sup.fault), estop=sup.fault is Fault.ESTOP)
 
-    def _status_event(self) -> None:
-        loop = self.loop
-        if loop is None:
+    def _outside_estop(self) -> None:
+        """An e-stop from the control socket (shared counter) or from a signal."""
+        requests = self._ints[sh.ESTOP_REQUESTS]
+        if requests != self._estops_seen:
+            self._estops_seen = requests
+            self._estop("e-stop from the control socket")
+            self._ints[sh.ESTOP_ACKS] = requests
+        reason = self.signal_estop
+        if reason is not None:
+            self.signal_estop = None
+            self._estop(f"e-stop by signal {reason}")
+
+    def _suspend(self) -> None:
+        """Ctrl-Z (SIGTSTP): an e-stop latched and the coils written off, then stop."""
+        if self._sup.fault is None:
+            self._estop("suspended by SIGTSTP (Ctrl-Z): coils off before stopping")
+        if self.tick.written != [0, 0, 0]:
+            return  # this tick wrote its coils before the latch: the next one writes off
+        self.suspend_requested = False
+        self._log.warning("suspending", signal="SIGTSTP", coils="off")
+        os.kill(os.getpid(), signal.SIGSTOP)
+
+    def _estop(self, message: str) -> None:
+        self._sup.estop(message)
+        self.tick.command.all_off()
+        with contextlib.suppress(HalError):  # can: the node latches it too
+            self._backend.estop()
+        if self.state is not DaemonState.FAULT:
+            self._fault_latched()
+
+    # -- publishing (loop thread, every few ticks and on a change) ------------------------------
+    def _send_replies(self) -> None:
+        channel = self._channel
+        outbox = self._outbox
+        while outbox:
+            message = outbox.popleft()
+            if channel is not None:
+                channel.send(message)
+
+    def _publish(self, now_s: float) -> bool:
+        """Publish the status; False if the control process held the lock (next time)."""
+        shared = self._shared
+        if not shared.lock.acquire(False):
+            return False
+        try:
+            st = shared.status
+            sup = self._sup
+            st[sh.PUBLISHED_S] = now_s
+            st[sh.STATE] = self._state_index
+            fault = sup.fault
+            if fault is not self._published_fault:
+                st[sh.FAULT] = -1.0 if fault is None else FAULTS.index(fault)
+            st[sh.RESET_BLOCKED] = 1.0 if sup.reset_blocked else 0.0
+            st[sh.CAUSES] = sup.cause_bits
+            loop = self.loop
+            if loop is not None:
+                st[sh.TICKS] = loop.ticks
+                st[sh.OVERRUNS] = loop.overruns
+                st[sh.SKIPPED] = loop.skipped
+            written = self.tick.written
+            i = sh.FINGERS
+            for f in range(N_FINGERS):
+                fc = self._fingers[f]
+                ref = fc.reference
+                st[i] = fc.p1
+                st[i + 1] = fc.p2
+                st[i + 2] = ref.p1
+                st[i + 3] = ref.p2
+                st[i + 4] = ref.target_p1
+                st[i + 5] = ref.target_p2
+                st[i + 6] = written[f]
+                st[i + 7] = 1.0 if ref.settled else 0.0
+                i += sh.FINGER_VALUES
+            if fault is not self._published_fault:
+                shared.set_text(sup.message)
+                self._published_fault = fault
+        finally:
+            shared.lock.release()
+        return True
+
+    # -- commands (loop thread, from the channel) ---------------------------------------------
+    def _poll(self, k: int) -> None:
+        channel = self._channel
+        assert channel is not None
+        self._hint_seen = self._ints[sh.REQUEST_HINT]
+        self._next_poll = k + self._poll_every
+        channel.flush()
+        if not channel.poll():
+            self._control_lost()
             return
-        figures = rounded(loop.figures())
-        self._log.info("status", state=str(self.state), **figures)
-        self._notifier.status(format_status(str(self.state), **figures))
+        inbox = channel.inbox
+        while inbox:
+            self._queue.append(inbox.popleft())
 
-    # -- commands (loop thread, from the mailbox) ---------------------------------------------
-    def apply(self, request: Request) -> Reply | None:
+    def _control_lost(self) -> None:
+        """The control process is gone: nobody can command or e-stop through the socket."""
+        if self.failure is not None:
+            return
+        self.failure = "the control process exited: operators can no longer reach gripperd"
+        self._channel = None
+        self._sup.trip(self.failure)
+        self.tick.command.all_off()
+        self._log.error("control_process_lost", error=self.failure, coils="off")
+
+    def _drain(self) -> None:
+        """Apply at most ``daemon.commands_per_tick`` requests: deferred ones first."""
+        budget = self._per_tick
+        deferred = self._deferred
+        for _ in range(len(deferred)):
+            if budget == 0:
+                return
+            budget -= 1
+            self._answer(deferred.popleft())
+        queue = self._queue
+        while queue and budget:
+            budget -= 1
+            request = queue.popleft()
+            if time.monotonic() > request.get("deadline", math.inf):
+                self._reply(request, error_reply("expired: the control loop took too long"))
+                continue
+            self._answer(request)
+
+    def _answer(self, request: Message) -> None:
+        try:
+            reply = self.apply(request)
+        except Exception as exc:  # a command's bug must not stop the loop
+            reply = error_reply(f"internal error: {type(exc).__name__}: {exc}")
+        if reply is None:
+            self._deferred.append(request)
+            return
+        self._reply(request, reply)
+
+    def _reply(self, request: Message, reply: Reply) -> None:
+        """Sent after the next publication, so a status asked for after it shows it."""
+        self._outbox.append({"id": request.get("id"), "reply": reply})
+
+    def apply(self, request: Message) -> Reply | None:
         """Apply one checked request; None: not yet (a reset waiting for its cause to go)."""
-        cmd = request["cmd"]
+        cmd = request.get("cmd")
         try:
             if cmd == "enable":
                 return self._enable()
             if cmd == "disable":
                 return self._disable()
-            if cmd == "estop":
-                return self._estop()
             if cmd == "reset":
                 return self._reset(request)
             if cmd == "jog":
                 return self._jog(request)
             if cmd == "record":
-                return self._start_recording(request["_recording"])
+                return self._start_recording(int(request["ticks"]))
         except CommandError as exc:
             return error_reply(str(exc))
         return error_reply(f"internal error: {cmd!r} is not a loop command")
@@ -278,40 +396,33 @@ class Daemon:
             raise CommandError(f"{self._fault_text()}: reset first")
         if self.state is not DaemonState.ENABLED:
             # Hold the pose the fingers are in: nothing moves until a jog.
-            self._controller.reset(self._tick.measurement)
+            self._controller.reset(self.tick.measurement)
             self._set_state(DaemonState.ENABLED, by="command")
-        return {"state": str(self.state)}
+        return {"ok": True, "state": str(self.state)}
 
     def _disable(self) -> Reply:
         if self.state is DaemonState.ENABLED:
             self._set_state(DaemonState.DISABLED, by="command")
-        return {"state": str(self.state)}
+        return {"ok": True, "state": str(self.state)}
 
-    def _estop(self) -> Reply:
-        self._sup.estop("e-stop from the control socket")
-        self._tick.command.all_off()
-        with contextlib.suppress(HalError):  # can: the node latches it too
-            self._backend.estop()
-        if self.state is not DaemonState.FAULT:
-            self._fault_latched()
-        return {"state": str(self.state)}
-
-    def _reset(self, request: Request) -> Reply | None:
+    def _reset(self, request: Message) -> Reply | None:
         sup = self._sup
         if sup.fault is None:
-            return {"state": str(self.state)}
-        deadline = request.get("_deadline")
+            return {"ok": True, "state": str(self.state)}
+        deadline = request.get("_reset_deadline")
         if deadline is None:  # the first attempt: the operator's reset edge
             sup.release_estop()
             with contextlib.suppress(HalError):
                 self._backend.clear_estop()
             # Wall time, not ticks: with the link down every tick waits for a read timeout.
-            deadline = request["_deadline"] = time.monotonic() + self._reset_timeout_s
+            deadline = request["_reset_deadline"] = time.monotonic() + self._reset_timeout_s
         fault, message = str(sup.fault), sup.message
         if sup.reset():
+            with contextlib.suppress(HalError):
+                self._backend.report_fault(None)
             self._log.info("fault_reset", code=fault, error=message)
             self._set_state(DaemonState.DISABLED, by="reset")
-            return {"state": str(self.state)}
+            return {"ok": True, "state": str(self.state)}
         if time.monotonic() < deadline:
             return None  # try again next tick: e.g. the node's answer to ESTOP CLEAR
         held = ", ".join(sup.causes())
@@ -322,7 +433,7 @@ class Daemon:
             "state": str(self.state),
         }
 
-    def _jog(self, request: Request) -> Reply:
+    def _jog(self, request: Message) -> Reply:
         finger = request["finger"]
         given = {k for k in ("alpha_deg", "phi_deg", "dx_deg", "dy_deg") if k in request}
         absolute = given == {"alpha_deg", "phi_deg"}
@@ -340,11 +451,13 @@ class Daemon:
                 )
         else:
             ref = self._fingers[finger].reference
-            x, y = _plane_deg(ref.target_p1, ref.target_p2)
+            x, y = plane_deg(ref.target_p1, ref.target_p2)
             x += float(request["dx_deg"])
             y += float(request["dy_deg"])
             alpha_deg = math.hypot(x, y)
             phi_deg = math.degrees(math.atan2(y, x)) if alpha_deg > 0.0 else 0.0
+        if not (math.isfinite(alpha_deg) and math.isfinite(phi_deg)):
+            raise CommandError("jog: the target must be finite")
         try:
             self._controller.check_target_deg(finger, alpha_deg, phi_deg)
         except TargetError as exc:
@@ -355,176 +468,39 @@ class Daemon:
             raise CommandError("gripper is disabled: enable it first")
         self._controller.set_target_deg(finger, alpha_deg, phi_deg)
         ref = self._fingers[finger].reference
-        ta, tp = _polar_deg(ref.target_p1, ref.target_p2)
-        return {"finger": finger, "target_alpha_deg": ta, "target_phi_deg": tp}
-
-    def _start_recording(self, recording: Recording) -> Reply:
-        if self._recording is not None:
-            raise CommandError(
-                f"busy: recording to {self._recording.path} for "
-                f"{self._recording.seconds - self._recording.elapsed_s:.1f} s more"
-            )
-        self._recording = recording
-        return {"path": str(recording.path), "seconds": recording.seconds}
-
-    # -- the control socket's handler (server thread) -----------------------------------------
-    def handle(self, request: Request) -> Reply:
-        """Check a request, answer ``status`` here, hand the rest to the loop; log it."""
-        error = self.table.check(request)
-        if error is not None:
-            return error
-        cmd = request["cmd"]
-        if cmd == "status":
-            return self.status()
-        if self.state is DaemonState.STARTING or self.state is DaemonState.SHUTDOWN:
-            return error_reply(f"gripperd is {self.state}: no commands now")
-        if cmd == "record":
-            try:
-                request = {"cmd": "record", "_recording": self._prepare_recording(request)}
-            except CommandError as exc:
-                return self._logged(request, error_reply(str(exc)))
-        reply = self.mailbox.submit(request, self.config.daemon.command_timeout_s)
-        if "ok" not in reply:
-            reply = {"ok": True, **reply}
-        return self._logged(request, reply)
-
-    def _logged(self, request: Request, reply: Reply) -> Reply:
-        args = {k: v for k, v in request.items() if k != "cmd" and not k.startswith("_")}
-        if reply.get("ok", True):
-            if "state" in reply:
-                args["state"] = reply["state"]
-            self._log.info("command", cmd=request["cmd"], **args)
-        else:
-            self._log.warning("command_refused", cmd=request["cmd"], **args, error=reply["error"])
-        return reply
-
-    def _prepare_recording(self, request: Request) -> Recording:
-        seconds = float(request["seconds"])
-        limit = self.config.record.max_seconds
-        if not (math.isfinite(seconds) and 0.0 < seconds <= limit):
-            raise CommandError(f"record: seconds must be > 0 and <= {limit:g}, got {seconds:g}")
-        try:
-            name = check_name(request.get("name") or default_name())
-        except ValueError as exc:
-            raise CommandError(f"record: {exc}") from None
-        directory = self._record_dir
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CommandError(
-                f"record: cannot create {directory}: {exc.strerror or exc} (record.directory)"
-            ) from None
-        return Recording(directory.resolve() / name, seconds, self._dt)
-
-    def status(self) -> Reply:
-        """The status reply, from values the loop has published (server thread)."""
-        sup = self._sup
-        fault = (
-            None
-            if sup.fault is None
-            else {"code": str(sup.fault), "message": sup.message, "cause_active": sup.cause_active}
-        )
-        coils = self._tick.written
-        fingers = []
-        for f, fc in enumerate(self._fingers):
-            ref = fc.reference
-            p1, p2 = fc.p1, fc.p2
-            a, phi = _polar_deg(p1, p2)
-            ra, rphi = _polar_deg(ref.p1, ref.p2)
-            ta, tphi = _polar_deg(ref.target_p1, ref.target_p2)
-            x, y = _plane_deg(p1, p2)
-            tx, ty = _plane_deg(ref.target_p1, ref.target_p2)
-            err = _tip_angle_deg(p1, p2, ref.target_p1, ref.target_p2)
-            fingers.append(
-                _known(
-                    {
-                        "finger": f,
-                        "alpha_deg": a,
-                        "phi_deg": phi,
-                        "ref_alpha_deg": ra,
-                        "ref_phi_deg": rphi,
-                        "target_alpha_deg": ta,
-                        "target_phi_deg": tphi,
-                        "x_deg": x,
-                        "y_deg": y,
-                        "target_x_deg": tx,
-                        "target_y_deg": ty,
-                        "error_deg": err,
-                        "coil": coils[f],
-                        "settled": ref.settled and err < self._settled_deg,
-                    }
-                )
-            )
+        ta, tp = polar_deg(ref.target_p1, ref.target_p2)
+        tx, ty = plane_deg(ref.target_p1, ref.target_p2)
         return {
             "ok": True,
-            "state": str(self.state),
-            "backend": self.config.hal.backend,
-            "uptime_s": round(time.monotonic() - self._t_start, 3),
-            "fault": fault,
-            "fingers": fingers,
-            "loop": self._loop_figures(),
-            "recording": self._recording_status(),
+            "finger": finger,
+            "target_alpha_deg": ta,
+            "target_phi_deg": tp if math.isfinite(tp) else None,
+            "target_x_deg": tx,
+            "target_y_deg": ty,
         }
 
-    def _loop_figures(self) -> dict[str, float | int | None] | None:
-        """The loop figures, recomputed at most every ``_FIGURES_MAX_AGE_S`` (server thread).
+    # -- recordings -----------------------------------------------------------------------------
+    def _start_recording(self, ticks: int) -> Reply:
+        record = self._record
+        if record is None:
+            raise CommandError("record: recordings are off (record.max_seconds is 0)")
+        if self._recording:
+            raise CommandError("busy: a recording is under way")
+        record.start(ticks)
+        self._ints[sh.RECORD_TICKS] = 0
+        self._ints[sh.RECORD_ACTIVE] = 1
+        self._recording = True
+        return {"ok": True, "ticks": ticks}
 
-        Percentiles over the statistics window cost a few hundred microseconds with the
-        GIL held, time the loop thread may be waiting for: a client polling ``status``
-        without pause must not cost the loop that on every request.  Counters are fresh.
-        """
-        loop = self.loop
-        if loop is None:
-            return None
-        now = time.monotonic()
-        cached = self._figures
-        if cached is None or now - self._figures_at > _FIGURES_MAX_AGE_S:
-            cached = self._figures = rounded(loop.figures())
-            self._figures_at = now
-        return {**cached, "ticks": loop.ticks, "overruns": loop.overruns, "skipped": loop.skipped}
-
-    def _recording_status(self) -> dict[str, Any] | None:
-        active = self._recording
-        if active is not None:
-            return {
-                "active": True,
-                "path": str(active.path),
-                "seconds": active.seconds,
-                "elapsed_s": round(active.elapsed_s, 3),
-            }
-        last = self.writer.last
-        if last is None:
-            return None
-        if not self.writer.last_written.is_set():  # recorded; the writer is at its file
-            return {
-                "active": True,
-                "path": str(last.path),
-                "seconds": last.seconds,
-                "elapsed_s": round(last.elapsed_s, 3),
-            }
-        return {
-            "active": False,
-            "path": str(last.path),
-            "seconds": last.seconds,
-            "rows": last.rows,
-            "error": last.error,
-        }
+    def _recording_done(self, *, cut_short: bool) -> None:
+        record = self._record
+        assert record is not None
+        self._recording = False
+        self._ints[sh.RECORD_ACTIVE] = 0
+        self._outbox.append({"event": "recorded", "ticks": record.ticks, "cut_short": cut_short})
 
 
-def _known(values: dict[str, Any]) -> dict[str, Any]:
-    """JSON has no NaN: a value that is not known (a NaN reading) is null."""
-    return {
-        k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in values.items()
-    }
-
-
-_COUNTS: Final = frozenset({"ticks", "overruns", "skipped"})
-
-
-def rounded(figures: dict[str, float]) -> dict[str, float | int | None]:
-    """Loop figures for a log line or a reply: counts as integers, times to 0.1 (us);
-    null before the first tick."""
-    return {
-        k: (int(v) if k in _COUNTS else round(v, 1)) if math.isfinite(v) else None
-        for k, v in figures.items()
-    }
+def cause_names(bits: float) -> list[str]:
+    """The cause names of a published ``CAUSES`` mask."""
+    mask = int(bits)
+    return [name for i, name in enumerate(CAUSE_NAMES) if mask & (1 << i)]

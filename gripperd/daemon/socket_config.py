@@ -60,6 +60,30 @@ class ControlSocketConfig:
         ge=1024,
     )
 
+    idle_timeout_s: float = param(
+        60.0,
+        doc="A client that sends no request for this long is disconnected (gripperctl "
+        "reconnects); frees the table of clients that went away without closing",
+        unit="s",
+        ge=1,
+        le=3600,
+    )
+    request_timeout_s: float = param(
+        2.0,
+        doc="A request line begun must end within this time, or the client is disconnected; "
+        "also how long an extra connection (table full) has to send its estop",
+        unit="s",
+        ge=0.05,
+        le=60,
+    )
+    max_requests_per_s: float = param(
+        200.0,
+        doc="Requests one client may send per second; more wait their turn (estop never waits)",
+        unit="1/s",
+        ge=1,
+        le=10000,
+    )
+
     def validate(self) -> list[tuple[str, str]]:
         problems: list[tuple[str, str]] = []
         if not self.enabled:
