@@ -78,10 +78,12 @@ class ControlTick:
         except HalTimeoutError:
             # No fresh position: no coil this tick; stale_ticks of these latch a fault.
             sup.check_measurement(m, False)
+            sup.sensors_lost()
             self._coils_off()
             return True
         except HalFaultError as exc:
             sup.trip_hal(exc.code, exc.message)  # latched; the cause held until a read
+            sup.sensors_lost()
             self._coils_off()
             return True
         sup.hal_ok()
@@ -90,7 +92,9 @@ class ControlTick:
         if not self.enabled:
             cmd.all_off()
             self.controller.follow_measured()
-        sup.check_fingers(self.controller.fingers)
+        fingers = self.controller.fingers
+        sup.check_fingers(fingers)
+        sup.check_sensors(fingers, m)
         sup.check_command(cmd)
         sup.apply(cmd)  # coils off while a fault is latched
         try:

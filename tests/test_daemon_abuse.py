@@ -344,3 +344,18 @@ def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
     assert by_event["state"][0] == 6
     components = {e["component"] for _, e in events}
     assert {"gripperd.daemon", "gripperd.control_socket", "gripperd.run"} <= components
+
+
+# -- defect 7: a sensor fault the readings alone cannot show ----------------------------------
+def test_a_differential_lvdt_offset_latches_instead_of_moving_the_finger(tmp_path: Path) -> None:
+    offset = {"kind": "lvdt_offset", "finger": 1, "start_s": 1.5, "duration_s": 60.0}
+    offset["offset_m"] = [1e-3, -0.5e-3, -0.5e-3]
+    config = e2e_config(tmp_path, hal={"sim": {"faults": [offset]}})
+    with running(tmp_path, config) as d:
+        assert d("enable")["ok"]
+        assert d("jog", finger=1, alpha_deg=20.0, phi_deg=0.0)["ok"]
+        s = d.wait_for(lambda s: s["state"] == "fault", timeout_s=20)
+        assert s["fault"]["code"] == "measurement_jump"
+        assert "finger 1" in s["fault"]["message"]
+        rows = _record(d, 0.2, "after.csv")
+        assert {r["coil"] for r in rows} == {"0"}

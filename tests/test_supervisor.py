@@ -260,3 +260,62 @@ def test_the_duty_count_restarts_while_faulted() -> None:
     sup.apply(cmd)
     assert cmd.coil == [0, 0, 0]
     assert sup.reset()  # the coil is off, so the cause is gone
+
+
+# -- sensor faults the model lets us see (issue 10, defect 7) ------------------------------
+class _Finger:
+    """What check_sensors reads of a controller: the measured tilt (from the exact inverse)."""
+
+    def __init__(self) -> None:
+        self.p1 = self.p2 = 0.0
+
+
+def _sensed(sup: Supervisor, m: Measurement, fingers: list[_Finger], k: int) -> None:
+    """One tick as the loop runs it: the schedule, the inverse, the sensor checks."""
+    from gripperd.model.lvdt import ExactInverse  # noqa: PLC0415
+
+    inverse = ExactInverse(FINGER.lever_arm_m, FINGER.joint_offset_m, 2)
+    sup.check_schedule(k, 0.0)
+    for f, fc in enumerate(fingers):
+        z = [m.lvdt_m[3 * f + i] / FINGER.area_ratio for i in range(3)]
+        fc.p1, fc.p2 = inverse.tilt(*z)
+    sup.check_sensors(fingers, m)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("dt", [5e-4, 1e-3, 2e-3])
+def test_a_differential_lvdt_offset_is_seen_as_a_jump(dt: float) -> None:
+    """The issue's case: [1, -0.5, -0.5] mm on one finger held at 20 deg moved its measured
+    alpha to 21.2 deg with no fault.  It is invisible in any one sample (it looks like a
+    tilt), but no coil can move a finger 1.5 deg in one tick."""
+    sup = Supervisor(SupervisorConfig(), dt, math.radians(35.0), FINGER)
+    fingers = [_Finger() for _ in range(3)]
+    for k in range(20):
+        _sensed(sup, _measurement(20.0, 0.0, seq=k + 1), fingers, k)
+    assert not sup.faulted
+    m = _measurement(20.0, 0.0, seq=21)
+    for i, offset_mm in enumerate((1.0, -0.5, -0.5)):
+        m.lvdt_m[i] += offset_mm * 1e-3
+    sup.check_measurement(m, True)
+    assert not sup.faulted  # in range, consistent: a single sample cannot tell
+    _sensed(sup, m, fingers, 20)
+    assert sup.fault is Fault.MEASUREMENT_JUMP
+    assert "finger 0" in sup.message
+    assert math.degrees(math.hypot(fingers[0].p1, fingers[0].p2)) > 21.0  # what it would hold
+
+
+def test_a_common_mode_offset_below_the_instant_check_is_seen_over_time() -> None:
+    """0.3 mm on every LVDT of a finger: 0.9 mm of sum, inside the 2 mm instant check."""
+    sup = Supervisor(SupervisorConfig(), DT, math.radians(35.0), FINGER)
+    fingers = [_Finger() for _ in range(3)]
+    ramp = 400  # the offset creeps in over 0.2 s: no jump
+    for k in range(1000):
+        m = _measurement(25.0, 40.0, seq=k + 1)
+        for i in range(3):
+            m.lvdt_m[6 + i] += 0.3e-3 * min(1.0, k / ramp)
+        sup.check_measurement(m, True)
+        _sensed(sup, m, fingers, k)
+        if sup.faulted:
+            break
+    assert sup.fault is Fault.MEASUREMENT_INCONSISTENT
+    assert "finger 2" in sup.message
+    assert "common mode" in sup.message

@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
+
+import pytest
 
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.supervisor import Fault, Supervisor
+from gripperd.sim.driver import ScenarioDriver
+from gripperd.sim.scenario import load_scenario
 from gripperd.tick import ControlTick
 from hal.base import CoilCommand, HalFaultError, HalTimeoutError, Measurement
 from hal.sim.backend import SimBackend
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class FlakyBackend(SimBackend):
@@ -148,3 +155,39 @@ def test_a_failed_command_write_latches_a_hal_fault_and_the_loop_goes_on(
         assert backend.sent
         assert all(c == [0, 0, 0] for c in backend.sent)
         assert sup.reset()  # reads succeed again: the HAL cause is gone
+
+
+@pytest.mark.parametrize("rate_hz", [500.0, 1000.0, 2000.0])
+@pytest.mark.parametrize("scenario", ["step", "circle", "centre"])
+def test_the_sensor_checks_raise_no_false_alarm_in_closed_loop(
+    sim_config: GripperdConfig, rate_hz: float, scenario: str
+) -> None:
+    """The jump and common-mode checks against a plant with noise, coil gain errors,
+    mains pickup and the actuator lag, through the shipped scenarios (a regression check
+    that their bounds leave room for real motion)."""
+    sim = dataclasses.replace(
+        sim_config.hal.sim,
+        seed=3,
+        coil_gain_error_max=0.3,
+        lvdt_noise_m=2e-6,
+        disturbance_amplitude_m=20e-6,
+    )
+    config = dataclasses.replace(
+        sim_config,
+        control=dataclasses.replace(sim_config.control, rate_hz=rate_hz),
+        hal=dataclasses.replace(sim_config.hal, sim=sim),
+    )
+    backend = SimBackend(config.finger, rate_hz, config.hal.sim)
+    controller = GripperController(config)
+    sup = Supervisor.from_config(config)
+    tick = ControlTick(backend, controller, sup)
+    plan = load_scenario(ROOT / "config" / "scenarios" / f"{scenario}.yaml")
+    driver = ScenarioDriver(plan, controller)
+    with backend:
+        tick.start()
+        driver.start()
+        for k in range(round(plan.duration_s * rate_hz)):
+            sup.check_schedule(k, 0.0)
+            driver.apply(k / rate_hz, tick.command)
+            tick(k, 0.0)
+            assert sup.fault is None, sup.message

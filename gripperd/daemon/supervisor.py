@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 
 from gripperd.config.fields import param
 from gripperd.control.finger import FingerController
+from gripperd.model.lvdt import bellows_from_tilt_exact
+from gripperd.model.params import FingerParams
 from hal.base import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
@@ -31,6 +33,7 @@ class Fault(StrEnum):
     MEASUREMENT_INVALID = "measurement_invalid"  # NaN or infinite
     MEASUREMENT_RANGE = "measurement_range"
     MEASUREMENT_INCONSISTENT = "measurement_inconsistent"
+    MEASUREMENT_JUMP = "measurement_jump"  # a tilt step no coil can make: a sensor did
     ENVELOPE = "envelope"
     COIL_DUTY = "coil_duty"
     OVERRUN = "overrun"  # the loop missed more deadlines than its budget
@@ -102,6 +105,31 @@ class SupervisorConfig:
         unit="s",
         gt=0,
     )
+    max_jump_deg: float = param(
+        0.5,
+        doc="A measured tilt that leaves the line through the two before it by more than "
+        "this in one tick trips MEASUREMENT_JUMP: no coil accelerates a finger that fast, a "
+        "sensor did (an LVDT offset, a bad frame)",
+        unit="deg",
+        gt=0,
+        le=20,
+    )
+    common_mode_deg: float = param(
+        0.5,
+        doc="The three LVDTs' common mode against the geometry's, filtered over "
+        "common_mode_time_s, as a tilt: beyond it MEASUREMENT_INCONSISTENT (an offset or gain "
+        "error of one LVDT; about 0.2 mm of common-mode offset at the default finger)",
+        unit="deg",
+        gt=0,
+        le=10,
+    )
+    common_mode_time_s: float = param(
+        0.05,
+        doc="Time constant of the common-mode filter (longer: smaller drifts, later)",
+        unit="s",
+        gt=0,
+        le=5,
+    )
     max_stall_s: float = param(
         0.1,
         doc="A tick that starts later than this after its deadline (the loop was frozen: "
@@ -127,11 +155,31 @@ class Supervisor:
         """The supervisor of ``config``: its envelope is the reference's plus the margin."""
         envelope_deg = config.reference.max_alpha_deg + config.supervisor.envelope_margin_deg
         envelope_rad = math.radians(min(envelope_deg, 85.0))
-        return cls(config.supervisor, config.control.period_s, envelope_rad)
+        return cls(config.supervisor, config.control.period_s, envelope_rad, config.finger)
 
-    def __init__(self, cfg: SupervisorConfig, period_s: float, max_alpha_rad: float) -> None:
+    def __init__(
+        self,
+        cfg: SupervisorConfig,
+        period_s: float,
+        max_alpha_rad: float,
+        finger: FingerParams | None = None,
+    ) -> None:
+        """``finger``: the geometry the LVDTs' common mode is checked against."""
         self.cfg = cfg
         self._dt = period_s
+        geometry = FingerParams() if finger is None else finger
+        self._d = geometry.lever_arm_m
+        self._h = geometry.joint_offset_m
+        self._area = geometry.area_ratio
+        self._max_jump2 = math.radians(cfg.max_jump_deg) ** 2
+        self._cm_limit = math.radians(cfg.common_mode_deg)
+        self._cm_alpha = min(1.0, period_s / cfg.common_mode_time_s)
+        self._cm = [0.0] * N_FINGERS
+        # The measured tilts of the two ticks before (NaN: none usable yet).
+        self._prev = [math.nan] * (2 * N_FINGERS)
+        self._prev2 = [math.nan] * (2 * N_FINGERS)
+        self._consecutive = False
+        self._sensor_bad = False
         self._max_on_ticks = max(1, math.ceil(cfg.max_coil_on_s / period_s))
         self._max_stall_s = cfg.max_stall_s
         self._max_sin2 = math.sin(max_alpha_rad) ** 2
@@ -166,6 +214,7 @@ class Supervisor:
         """Whether any fault cause still holds (then ``reset`` refuses)."""
         return (
             self._measurement_bad
+            or self._sensor_bad
             or self._envelope_bad
             or self._duty_bad
             or self._schedule_bad
@@ -181,6 +230,7 @@ class Supervisor:
         own with ESTOP CLEAR)."""
         return (
             self._measurement_bad
+            or self._sensor_bad
             or self._envelope_bad
             or self._duty_bad
             or self._schedule_bad
@@ -190,7 +240,7 @@ class Supervisor:
 
     def _flags(self) -> tuple[bool, ...]:
         return (
-            self._measurement_bad,
+            self._measurement_bad or self._sensor_bad,
             self._envelope_bad,
             self._duty_bad,
             self._schedule_bad,
@@ -279,6 +329,7 @@ class Supervisor:
                 f"{self.cfg.max_stall_s:g} s, supervisor.max_stall_s)",
             )
         missed = k - last - 1 if last >= 0 else 0
+        self._consecutive = missed == 0 and last >= 0
         if missed <= 0:
             if self._schedule_bad and k - self._last_overrun_k > self._window_ticks:
                 self._schedule_bad = False
@@ -359,6 +410,65 @@ class Supervisor:
                 bad = True
                 self._latch_envelope(f, p1, p2)
         self._envelope_bad = bad
+
+    def check_sensors(self, fingers: Sequence[FingerController], m: Measurement) -> None:
+        """What the model allows to be seen of a sensor fault (docs/safety.md).
+
+        A differential offset of one finger's LVDTs looks exactly like a tilt, so no
+        single sample shows it; two things do.  A step in the measured tilt that departs
+        from the line through the two ticks before by more than ``max_jump_deg`` (the
+        coils cannot accelerate a finger that much in one tick: a sensor jumped).  And the
+        three LVDTs' common mode, which the geometry fixes for every tilt: its residual,
+        filtered over ``common_mode_time_s``, beyond ``common_mode_deg``.  Call it after
+        the controller's step, on fresh readings only.
+        """
+        z = m.lvdt_m
+        prev, prev2 = self._prev, self._prev2
+        consecutive = self._consecutive
+        d, h, area = self._d, self._h, self._area
+        alpha = self._cm_alpha
+        bad = False
+        for f in range(N_FINGERS):
+            fc = fingers[f]
+            p1, p2 = fc.p1, fc.p2
+            i = 2 * f
+            a1, a2 = prev[i], prev[i + 1]
+            if consecutive:
+                e1 = p1 - 2.0 * a1 + prev2[i]
+                e2 = p2 - 2.0 * a2 + prev2[i + 1]
+                if e1 * e1 + e2 * e2 > self._max_jump2:  # False for NaN history
+                    bad = True
+                    self._latch(
+                        Fault.MEASUREMENT_JUMP,
+                        f"finger {f}: the measured tilt jumped "
+                        f"{math.degrees(math.sqrt(e1 * e1 + e2 * e2)):.2f} deg in one tick "
+                        f"(limit {self.cfg.max_jump_deg:g} deg): a sensor, not the finger",
+                    )
+            prev2[i], prev2[i + 1] = a1, a2
+            prev[i], prev[i + 1] = p1, p2
+            b = COILS_PER_FINGER * f
+            z1, z2, z3 = bellows_from_tilt_exact(d, h, p1, p2)
+            residual = (z[b] + z[b + 1] + z[b + 2]) / area - (z1 + z2 + z3)
+            r = residual / (3.0 * d)  # as a tilt [rad]
+            if not math.isfinite(r):
+                continue
+            cm = self._cm[f] + alpha * (r - self._cm[f])
+            self._cm[f] = cm
+            if abs(cm) > self._cm_limit:
+                bad = True
+                self._latch(
+                    Fault.MEASUREMENT_INCONSISTENT,
+                    f"finger {f}: the LVDTs' common mode is off the geometry's by "
+                    f"{math.degrees(cm):.2f} deg of tilt ({cm * d * area * 3e3:.2f} mm in all; "
+                    f"limit {self.cfg.common_mode_deg:g} deg): an LVDT offset or gain error",
+                )
+        self._sensor_bad = bad
+
+    def sensors_lost(self) -> None:
+        """No fresh reading this tick: the tilt history no longer follows tick by tick."""
+        self._consecutive = False
+        for i in range(2 * N_FINGERS):
+            self._prev[i] = math.nan
 
     def _latch_envelope(self, finger: int, p1: float, p2: float) -> None:
         alpha = math.degrees(math.asin(min(1.0, math.hypot(p1, p2))))
