@@ -216,7 +216,7 @@ class _Run:
         # First the control process and its socket, while this process is a single
         # thread: a wrong group or path is found before the hardware is touched.
         if config.control_socket.enabled:
-            self.control = ControlProcess.spawn(config, shared, self.notifier)
+            self.control = ControlProcess.spawn(config, shared)
         channel = self.control.channel if self.control is not None else None
         daemon = self.daemon = _daemon(
             config, self.scenario, self.trace, self.notifier, shared, channel

@@ -41,7 +41,6 @@ from gripperd.daemon.channel import ChannelEnd, channel_pair
 from gripperd.daemon.commands import CommandTable, Reply, Request, error_reply
 from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.recorder import RecordBuffer, check_name, default_name, write_csv
-from gripperd.daemon.sdnotify import Notifier, format_status
 from gripperd.daemon.service import DaemonState
 from gripperd.daemon.status import StatusBuilder
 from gripperd.errors import GripperdError
@@ -117,9 +116,7 @@ class ControlProcess:
         self.exit_status: int | None = None
 
     @classmethod
-    def spawn(
-        cls, config: GripperdConfig, shared: sh.SharedRegion, notifier: Notifier
-    ) -> ControlProcess:
+    def spawn(cls, config: GripperdConfig, shared: sh.SharedRegion) -> ControlProcess:
         """Fork the control process and wait until its socket listens.
 
         A problem with the socket (its group, its directory, a process already listening)
@@ -131,7 +128,7 @@ class ControlProcess:
         pid = os.fork()
         if pid == 0:  # the control process
             loop_end.close()
-            _child_main(config, shared, control_end, notifier, parent)
+            _child_main(config, shared, control_end, parent)
         control_end.close()
         process = cls(pid, loop_end)
         try:
@@ -196,7 +193,6 @@ def _child_main(
     config: GripperdConfig,
     shared: sh.SharedRegion,
     channel: ChannelEnd,
-    notifier: Notifier,
     parent: int,
 ) -> NoReturn:
     code = 1
@@ -204,7 +200,7 @@ def _child_main(
         for sig in _IGNORED:
             signal.signal(sig, signal.SIG_IGN)
         _die_with(parent)
-        router = ControlRouter(config, shared, channel, notifier, parent=parent)
+        router = ControlRouter(config, shared, channel, parent=parent)
         server = ControlServer(config.control_socket, router.handle)
         try:
             server.bind()
@@ -254,7 +250,6 @@ class ControlRouter:
         config: GripperdConfig,
         shared: sh.SharedRegion,
         channel: ChannelEnd,
-        notifier: Notifier,
         *,
         parent: int | None = None,
         clock: Any = time.monotonic,
@@ -263,7 +258,6 @@ class ControlRouter:
         self._shared = shared
         self._ints = shared.ints
         self._channel = channel
-        self._notifier = notifier
         self._parent = parent
         self._clock = clock
         self._log = structlog.get_logger("gripperd.control")
@@ -317,18 +311,16 @@ class ControlRouter:
             self._stop.set()
 
     async def _report(self) -> None:
-        """The periodic ``status`` event and systemd's STATUS= line, with the figures."""
+        """The periodic ``status`` event, with the loop's percentiles (computed here)."""
         interval = self.config.log.status_interval_s
         if interval <= 0:
             return
         while True:
             await asyncio.sleep(interval)
             values, _ = self._shared.snapshot()
-            state = self.status.state()
-            figures = self.status.loop_figures(values)
-            self._log.info("status", state=str(state), **figures)
-            shown = {k: v for k, v in figures.items() if v is not None and k != "age_s"}
-            self._notifier.status(format_status(str(state), **shown))
+            self._log.info(
+                "status", state=str(self.status.state()), **self.status.loop_figures(values)
+            )
 
     # -- messages from the loop -------------------------------------------------------------
     def _from_loop(self) -> None:

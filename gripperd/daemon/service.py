@@ -118,6 +118,7 @@ class Daemon:
         self._next_poll = 0
         self._poll_every = max(1, round(_POLL_EVERY_S * self._rate_hz))
         self._publish_every = max(1, math.ceil(_PUBLISH_EVERY_S * self._rate_hz))
+        self._status_every = round(config.log.status_interval_s * self._rate_hz)
         self._next_publish = 0
         self._published_fault: Fault | None = None
         self._overruns_logged = 0
@@ -199,19 +200,32 @@ class Daemon:
                 deadline_s, lateness, enabled, self._fingers, tick.written, tick.measurement.lvdt_m
             )
         self._watchdog.tick(keep)
+        self._periodic(k, deadline_s, loop)
+        if self.suspend_requested:
+            self._suspend()
+        return keep and self.failure is None
+
+    def _periodic(self, k: int, deadline_s: float, loop: FixedRateLoop | None) -> None:
+        """Publication (and the replies waiting for it), overrun events, STATUS=."""
         if (k >= self._next_publish or self._outbox) and self._publish(deadline_s):
             self._next_publish = k + self._publish_every
             if self._outbox:
                 self._send_replies()
-        if (
-            loop is not None
-            and loop.skipped != self._overruns_logged
-            and self.executed >= self._next_overrun_log
-        ):
+        if loop is None:
+            return
+        if loop.skipped != self._overruns_logged and self.executed >= self._next_overrun_log:
             self._overrun_event(loop)
-        if self.suspend_requested:
-            self._suspend()
-        return keep and self.failure is None
+        every = self._status_every
+        if every and self.executed % every == 0:
+            self._notifier.status(  # systemctl status; the percentiles are not the loop's job
+                format_status(
+                    str(self.state),
+                    rate_hz=self._rate_hz,
+                    ticks=loop.ticks,
+                    missed=loop.skipped,
+                    lateness_max_us=round(loop.lateness.max * 1e6, 1),
+                )
+            )
 
     def _overrun_event(self, loop: FixedRateLoop) -> None:
         """At most one event a second, however many overruns: an event, never per tick."""
