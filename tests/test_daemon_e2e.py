@@ -92,6 +92,9 @@ def test_states_from_start_to_shutdown(tmp_path: Path) -> None:
         s = d.status()
         assert s["state"] == "fault"
         assert s["fault"]["code"] == "estop"
+        # The e-stop holds, but the reset itself releases it: a reset would not be refused.
+        assert s["fault"]["causes"] == ["estop"]
+        assert s["fault"]["cause_active"] is False
         refused = d("enable")
         assert not refused["ok"]
         assert "estop" in refused["error"]
