@@ -1,14 +1,31 @@
-"""gripperd's error tree: one base class, specific subclasses (the cantools pattern)."""
+"""gripperd's error tree: one base class, specific subclasses (the cantools pattern).
+
+Each error class carries the exit status ``gripperd`` ends with when it reaches the
+command line (README.md, "Exit status"): 2 for a usage error, 78 (``EX_CONFIG`` of
+sysexits.h) for a configuration or scenario file that cannot run, so that systemd does
+not restart a daemon whose file is wrong (``RestartPreventExitStatus=78``).
+"""
 
 from __future__ import annotations
+
+from typing import Final
+
+#: A usage error: a bad option or argument on the command line (argparse's status).
+EXIT_USAGE: Final = 2
+#: A configuration (or scenario) file that cannot run: sysexits.h's EX_CONFIG.
+EXIT_CONFIG: Final = 78
 
 
 class GripperdError(Exception):
     """Base of every error gripperd reports to a user without a traceback."""
 
+    exit_code: int = EXIT_USAGE
+
 
 class ConfigError(GripperdError):
     """One or more invalid configuration values, each with its file, line and key path."""
+
+    exit_code: int = EXIT_CONFIG
 
     def __init__(self, problems: list[ConfigProblem]) -> None:
         self.problems = problems
@@ -40,3 +57,5 @@ class ConfigProblem:
 
 class ScenarioError(GripperdError):
     """An invalid scenario file."""
+
+    exit_code: int = EXIT_CONFIG

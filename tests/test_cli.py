@@ -78,7 +78,7 @@ def test_bad_scenario_is_a_clear_error(tmp_path: Path) -> None:
     r = _run(
         "simulate", "--config", "config/sim.yaml", "--scenario", str(bad), "--out", str(tmp_path)
     )
-    assert r.returncode == 2
+    assert r.returncode == 78  # EX_CONFIG, like a configuration file
     assert r.stderr.strip() == f"{bad}:3: events[0].finger: must be one of 'all', 0, 1, 2, got 4"
 
 

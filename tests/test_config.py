@@ -138,7 +138,7 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_check_config_cli_ok() -> None:
-    r = _gripperd("check-config", "config/sim.yaml")
+    r = _gripperd("check-config", "--config", "config/sim.yaml")
     assert r.returncode == 0, r.stderr
     assert "valid" in r.stdout
     assert "2000 Hz" in r.stdout
@@ -147,8 +147,8 @@ def test_check_config_cli_ok() -> None:
 def test_check_config_cli_error_has_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("control:\n  rate_hz: -5\n")
-    r = _gripperd("check-config", str(bad))
-    assert r.returncode == 2
+    r = _gripperd("check-config", "--config", str(bad))
+    assert r.returncode == 78  # EX_CONFIG
     assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be > 0, got -5"
     assert "Traceback" not in r.stderr
 

@@ -1,4 +1,8 @@
-"""``gripperd check-config FILE``: validate a configuration and print what it would run."""
+"""``gripperd check-config --config FILE``: validate a configuration, print what it would run.
+
+``--config`` as in every other subcommand; the positional ``FILE`` of earlier versions is
+kept, so scripts that use it go on working (giving both is a usage error).
+"""
 
 from __future__ import annotations
 
@@ -8,18 +12,22 @@ from typing import Any
 
 from gripperd.can.config import describe_budget
 from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.errors import EXIT_CONFIG, EXIT_USAGE
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "check-config",
         help="validate a configuration file and print what it would run",
-        description="Validate FILE (types, bounds, unknown keys, the controller's authority) "
-        "and print the set-up it describes.  Exit status 0 if valid, 2 otherwise.",
-        epilog="Example: gripperd check-config config/sim.yaml",
+        description="Validate the file (types, bounds, unknown keys, the rules between keys, "
+        "the controller's authority) and print the set-up it describes.  Exit status 0 if "
+        f"valid, {EXIT_CONFIG} (EX_CONFIG) if not, {EXIT_USAGE} on a usage error.",
+        epilog="Example: gripperd check-config --config config/sim.yaml "
+        "(the positional form, gripperd check-config config/sim.yaml, works too)",
     )
-    p.add_argument("file", help="YAML configuration file")
-    p.set_defaults(handler=handle)
+    p.add_argument("--config", metavar="FILE", help="YAML configuration file")
+    p.add_argument("file", nargs="?", metavar="FILE", help="the same, as a positional argument")
+    p.set_defaults(handler=handle, parser=p)
 
 
 def describe(cfg: GripperdConfig) -> list[str]:
@@ -49,17 +57,24 @@ def describe(cfg: GripperdConfig) -> list[str]:
         lines += describe_budget(cfg.hal.can, c.rate_hz)
     if cfg.hal.backend == "sim":
         s = cfg.hal.sim
+        if s.coil_gain_errors is None:
+            gains = f"seed {s.seed}, coil gain error +-{s.coil_gain_error_max * 100:g} %"
+        else:  # explicit gains: the seed draws none
+            per_finger = "; ".join(" ".join(f"{g:g}" for g in f) for f in s.coil_gain_errors)
+            gains = f"seed {s.seed}, coil gains {per_finger} (explicit, per finger)"
         lines.append(
-            f"sim            seed {s.seed}, coil gain error +-{s.coil_gain_error_max * 100:g} %, "
-            f"lag {s.actuator_lag_s * 1e3:g} ms, dead time {s.dead_time_ticks} tick(s), "
-            f"LVDT noise {s.lvdt_noise_m * 1e6:g} um rms"
+            f"sim            {gains}, lag {s.actuator_lag_s * 1e3:g} ms, dead time "
+            f"{s.dead_time_ticks} tick(s), LVDT noise {s.lvdt_noise_m * 1e6:g} um rms"
         )
     return lines
 
 
 def handle(args: argparse.Namespace) -> int:
-    cfg = load_config(args.file)
-    print(f"{args.file}: valid")
+    if (args.config is None) == (args.file is None):
+        args.parser.error("give the configuration file once: --config FILE")  # exits 2
+    path = args.config if args.config is not None else args.file
+    cfg = load_config(path)
+    print(f"{path}: valid")
     for line in describe(cfg):
         print(f"  {line}")
     return 0
