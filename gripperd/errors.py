@@ -33,23 +33,40 @@ class ConfigError(GripperdError):
 
 
 class ConfigProblem:
-    """A single bad value: ``config/sim.yaml:14: control.rate_hz: must be > 0, got -5``."""
+    """A single bad value: ``config/sim.yaml:14: control.rate_hz: must be > 0, got -5``.
 
-    __slots__ = ("key_path", "line", "message", "source")
+    ``line`` is ``None`` for a problem of the whole file, or of a key the file does not
+    set; ``default`` is then that key's default value as YAML text (``30``), or ``""``
+    for a whole section left at its defaults.
+    """
 
-    def __init__(self, source: str, line: int, key_path: str, message: str) -> None:
+    __slots__ = ("default", "key_path", "line", "message", "source")
+
+    def __init__(
+        self,
+        source: str,
+        line: int | None,
+        key_path: str,
+        message: str,
+        *,
+        default: str | None = None,
+    ) -> None:
         self.source = source
         self.line = line
         self.key_path = key_path
         self.message = message
+        self.default = default
 
     def __str__(self) -> str:
-        where = f"{self.source}:{self.line}"
-        return (
-            f"{where}: {self.key_path}: {self.message}"
-            if self.key_path
-            else f"{where}: {self.message}"
-        )
+        where = self.source if self.line is None else f"{self.source}:{self.line}"
+        key = self.key_path
+        if self.default is not None:
+            key += (
+                f" (not in the file: default {self.default})"
+                if self.default
+                else (" (not in the file: its defaults)")
+            )
+        return f"{where}: {key}: {self.message}" if key else f"{where}: {self.message}"
 
     def __repr__(self) -> str:
         return f"ConfigProblem({str(self)!r})"

@@ -78,7 +78,7 @@ def test_not_yaml() -> None:
 
 def test_non_finite_number() -> None:
     assert _problems("control:\n  c_per_s: .nan\n") == [
-        "t.yaml:2: control.c_per_s: must be a finite number, got nan"
+        "t.yaml:2: control.c_per_s: must be a finite number, got .nan"
     ]
 
 
@@ -108,7 +108,7 @@ def test_authority_check_gives_numbers() -> None:
 def test_missing_file() -> None:
     with pytest.raises(ConfigError) as info:
         load_config("/nonexistent/x.yaml")
-    assert str(info.value) == "/nonexistent/x.yaml:0: cannot read: No such file or directory"
+    assert str(info.value) == "/nonexistent/x.yaml: cannot read: No such file or directory"
 
 
 def test_config_reference_is_up_to_date() -> None:
@@ -158,3 +158,18 @@ def test_fifo_with_a_loop_that_never_sleeps_is_refused() -> None:
     assert msg.startswith("t.yaml:2: realtime.sched_fifo_priority: SCHED_FIFO with loop.sleep")
     ok = "realtime:\n  sched_fifo_priority: 80\nloop:\n  sleep: sleep\n"
     assert load_config_text(ok, "t.yaml").realtime.sched_fifo_priority == 80
+
+
+def test_a_rule_about_a_key_at_its_default_points_at_no_line() -> None:
+    """The problem named line 2 of the file (the first key), which had nothing to do with it."""
+    text = "# a comment\nfinger:\n  coil_force_n: 2\n"
+    (msg,) = _problems(text)
+    assert msg.startswith(
+        "t.yaml: reference.max_alpha_deg (not in the file: default 30): the bellows' restoring "
+        "torque at 30 deg"
+    )
+
+
+def test_a_section_at_its_defaults_says_so() -> None:
+    (msg,) = _problems("control:\n  rate_hz: 5000\nhal:\n  backend: can\n")
+    assert msg.startswith("t.yaml: hal.can (not in the file: its defaults): worst-case bus load")

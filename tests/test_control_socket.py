@@ -110,8 +110,9 @@ def test_config_mode_from_yaml_octal_and_decimal() -> None:
     assert defaults.path == "/run/gripperd/control.sock"
     assert defaults.group == "gripperd-operators"
     assert (defaults.mode, defaults.max_request_bytes, defaults.max_clients) == (0o660, 4096, 16)
+    assert load_text(ControlSocketConfig, "mode: 0o660\n", "t.yaml").mode == 0o660  # YAML 1.2
     with pytest.raises(ConfigError, match="mode"):
-        load_text(ControlSocketConfig, "mode: 0o660\n", "t.yaml")  # text in YAML 1.1
+        load_text(ControlSocketConfig, "mode: 04660\n", "t.yaml")  # setuid: above 0777
     with pytest.raises(ConfigError, match="path"):
         load_text(ControlSocketConfig, f"path: /{'x' * 120}\n", "t.yaml")
 

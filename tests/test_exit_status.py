@@ -77,7 +77,7 @@ def test_a_bad_scenario_exits_78(tmp_path: Path) -> None:
 def test_an_unreadable_file_is_a_configuration_error(tmp_path: Path) -> None:
     r = _gripperd("check-config", "--config", str(tmp_path / "missing.yaml"))
     assert r.returncode == EX_CONFIG
-    assert r.stderr == f"{tmp_path / 'missing.yaml'}:0: cannot read: No such file or directory\n"
+    assert r.stderr == f"{tmp_path / 'missing.yaml'}: cannot read: No such file or directory\n"
 
 
 @pytest.mark.parametrize(

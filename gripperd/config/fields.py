@@ -3,7 +3,8 @@
 Every configuration section is a frozen dataclass whose fields are declared with
 ``param()``.  The loader (``gripperd.config.loader``) reads the bounds from the field's
 metadata and the documentation generator (``gripperd.config.docs``) its text, so a key's
-validation and its documentation can never disagree.
+validation and its documentation can never disagree.  Every numeric key has a lower and
+an upper bound (``tests/test_config_bounds.py`` walks the schema to make sure).
 """
 
 from __future__ import annotations
@@ -23,12 +24,16 @@ def param(
     le: float | None = None,
     length: int | None = None,
     inner_length: int | None = None,
+    max_length: int | None = None,
+    octal: bool = False,
     default_factory: Any = dataclasses.MISSING,
 ) -> Any:
     """A configuration key: ``default``, a one-line ``doc``, its ``unit`` and numeric bounds.
 
     ``length`` fixes the length of a list value, ``inner_length`` that of each inner
-    list.  Bounds apply to numbers and to every number inside a list value.
+    list, ``max_length`` bounds a list of any length.  Bounds apply to numbers and to
+    every number inside a list value.  ``octal``: permission bits, written in octal
+    (``0660`` or ``0o660``; see ``gripperd.config.modes``).
     """
     metadata = {
         "doc": doc,
@@ -39,6 +44,8 @@ def param(
         "le": le,
         "length": length,
         "inner_length": inner_length,
+        "max_length": max_length,
+        "octal": octal,
     }
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=metadata)

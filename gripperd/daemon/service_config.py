@@ -59,10 +59,11 @@ class RecordConfig:
     )
     file_mode: int = param(
         0o640,
-        doc="Permission bits of the recorded files, YAML 1.1 octal (0640) or decimal; their "
-        "group is control_socket.group, so operators can read them",
+        doc="Permission bits of the recorded files, octal (0640 or 0o640); their group is "
+        "control_socket.group, so operators can read them",
         ge=0,
         le=0o777,
+        octal=True,
     )
 
     def validate(self) -> list[tuple[str, str]]:

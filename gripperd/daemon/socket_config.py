@@ -1,11 +1,11 @@
 """Configuration of the control socket: where it is, who may use it, and its limits.
 
-``mode`` is the socket file's permission bits.  YAML has no ``0o`` literal: write it
-either as the YAML 1.1 octal ``0660`` (PyYAML, which the loader uses, reads a leading
-zero as octal: ``0660`` is 432) or as its decimal value ``432``.  ``0o660`` is *not* a
-number in YAML 1.1 (it is read as text and refused).  Connecting to a Unix socket needs
-write permission on it, so ``0660`` with ``group`` set lets exactly the file's owner and
-the members of ``group`` command the gripper; everyone else gets ``EACCES``.
+``mode`` is the socket file's permission bits, in octal: ``0660`` (YAML 1.1's octal) or
+``0o660`` (YAML 1.2's); the decimal value ``432`` (what ``yaml.dump`` writes) is read as
+decimal, and the typo ``600`` (decimal, 0o1130) is refused with a hint.  Connecting to a
+Unix socket needs write permission on it, so ``0660`` with ``group`` set lets exactly the
+file's owner and the members of ``group`` command the gripper; everyone else gets
+``EACCES``.
 """
 
 from __future__ import annotations
@@ -32,11 +32,12 @@ class ControlSocketConfig:
     mode: int = param(
         0o660,
         doc=(
-            "Permission bits of the socket file, as YAML 1.1 octal (0660) or decimal (432); "
-            "connecting needs write permission"
+            "Permission bits of the socket file, octal (0660 or 0o660); connecting needs "
+            "write permission"
         ),
         ge=0,
-        le=0o7777,
+        le=0o777,
+        octal=True,
     )
     group: str | None = param(
         "gripperd-operators",
