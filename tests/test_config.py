@@ -32,7 +32,7 @@ def test_shipped_configs_are_valid() -> None:
 
 def test_bound_violation_names_file_line_key_and_value() -> None:
     text = "control:\n  c_per_s: 30\n  rate_hz: -5\n"
-    assert _problems(text) == ["t.yaml:3: control.rate_hz: must be > 0, got -5"]
+    assert _problems(text) == ["t.yaml:3: control.rate_hz: must be >= 100, got -5"]
 
 
 def test_wrong_type() -> None:
@@ -149,7 +149,7 @@ def test_check_config_cli_error_has_no_traceback(tmp_path: Path) -> None:
     bad.write_text("control:\n  rate_hz: -5\n")
     r = _gripperd("check-config", "--config", str(bad))
     assert r.returncode == 78  # EX_CONFIG
-    assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be > 0, got -5"
+    assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be >= 100, got -5"
     assert "Traceback" not in r.stderr
 
 
@@ -170,6 +170,22 @@ def test_a_rule_about_a_key_at_its_default_points_at_no_line() -> None:
     )
 
 
+def test_a_key_at_its_default_in_a_section_of_the_file_has_no_line_either() -> None:
+    text = "hal:\n  read_timeout_s: 0.5\nsupervisor:\n  max_coil_on_s: 1\n"
+    (msg,) = _problems(text)
+    assert msg.startswith("t.yaml: supervisor.stale_ticks (not in the file: default 3): 3 ticks")
+    # ... and the same rule about a key that is in the file names its line.
+    (msg,) = _problems(text + "  stale_ticks: 20\n")
+    assert msg.startswith("t.yaml:5: supervisor.stale_ticks: 20 ticks")
+
+
 def test_a_section_at_its_defaults_says_so() -> None:
     (msg,) = _problems("control:\n  rate_hz: 5000\nhal:\n  backend: can\n")
     assert msg.startswith("t.yaml: hal.can (not in the file: its defaults): worst-case bus load")
+
+
+def test_a_bad_value_is_reported_once_not_again_by_a_rule() -> None:
+    """The default stands in for a refused value: the rules must not complain about it."""
+    assert _problems("supervisor:\n  max_overruns: many\n") == [
+        "t.yaml:2: supervisor.max_overruns: must be a whole number, got 'many'"
+    ]

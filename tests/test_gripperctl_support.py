@@ -333,8 +333,9 @@ def gripperctl_argv() -> list[str]:
 def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
     """A light configuration: 500 Hz, plain sleep (2 cores), sim, the socket in ``tmp``.
 
-    The supervisor's overrun budget is opened wide (1000 overruns within 0.1 s: never at
-    500 Hz): on a loaded machine a burst of overruns would otherwise latch OVERRUN, or
+    The supervisor's overrun budget is opened wide (30000 overruns within 60 s: every other
+    tick of a minute at 500 Hz, the widest budget the configuration accepts, since a larger
+    one could never trip): on a loaded machine a burst of overruns would otherwise latch OVERRUN, or
     block a reset, in the middle of a test about something else.  The overrun check has
     its own tests.
     """
@@ -346,7 +347,7 @@ def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
         "record": {"directory": str(tmp / "records")},
         "daemon": {"start_enabled": False},
         "log": {"status_interval_s": 0},
-        "supervisor": {"max_overruns": 1000, "overrun_window_s": 0.1},
+        "supervisor": {"max_overruns": 30000, "overrun_window_s": 60.0},
     }
     for name, values in sections.items():
         config[name] = {**config.get(name, {}), **values}

@@ -31,13 +31,13 @@ class CanConfig:
     interface: str = param("socketcan", doc="python-can interface name (socketcan, virtual, ...)")
     channel: str = param("vcan0", doc="python-can channel (SocketCAN: the network interface)")
     bitrate: int = param(
-        1_000_000, doc="Nominal (arbitration) bitrate", unit="bit/s", gt=0, le=1_000_000
+        1_000_000, doc="Nominal (arbitration) bitrate", unit="bit/s", ge=10_000, le=1_000_000
     )
     data_bitrate: int = param(
         5_000_000,
         doc="CAN FD data-phase bitrate (layout 'fd' only)",
         unit="bit/s",
-        gt=0,
+        ge=10_000,
         le=8_000_000,
     )
     layout: Layout = param(
@@ -49,7 +49,8 @@ class CanConfig:
         0.1,
         doc="Period of gripperd's heartbeat frame (the node sends at the same period)",
         unit="s",
-        gt=0,
+        ge=0.001,
+        le=1,
     )
     node_timeout_s: float = param(
         0.3,
@@ -57,13 +58,15 @@ class CanConfig:
         "(HEARTBEAT_TIMEOUT), the node drops its coils",
         unit="s",
         gt=0,
+        le=5,
     )
     command_timeout_s: float = param(
         0.01,
         doc="The node drops its coils (IDLE, fault COMMAND_TIMEOUT, not latched) when no "
-        "in-sequence COMMAND arrives for this long",
+        "in-sequence COMMAND arrives for this long (the coils stay as commanded until then)",
         unit="s",
         gt=0,
+        le=0.1,
     )
     max_bus_load: float = param(
         0.7,

@@ -10,16 +10,49 @@ import dataclasses
 import typing
 from typing import Any, get_args, get_origin
 
-_HEADER = """# gripperd configuration reference
+from gripperd.config.loader import MAX_TEXT_CHARS
+from gripperd.config.text import octal_text, value_text, yaml_number
+from gripperd.config.yaml_source import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES
+
+_HEADER = f"""# gripperd configuration reference
 
 One YAML file configures gripperd (`gripperd run --config FILE`, `gripperd simulate`,
-`gripperd check-config FILE`).  Every key is optional: a missing key takes the default
-below.  Unknown keys are errors, so a typo is never silently ignored.  Errors name the
-file, the line and the key path, e.g.
+`gripperd check-config --config FILE`).  Every key is optional: a missing key takes the
+default below.  Unknown keys are errors, so a typo is never silently ignored.  Errors name
+the file, the line and the key path, e.g.
 
-    config/sim.yaml:14: control.rate_hz: must be > 0, got -5
+    config/sim.yaml:14: control.rate_hz: must be >= 100, got -5
+
+and a rule about a key the file does not set says so, with the default it checked:
+
+    config/sim.yaml: reference.max_alpha_deg (not in the file: default 30): the bellows' ...
+
+Every gripperd command that reads a file exits with status 78 (`EX_CONFIG`) when the
+file cannot run, 2 on a usage error.
 
 SI units inside (metres, radians, seconds, newtons); angles of poses are in degrees.
+Every number has a lower and an upper bound (the safety limits' are what the hardware
+and the loop can mean), and rules between keys bound what they make together (the
+overrun budget and the ticks in its window, a recording's memory, how long a lost
+measurement may go unnoticed).
+
+How values are written:
+
+- Numbers as in YAML 1.2: `2000`, `0.5`, `1e6`, `5e-6`, `2.0e-6`, `1_000_000`.  Integer
+  keys also take a whole number written as a float (`bitrate: 1e6`), not `2.5`.
+- An integer with a leading zero (`010`) means octal in YAML 1.1 and decimal in YAML 1.2,
+  so it is refused, except in permission bits (`control_socket.mode`,
+  `record.file_mode`), which are octal: `0660` or `0o660`.  Their decimal value (`432`,
+  as `yaml.dump` writes it) is read as decimal; `600` (decimal, 0o1130) is refused with
+  how to write it (`0600`).
+- Booleans: `true`/`false` (YAML 1.1's `yes`/`no`/`on`/`off` too); `null` or `~`.
+- Text up to {MAX_TEXT_CHARS} characters; quote text that would read as a number.
+- Plain YAML only: tags (`!!python/name`, `!custom`) and merge keys (`<<`) are refused;
+  anchors and aliases are allowed.
+- A file is a regular file (not a device or a pipe) of at most {MAX_FILE_BYTES >> 20} MiB
+  of UTF-8 text without control characters: at most {MAX_NODES} values, nested at most
+  {MAX_DEPTH} deep.
+
 This file is generated from the code by `python -m gripperd.config.docs`: do not edit it.
 """
 
@@ -40,9 +73,15 @@ def _type_text(tp: Any) -> str:
 
 def _bounds_text(meta: Any) -> str:
     signs = (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))
-    parts = [f"{s} {meta[k]:g}" for k, s in signs if meta.get(k) is not None]
+
+    def number(x: float) -> str:
+        return octal_text(int(x)) if meta.get("octal") else yaml_number(x)
+
+    parts = [f"{s} {number(meta[k])}" for k, s in signs if meta.get(k) is not None]
     if meta.get("length") is not None:
         parts.append(f"{meta['length']} entries")
+    if meta.get("max_length") is not None:
+        parts.append(f"at most {meta['max_length']} entries")
     return ", ".join(parts)
 
 
@@ -53,15 +92,9 @@ def _default_text(f: dataclasses.Field[Any]) -> str:
         value = f.default_factory()
     else:
         return "(required)"
-    if isinstance(value, bool):
-        return "`true`" if value else "`false`"
-    if value is None:
-        return "`null`"
     if isinstance(value, str):
         return f'`"{value}"`'
-    if isinstance(value, tuple):
-        return "`" + str([list(v) if isinstance(v, tuple) else v for v in value]) + "`"
-    return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+    return f"`{value_text(value, octal=bool(f.metadata.get('octal')))}`"
 
 
 def _section_rows(
@@ -79,8 +112,6 @@ def _section_rows(
         bounds = _bounds_text(meta)
         doc = str(meta.get("doc", "")).replace("|", "\\|")
         default = _default_text(f)
-        if f.name.endswith("mode") and tp is int and isinstance(f.default, int):
-            default = f"`0{f.default:o}`"  # permission bits: octal, as written in YAML
         out.append(f"| `{key}` | {_type_text(tp)} | {default} | {unit} | {bounds} | {doc} |")
         if get_origin(tp) in (tuple, list):
             item = get_args(tp)[0]

@@ -16,14 +16,18 @@ from gripperd.can.config import CanConfig, budget_problems
 from gripperd.config.fields import param, section
 from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
+from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
 from gripperd.daemon.rt_config import RealtimeConfig
-from gripperd.daemon.service_config import DaemonConfig, RecordConfig
+from gripperd.daemon.service_config import MAX_RECORD_BYTES, DaemonConfig, RecordConfig
 from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.daemon.supervisor import SupervisorConfig
 from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.loop.config import LoopConfig
 from gripperd.model.params import FingerParams
 from hal.sim.config import SimConfig
+
+#: Longest time a lost measurement may go without a fault [s], read timeouts included.
+MAX_STALE_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,7 +38,12 @@ class HalConfig:
         "sim", doc="Backend name: 'sim' (simulated gripper) or 'can' (python-can bus to the node)"
     )
     read_timeout_s: float = param(
-        0.01, doc="A read that brings no measurement within this time fails", unit="s", gt=0
+        0.01,
+        doc="A read that brings no measurement within this time fails (the loop waits: "
+        "at most 0.5 s, half the systemd watchdog)",
+        unit="s",
+        gt=0,
+        le=0.5,
     )
     sim: SimConfig = section(
         SimConfig, doc="The simulated gripper (backend 'sim', and the plant of 'gripperd node')"
@@ -65,6 +74,7 @@ class LogConfig:
         doc="Period of the loop-figures status event in the foreground run (0: never)",
         unit="s",
         ge=0,
+        le=3600,
     )
 
 
@@ -93,7 +103,12 @@ class GripperdConfig:
     log: LogConfig = section(LogConfig, doc="Logging")
 
     def validate(self) -> list[tuple[str, str]]:
-        problems = authority_problems(self) + _fifo_spin_problems(self)
+        problems = (
+            authority_problems(self)
+            + _fifo_spin_problems(self)
+            + supervisor_problems(self)
+            + _record_memory_problems(self)
+        )
         if self.hal.backend == "can":
             problems += budget_problems(self.hal.can, self.control.rate_hz)
         return problems
@@ -113,6 +128,52 @@ def _fifo_spin_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
             )
         ]
     return []
+
+
+def supervisor_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
+    """Supervisor limits that mean something only at the loop's rate: none may be off."""
+    problems: list[tuple[str, str]] = []
+    sup, rate_hz = cfg.supervisor, cfg.control.rate_hz
+    window_ticks = max(1, round(sup.overrun_window_s * rate_hz))
+    if sup.max_overruns > window_ticks:
+        problems.append(
+            (
+                "supervisor.max_overruns",
+                f"{sup.max_overruns} overruns within overrun_window_s {sup.overrun_window_s:g} s "
+                f"can never happen at {rate_hz:g} Hz ({window_ticks} ticks in the window): the "
+                f"budget would be off; at most {window_ticks}, or a longer window",
+            )
+        )
+    tick_s = max(cfg.control.period_s, cfg.hal.read_timeout_s)
+    stale_s = sup.stale_ticks * tick_s
+    if stale_s > MAX_STALE_S:
+        problems.append(
+            (
+                "supervisor.stale_ticks",
+                f"{sup.stale_ticks} ticks of up to {tick_s * 1e3:g} ms each (the period or "
+                f"hal.read_timeout_s, whichever is longer) leave a lost measurement without a "
+                f"fault for {stale_s:g} s; at most {MAX_STALE_S:g} s: "
+                f"{math.floor(MAX_STALE_S / tick_s)} ticks",
+            )
+        )
+    return problems
+
+
+def _record_memory_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
+    """A recording is buffered in memory: ``rate x seconds x bytes per tick`` is bounded."""
+    rate_hz, seconds = cfg.control.rate_hz, cfg.record.max_seconds
+    size = rate_hz * seconds * RECORD_BYTES_PER_TICK
+    if size <= MAX_RECORD_BYTES:
+        return []
+    longest = MAX_RECORD_BYTES / (rate_hz * RECORD_BYTES_PER_TICK)
+    return [
+        (
+            "record.max_seconds",
+            f"{seconds:g} s at {rate_hz:g} Hz takes {size / 2**20:.0f} MiB of memory "
+            f"({RECORD_BYTES_PER_TICK} bytes per tick); at most {MAX_RECORD_BYTES >> 20} MiB: "
+            f"{math.floor(longest)} s at this rate",
+        )
+    ]
 
 
 def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:

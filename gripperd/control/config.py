@@ -16,7 +16,7 @@ class ControlConfig:
         2000.0,
         doc="Control loop rate: one read, control and write per tick",
         unit="Hz",
-        gt=0,
+        ge=100,
         le=20000,
     )
     coordinates: Literal["tilt", "polar"] = param(
@@ -25,16 +25,25 @@ class ControlConfig:
         "pose) or 'polar' (the paper's (alpha, phi), for comparison)",
     )
     c_per_s: float = param(
-        60.0, doc="Slope c of the sliding surface s = e_dot + c e (Eq. 14)", unit="1/s", gt=0
+        60.0,
+        doc="Slope c of the sliding surface s = e_dot + c e (Eq. 14)",
+        unit="1/s",
+        gt=0,
+        le=1000,
     )
     integral_gain_per_s2: float = param(
         0.0,
         doc="Integral term k_i: s = e_dot + c e + k_i int(e); 0 turns it off",
         unit="1/s^2",
         ge=0,
+        le=1e6,
     )
     integral_limit_s: float = param(
-        0.002, doc="Bound on each component of int(e) (anti-windup)", unit="s (rad s)", gt=0
+        0.002,
+        doc="Bound on each component of int(e) (anti-windup)",
+        unit="s (rad s)",
+        gt=0,
+        le=1,
     )
     lvdt_inverse: Literal["closed_form", "exact"] = param(
         "exact",
@@ -51,7 +60,11 @@ class ControlConfig:
         1.0, doc="Force level of a fired coil, as a fraction of finger.coil_force_n", gt=0, le=1
     )
     deadband_per_s: float = param(
-        0.0, doc="No coil fires while |s*| is below this (0: always one coil)", unit="1/s", ge=0
+        0.0,
+        doc="No coil fires while |s*| is below this (0: always one coil)",
+        unit="1/s",
+        ge=0,
+        le=1000,
     )
 
     @property
@@ -64,13 +77,21 @@ class ReferenceConfig:
     """Reference generation: targets become feasible (position, velocity, acceleration)."""
 
     max_speed_rad_s: float = param(
-        4.0, doc="Largest speed of the reference tip direction", unit="rad/s", gt=0
+        4.0, doc="Largest speed of the reference tip direction", unit="rad/s", gt=0, le=100
     )
     max_accel_rad_s2: float = param(
-        120.0, doc="Largest acceleration of the reference tip direction", unit="rad/s^2", gt=0
+        120.0,
+        doc="Largest acceleration of the reference tip direction",
+        unit="rad/s^2",
+        gt=0,
+        le=1e5,
     )
     approach_gain_per_s: float = param(
-        150.0, doc="Rate of the final exponential approach to a target", unit="1/s", gt=0
+        150.0,
+        doc="Rate of the final exponential approach to a target",
+        unit="1/s",
+        gt=0,
+        le=1e4,
     )
     max_alpha_deg: float = param(
         30.0, doc="Envelope: targets with a larger tilt are refused", unit="deg", gt=0, lt=90

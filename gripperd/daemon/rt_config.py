@@ -38,8 +38,11 @@ class RealtimeConfig:
     )
     cpu_affinity: tuple[int, ...] | None = param(
         None,
-        doc="CPUs to pin every thread of the process to, e.g. [1] (null: all CPUs)",
+        doc="CPUs to pin every thread of the process to, e.g. [1] (null: all CPUs); ids up "
+        "to 8191, Linux's largest NR_CPUS",
         ge=0,
+        le=8191,
+        max_length=1024,
     )
     lock_memory: bool = param(
         False,

@@ -5,7 +5,8 @@
 decimal, and the typo ``600`` (decimal, 0o1130) is refused with a hint.  Connecting to a
 Unix socket needs write permission on it, so ``0660`` with ``group`` set lets exactly the
 file's owner and the members of ``group`` command the gripper; everyone else gets
-``EACCES``.
+``EACCES``.  A mode with any bit for "other" users is refused
+(``gripperd.config.modes``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from gripperd.config.fields import param
+from gripperd.config.modes import socket_mode_problems
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,7 +35,7 @@ class ControlSocketConfig:
         0o660,
         doc=(
             "Permission bits of the socket file, octal (0660 or 0o660); connecting needs "
-            "write permission"
+            'write permission, so "other" gets no bits and the owner read and write'
         ),
         ge=0,
         le=0o777,
@@ -48,21 +50,25 @@ class ControlSocketConfig:
         doc="Longest request line; a longer one gets an error reply and the connection closed",
         unit="bytes",
         ge=64,
+        le=65536,
     )
     max_clients: int = param(
         16,
-        doc="Most clients connected at once; one more is told so and disconnected",
-        gt=0,
+        doc="Most clients connected at once; one more is told so and disconnected (each "
+        "may buffer max_request_bytes and max_output_bytes)",
+        ge=1,
+        le=256,
     )
     max_output_bytes: int = param(
         65536,
         doc="Replies buffered for a client that does not read them; beyond it it is dropped",
         unit="bytes",
         ge=1024,
+        le=1 << 20,
     )
 
     def validate(self) -> list[tuple[str, str]]:
-        problems: list[tuple[str, str]] = []
+        problems = [("mode", message) for message in socket_mode_problems(self.mode)]
         if not self.enabled:
             return problems
         if not self.path:

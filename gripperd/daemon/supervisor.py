@@ -49,7 +49,11 @@ class SupervisorConfig:
     """Limits of the safety supervisor."""
 
     stale_ticks: int = param(
-        3, doc="Consecutive ticks without a fresh measurement before a fault", ge=1
+        3,
+        doc="Consecutive ticks without a fresh measurement before a fault; with "
+        "hal.read_timeout_s per tick at worst, at most 1 s in all",
+        ge=1,
+        le=1000,
     )
     lvdt_range_m: float = param(
         0.016,
@@ -57,6 +61,7 @@ class SupervisorConfig:
         "with the default finger, and the CAN frames' int16 range)",
         unit="m",
         gt=0,
+        le=0.1,
     )
     consistency_m: float = param(
         0.002,
@@ -64,30 +69,37 @@ class SupervisorConfig:
         "bellows' common mode is second order in the tilt)",
         unit="m",
         gt=0,
+        le=0.01,
     )
     envelope_margin_deg: float = param(
         5.0,
-        doc="A measured tilt beyond reference.max_alpha_deg plus this margin trips ENVELOPE",
+        doc="A measured tilt beyond reference.max_alpha_deg plus this margin trips ENVELOPE "
+        "(the sum is capped at 85 deg)",
         unit="deg",
         ge=0,
+        le=45,
     )
     max_coil_on_s: float = param(
         0.5,
         doc="Longest time one coil may stay on without a break (voice coils heat up)",
         unit="s",
         gt=0,
+        le=5,
     )
     max_overruns: int = param(
         50,
         doc="Overruns (a deadline reached only after the next one passed) within "
-        "overrun_window_s that trip OVERRUN",
+        "overrun_window_s that trip OVERRUN; at most the ticks in the window (a larger "
+        "budget could never trip)",
         ge=1,
+        le=100_000,
     )
     overrun_window_s: float = param(
         1.0,
         doc="Window of the overrun budget; the cause is gone after a whole window without one",
         unit="s",
         gt=0,
+        le=60,
     )
 
 

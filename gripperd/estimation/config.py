@@ -56,12 +56,14 @@ class SosmConfig:
         doc="V_M of Eq. 17: the smaller observer gain, must exceed the bound H on |y''|",
         unit="1/s^2",
         gt=0,
+        le=1e7,
     )
     gain_ratio: float = param(
         1.5,
         doc="alpha of Eq. 17 (not the finger angle): the braking gain is gain_ratio * vm",
         unit="",
         gt=1,
+        le=100,
     )
     substeps: int = param(
         4,
@@ -96,12 +98,13 @@ class LevantConfig:
         doc="L: bound on the second derivative |y''| of the differentiated signal",
         unit="1/s^2",
         gt=0,
+        le=1e7,
     )
     lambda1: float = param(
-        1.5, doc="Gain of the square-root term (Levant 2003: 1.5)", unit="", gt=0
+        1.5, doc="Gain of the square-root term (Levant 2003: 1.5)", unit="", gt=0, le=100
     )
     lambda0: float = param(
-        1.1, doc="Gain of the discontinuous term (Levant 2003: 1.1)", unit="", gt=0
+        1.1, doc="Gain of the discontinuous term (Levant 2003: 1.1)", unit="", gt=0, le=100
     )
 
 
@@ -123,6 +126,7 @@ class FilteredDifferenceConfig:
         doc="Cut-off frequency of the low-pass on the backward difference",
         unit="Hz",
         gt=0,
+        le=1e5,
     )
 
 
@@ -144,6 +148,7 @@ class EstimatorConfig:
         "many times the alpha one, since |phi''| ~ |pddot| / sin(alpha) (6: alpha >= 10 deg)",
         unit="",
         ge=1,
+        le=100,
     )
     sosm: SosmConfig = section(
         SosmConfig, doc="Sub-optimal second-order sliding-mode differentiator (Eq. 15-17)"
@@ -173,6 +178,7 @@ class InputFilterConfig:
         doc="Cut-off frequency of the first-order input filter",
         unit="Hz",
         gt=0,
+        le=1e5,
     )
 
 

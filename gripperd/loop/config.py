@@ -42,13 +42,17 @@ class LoopConfig:
     )
     spin_s: float = param(
         500e-6,
-        doc="With sleep_spin: how long before the deadline to stop sleeping and busy-wait",
+        doc="With sleep_spin: how long before the deadline to stop sleeping and busy-wait "
+        "(a whole period or more: never sleep)",
         unit="s",
         ge=0,
+        le=0.1,
     )
     stats_window: int = param(
         8192,
-        doc="Number of most recent ticks kept for the lateness and compute-time percentiles",
+        doc="Number of most recent ticks kept for the lateness and compute-time percentiles "
+        "(each status sorts a copy, holding the GIL: at most 65536)",
         unit="ticks",
-        gt=0,
+        ge=1,
+        le=65536,
     )

@@ -18,40 +18,54 @@ class FingerParams:
     plate, ``joint_offset_m`` above the joint (so their rest length is ``joint_offset_m``).
     """
 
-    mass_kg: float = param(0.15, doc="Mass of the finger (Eq. 9's m)", unit="kg", gt=0)
-    length_m: float = param(0.10, doc="Length of the finger stick (Eq. 9's l)", unit="m", gt=0)
+    mass_kg: float = param(0.15, doc="Mass of the finger (Eq. 9's m)", unit="kg", ge=1e-3, le=10)
+    length_m: float = param(
+        0.10, doc="Length of the finger stick (Eq. 9's l)", unit="m", ge=1e-3, le=1
+    )
     lever_arm_m: float = param(
-        0.015, doc="Radius of the bellows' circle (Eq. 13's d)", unit="m", gt=0
+        0.015, doc="Radius of the bellows' circle (Eq. 13's d)", unit="m", ge=1e-3, le=0.2
     )
     joint_offset_m: float = param(
         0.050,
         doc="Height of the tip plate above the cardan joint (bellows rest length)",
         unit="m",
-        gt=0,
+        ge=1e-3,
+        le=0.5,
     )
     bending_stiffness_nm_per_rad: float = param(
         0.15,
         doc="Bellows' restoring torque towards the straight finger, per radian of alpha",
         unit="N m/rad",
         ge=0,
+        le=100,
     )
     damping_nms_per_rad: float = param(
-        0.004, doc="Oil's viscous damping of the tip's angular velocity", unit="N m s/rad", ge=0
+        0.004,
+        doc="Oil's viscous damping of the tip's angular velocity",
+        unit="N m s/rad",
+        ge=0,
+        le=10,
     )
     coil_force_n: float = param(
-        20.0, doc="Force of one voice coil when fired at full level (Eq. 30's F)", unit="N", gt=0
+        20.0,
+        doc="Force of one voice coil when fired at full level (Eq. 30's F)",
+        unit="N",
+        gt=0,
+        le=1000,
     )
     area_ratio: float = param(
         1.5,
         doc="Control-bellow (LVDT) displacement per finger-bellow displacement",
         unit="",
-        gt=0,
+        ge=0.01,
+        le=100,
     )
     lvdt_counts_per_m: float = param(
         2.0e6,
         doc="LVDT sensitivity: counts per metre of linear-motor displacement",
         unit="counts/m",
-        gt=0,
+        ge=1e3,
+        le=1e10,
     )
 
     @property

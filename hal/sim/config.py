@@ -26,7 +26,10 @@ class SimConfig:
     """The simulated gripper: one seeded, deterministic experiment per configuration."""
 
     seed: int = param(
-        0, doc="Seed of every random draw (coil gains, disturbance phases, LVDT noise)", ge=0
+        0,
+        doc="Seed of every random draw (coil gains, disturbance phases, LVDT noise)",
+        ge=0,
+        le=2**32 - 1,
     )
     coil_gain_error_max: float = param(
         0.0,
@@ -40,17 +43,22 @@ class SimConfig:
         doc="Explicit gain factors per finger, per coil (1 = nominal); null: draw from seed",
         unit="",
         gt=0,
+        le=2,
         length=3,
         inner_length=3,
     )
     actuator_lag_s: float = param(
-        0.001, doc="Time constant of each coil force's first-order lag", unit="s", ge=0
+        0.001, doc="Time constant of each coil force's first-order lag", unit="s", ge=0, le=1
     )
     dead_time_ticks: int = param(
-        1, doc="Whole control ticks between a command and its effect", unit="ticks", ge=0
+        1,
+        doc="Whole control ticks between a command and its effect",
+        unit="ticks",
+        ge=0,
+        le=1000,
     )
     lvdt_noise_m: float = param(
-        0.0, doc="RMS white noise on each LVDT (at the control bellow)", unit="m", ge=0
+        0.0, doc="RMS white noise on each LVDT (at the control bellow)", unit="m", ge=0, le=1e-3
     )
     lvdt_quantization: bool = param(
         True, doc="Round each LVDT reading to whole counts (1 / finger.lvdt_counts_per_m)"
@@ -61,25 +69,31 @@ class SimConfig:
         "seeded phase and a gain in [0.5, 1], so it is not common mode)",
         unit="m",
         ge=0,
+        le=0.1,
     )
     disturbance_frequency_hz: float = param(
-        50.0, doc="Fundamental frequency of the electrical pickup", unit="Hz", gt=0
+        50.0, doc="Fundamental frequency of the electrical pickup", unit="Hz", gt=0, le=1e5
     )
     disturbance_harmonic_fraction: float = param(
         0.3,
         doc="Third-harmonic amplitude of the pickup, relative to the fundamental",
         unit="fraction",
         ge=0,
+        le=10,
     )
     coil_crosstalk_m_per_n: float = param(
         0.0,
         doc="Magnetic crosstalk: offset of a coil's own LVDT per newton of its force",
         unit="m/N",
+        ge=-1e-3,
+        le=1e-3,
     )
     initial_pose_deg: tuple[tuple[float, float], ...] = param(
         REST_POSE_DEG,
-        doc="Initial [alpha, phi] of each finger, at rest",
+        doc="Initial [alpha, phi] of each finger, at rest (alpha in [0, 80))",
         unit="deg",
+        ge=-360,
+        le=360,
         length=3,
         inner_length=2,
     )
@@ -87,12 +101,15 @@ class SimConfig:
         (),
         doc="Scheduled sensor and link faults (each: kind, finger, start_s, duration_s, "
         "offset_m, code; see hal/sim/faults.py), to train operators and test the supervisor",
+        max_length=64,
     )
     substeps: int = param(
         1,
         doc="Plant RK4 steps per control tick; 1 at 2 kHz stays within 3e-7 (tilt) of an "
-        "exact solution over 0.1 s of full-force switching, error / 16 per doubling",
+        "exact solution over 0.1 s of full-force switching, error / 16 per doubling; each "
+        "costs tick time, so at most 32",
         ge=1,
+        le=32,
     )
 
     def validate(self) -> list[tuple[str, str]]:

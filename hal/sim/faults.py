@@ -28,12 +28,14 @@ class SimFault:
         "'hal_fault': every read raises the backend fault `code`",
     )
     finger: int = param(0, doc="The finger concerned (nan, lvdt_offset)", ge=0, le=N_FINGERS - 1)
-    start_s: float = param(0.0, doc="Simulated time the fault starts", unit="s", ge=0)
-    duration_s: float = param(1.0, doc="How long it lasts (simulated time)", unit="s", gt=0)
+    start_s: float = param(0.0, doc="Simulated time the fault starts", unit="s", ge=0, le=1e6)
+    duration_s: float = param(1.0, doc="How long it lasts (simulated time)", unit="s", gt=0, le=1e6)
     offset_m: tuple[float, ...] = param(
         (0.0, 0.0, 0.0),
         doc="lvdt_offset: the offsets of the finger's three LVDTs",
         unit="m",
+        ge=-0.1,
+        le=0.1,
         length=3,
     )
     code: str = param(

@@ -121,8 +121,12 @@ def hil_config(tmp_path: Path) -> Path:
     # unchanged; the timeouts are widened so that lateness is not taken for a fault.
     # Timing figures come from bench/, not from this suite.
     data["control"]["rate_hz"] = HIL_RATE_HZ
-    # For the same reason the overrun budget is off here (it is tested on sim).
-    data["supervisor"] = {"max_overruns": 1_000_000}
+    # For the same reason the overrun budget is opened as wide as the configuration accepts
+    # (at most the ticks of its window, at most 60 s): it is tested on sim.
+    data["supervisor"] = {
+        "overrun_window_s": 60.0,
+        "max_overruns": min(100_000, round(60.0 * HIL_RATE_HZ)),
+    }
     data.setdefault("hal", {})["read_timeout_s"] = 0.1
     data["hal"]["can"]["command_timeout_s"] = 0.1
     data.setdefault("log", {})["format"] = "json"

@@ -96,7 +96,9 @@ def test_losing_the_nodes_heartbeat_trips_latches_and_resets(
 ) -> None:
     dump = candump()
     # Stale positions would trip first: let the heartbeat watchdog be the one that acts.
-    node, run, client = _pair(spawn, hil_config, stale_ticks=100000)
+    # 10 reads of up to hal.read_timeout_s (0.1 s) each: 1 s, the longest the configuration
+    # accepts, against the 0.3 s heartbeat timeout.
+    node, run, client = _pair(spawn, hil_config, stale_ticks=10)
     _enable_and_move(client)
     node.popen.send_signal(signal.SIGSTOP)  # the node freezes: no heartbeat, no answers
     t_stop = time.time()
