@@ -4,21 +4,29 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 CONFIG ?= config/sim.yaml
 
-.PHONY: run test lint typecheck pytest hil bench venv clean
+.PHONY: run test lint typecheck pytest hil bench venv venv-run clean
 
-$(VENV)/.installed: pyproject.toml
+# Two stamps: .installed-run for what `gripperd run` needs (the package and its
+# dependencies), .installed for the development set-up on top of it (the test and plot
+# extras: pytest, mypy, ruff, scipy, matplotlib, ...).  `make run` installs only the first.
+$(VENV)/.installed-run: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed: $(VENV)/.installed-run
 	$(PY) -m pip install --quiet -e '.[test,plot]'
 	touch $@
 
+venv-run: $(VENV)/.installed-run
 venv: $(VENV)/.installed
 
 ## make run: gripperd on the simulated gripper, in the foreground (Ctrl-C stops it, coils off)
-run: venv
+run: venv-run
 	exec $(VENV)/bin/gripperd run --config $(CONFIG)
 
-## make test: ruff, mypy --strict and the whole pytest suite
+## make test: ruff, mypy --strict and the whole pytest suite (installs the test extras)
 test: venv lint typecheck pytest
 
 lint: venv

@@ -136,7 +136,7 @@ def test_make_run_starts_and_ctrl_c_stops_it_cleanly() -> None:
     """`make run` as the README says; Ctrl-C is SIGINT to the terminal's process group."""
     venv = Path(sys.prefix)
     env = {**os.environ, "VENV": str(venv)}
-    stamp = venv / ".installed"
+    stamp = venv / ".installed-run"  # what `make run` needs (`make venv` makes it too)
     if not stamp.exists():
         pytest.skip(f"{venv} was not made by `make venv`; make run would reinstall it")
     proc = subprocess.Popen(
