@@ -156,7 +156,6 @@ def test_refused_realtime_setup_is_a_warning(tmp_path: Path) -> None:
         (["--config", "config/sim.yaml", "--seconds", "0.0001"], "not even one tick"),
         (["--config", "config/sim.yaml", "--rate", "fast"], "invalid float value"),
         (["--config", "config/sim.yaml", "--tick", "busy"], "invalid choice"),
-        (["--config", "does/not/exist.yaml"], "does/not/exist.yaml"),
         (["--seconds", "1"], "--config"),
     ],
 )

@@ -53,6 +53,6 @@ class LoopConfig:
         doc="Number of most recent ticks kept for the lateness and compute-time percentiles "
         "(each status sorts a copy, holding the GIL: at most 65536)",
         unit="ticks",
-        ge=1,
+        gt=0,
         le=65536,
     )
