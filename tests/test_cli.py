@@ -78,7 +78,7 @@ def test_bad_scenario_is_a_clear_error(tmp_path: Path) -> None:
     r = _run(
         "simulate", "--config", "config/sim.yaml", "--scenario", str(bad), "--out", str(tmp_path)
     )
-    assert r.returncode == 2
+    assert r.returncode == 78  # EX_CONFIG, like a configuration file
     assert r.stderr.strip() == f"{bad}:3: events[0].finger: must be one of 'all', 0, 1, 2, got 4"
 
 
@@ -136,7 +136,7 @@ def test_make_run_starts_and_ctrl_c_stops_it_cleanly() -> None:
     """`make run` as the README says; Ctrl-C is SIGINT to the terminal's process group."""
     venv = Path(sys.prefix)
     env = {**os.environ, "VENV": str(venv)}
-    stamp = venv / ".installed"
+    stamp = venv / ".installed-run"  # what `make run` needs (`make venv` makes it too)
     if not stamp.exists():
         pytest.skip(f"{venv} was not made by `make venv`; make run would reinstall it")
     proc = subprocess.Popen(

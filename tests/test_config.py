@@ -32,7 +32,7 @@ def test_shipped_configs_are_valid() -> None:
 
 def test_bound_violation_names_file_line_key_and_value() -> None:
     text = "control:\n  c_per_s: 30\n  rate_hz: -5\n"
-    assert _problems(text) == ["t.yaml:3: control.rate_hz: must be > 0, got -5"]
+    assert _problems(text) == ["t.yaml:3: control.rate_hz: must be >= 100, got -5"]
 
 
 def test_wrong_type() -> None:
@@ -78,7 +78,7 @@ def test_not_yaml() -> None:
 
 def test_non_finite_number() -> None:
     assert _problems("control:\n  c_per_s: .nan\n") == [
-        "t.yaml:2: control.c_per_s: must be a finite number, got nan"
+        "t.yaml:2: control.c_per_s: must be a finite number, got .nan"
     ]
 
 
@@ -108,7 +108,7 @@ def test_authority_check_gives_numbers() -> None:
 def test_missing_file() -> None:
     with pytest.raises(ConfigError) as info:
         load_config("/nonexistent/x.yaml")
-    assert str(info.value) == "/nonexistent/x.yaml:0: cannot read: No such file or directory"
+    assert str(info.value) == "/nonexistent/x.yaml: cannot read: No such file or directory"
 
 
 def test_config_reference_is_up_to_date() -> None:
@@ -138,7 +138,7 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_check_config_cli_ok() -> None:
-    r = _gripperd("check-config", "config/sim.yaml")
+    r = _gripperd("check-config", "--config", "config/sim.yaml")
     assert r.returncode == 0, r.stderr
     assert "valid" in r.stdout
     assert "2000 Hz" in r.stdout
@@ -147,9 +147,9 @@ def test_check_config_cli_ok() -> None:
 def test_check_config_cli_error_has_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("control:\n  rate_hz: -5\n")
-    r = _gripperd("check-config", str(bad))
-    assert r.returncode == 2
-    assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be > 0, got -5"
+    r = _gripperd("check-config", "--config", str(bad))
+    assert r.returncode == 78  # EX_CONFIG
+    assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be >= 100, got -5"
     assert "Traceback" not in r.stderr
 
 
@@ -158,3 +158,46 @@ def test_fifo_with_a_loop_that_never_sleeps_is_refused() -> None:
     assert msg.startswith("t.yaml:2: realtime.sched_fifo_priority: SCHED_FIFO with loop.sleep")
     ok = "realtime:\n  sched_fifo_priority: 80\nloop:\n  sleep: sleep\n"
     assert load_config_text(ok, "t.yaml").realtime.sched_fifo_priority == 80
+
+
+def test_a_rule_about_a_key_at_its_default_points_at_no_line() -> None:
+    """The problem named line 2 of the file (the first key), which had nothing to do with it."""
+    text = "# a comment\nfinger:\n  coil_force_n: 2\n"
+    (msg,) = _problems(text)
+    assert msg.startswith(
+        "t.yaml: reference.max_alpha_deg (not in the file: default 30): the bellows' restoring "
+        "torque at 30 deg"
+    )
+
+
+def test_a_key_at_its_default_in_a_section_of_the_file_has_no_line_either() -> None:
+    text = "hal:\n  read_timeout_s: 0.5\nsupervisor:\n  max_coil_on_s: 1\n"
+    (msg,) = _problems(text)
+    assert msg.startswith("t.yaml: supervisor.stale_ticks (not in the file: default 3): 3 ticks")
+    # ... and the same rule about a key that is in the file names its line.
+    (msg,) = _problems(text + "  stale_ticks: 20\n")
+    assert msg.startswith("t.yaml:5: supervisor.stale_ticks: 20 ticks")
+
+
+def test_a_section_at_its_defaults_says_so() -> None:
+    (msg,) = _problems("control:\n  rate_hz: 5000\nhal:\n  backend: can\n")
+    assert msg.startswith("t.yaml: hal.can (not in the file: its defaults): worst-case bus load")
+
+
+def test_a_bad_value_is_reported_once_not_again_by_a_rule() -> None:
+    """The default stands in for a refused value: the rules must not complain about it."""
+    assert _problems("supervisor:\n  max_overruns: many\n") == [
+        "t.yaml:2: supervisor.max_overruns: must be a whole number, got 'many'"
+    ]
+
+
+def test_the_stall_and_jump_checks_leave_room_for_real_motion() -> None:
+    """A stall bound below two periods, or a jump bound the coils can reach in one tick,
+    would latch faults on a healthy gripper: refused, with the least value that works."""
+    (msg,) = _problems("control:\n  rate_hz: 500\nsupervisor:\n  max_stall_s: 0.003\n")
+    assert "supervisor.max_stall_s" in msg
+    assert "two periods" in msg
+    (msg,) = _problems("control:\n  rate_hz: 200\n")  # 3 x 600 rad/s^2 x 25 ms^2 = 2.6 deg
+    assert "supervisor.max_jump_deg" in msg
+    assert "at least 2.58 deg" in msg
+    load_config_text("control:\n  rate_hz: 200\nsupervisor:\n  max_jump_deg: 3\n", "t.yaml")
