@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import grp
 import json
+import math
 import os
 import pwd
 import shutil
@@ -34,7 +35,9 @@ from tests.test_gripperctl_support import (
     FakeServer,
     always,
     gripperctl_as_nobody,
+    pose_fields,
     recording_csv,
+    recording_text,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -330,6 +333,31 @@ def test_status_table_and_json(
     assert len(reply["fingers"]) == 3
 
 
+@pytest.mark.parametrize("null_phi", [True, False])
+def test_status_shows_phi_only_where_it_is_defined(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    fake: FakeGripperd,
+    null_phi: bool,
+) -> None:
+    """Issue 10: after start ``status`` printed phi 120.0 for a straight finger.  phi is
+    ``-`` below 1 deg of tilt, whether the daemon sends null (the protocol) or a number (an
+    older gripperd); x and y say where the finger is."""
+    fake.null_phi = null_phi
+    fake.pose = [[0.0, 120.0], [0.4, 30.0], [1.0, -120.0]]
+    fake.target = [[0.0, 120.0], [0.4, 30.0], [1.0, -120.0]]
+    code, out, _ = run(capsys, sock, "status")
+    assert code == 0
+    rows = {r[0]: r for r in (ln.split() for ln in out.splitlines()) if r and r[0].isdigit()}
+    # finger alpha phi ref-a ref-phi tgt-a tgt-phi x y error coil settled
+    assert rows["0"][1:8] == ["0.00", "-", "0.00", "-", "0.00", "-", "0.00"]
+    assert rows["1"][1:3] == ["0.40", "-"]
+    assert rows["1"][7:9] == ["0.35", "0.20"]  # 0.4 (cos 30, sin 30)
+    assert rows["2"][1:3] == ["1.00", "-120.0"]  # from 1 deg up: defined
+    assert "phi - below 1 deg of tilt" in out
+
+
 def test_status_watch_count(
     capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path
 ) -> None:
@@ -459,6 +487,18 @@ def test_jog_wait_settles(
     assert server.commands() == ["jog", "status", "status", "status"]
 
 
+def test_jog_to_the_centre_waits_and_reports_in_the_tilt_plane(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    """At the centre the status has no phi (null): --tolerance works from x/y, and the
+    report says where the finger is without a made-up direction."""
+    fake.state, fake.settle_after = "enabled", 2
+    argv = ("jog", "1", "--alpha", "0", "--phi", "0", "--wait", "--interval", "0.01")
+    code, out, err = run(capsys, sock, *argv, "--tolerance", "0.5", "--timeout", "5")
+    assert (code, err) == (0, "")
+    assert "finger 1: settled at alpha 0.00 phi - deg (x 0.00 y 0.00) (error 0.00 deg)" in out
+
+
 def test_jog_wait_times_out(
     capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
@@ -566,21 +606,45 @@ def test_record_failure_timeout_and_bad_destination(
 
 
 def _write_step_csv(path: Path) -> None:
-    import numpy as np  # noqa: PLC0415
-
-    t = np.arange(0, 0.4, 0.002)
-    lines = [
-        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
-        "alpha_target_deg,phi_target_deg,state"
-    ]
-    for k, tk in enumerate(t):
+    """A recording in the daemon's format: each finger steps from 10 to 20 deg at 0.1 s."""
+    rows = []
+    for k in range(200):
+        tk = 0.002 * k
         for f in range(3):
             target = (20.0, 60.0 + 120 * f) if tk >= 0.1 else (10.0, 120.0 * f)
             s = min(1.0, max(0.0, (tk - 0.1) / 0.1))
             a, p = 10 + 10 * s, 120.0 * f + 60 * s
-            coil = 1 + (k + f) % 3 if 0 < s < 1 else 0
-            lines.append(f"{tk:.4f},{f},{a},{p},{a},{p},{coil},{target[0]},{target[1]},1")
-    path.write_text("\n".join(lines) + "\n")
+            row = {"t_s": tk, "lateness_us": 20.0, "finger": f, "state": 1}
+            row |= pose_fields("", a, p) | pose_fields("_ref", a, p)
+            row |= pose_fields("_target", *target)
+            row["coil"] = 1 + (k + f) % 3 if 0 < s < 1 else 0
+            rows.append(row)
+    path.write_text(recording_text(rows))
+
+
+def _held_near_the_centre(legacy: bool) -> str:
+    """Finger 0 held within 0.27 deg of the centre for 2 s at 500 Hz (phi: noise there).
+
+    ``legacy``: the columns of an older gripperd (no x/y, phi written everywhere).
+    """
+    import numpy as np  # noqa: PLC0415
+
+    rng = np.random.default_rng(10)
+    rows = []
+    for k in range(1000):
+        x, y = rng.uniform(-0.19, 0.19, 2)
+        alpha, phi = math.hypot(x, y), math.degrees(math.atan2(y, x))
+        row = {"t_s": 0.002 * k, "finger": 0, "state": 1, "coil": int(rng.integers(0, 4))}
+        row |= pose_fields("", alpha, phi) | pose_fields("_ref", 0.0, 0.0)
+        row |= pose_fields("_target", 0.0, 0.0)
+        if legacy:  # an older gripperd wrote phi everywhere (0 at the centre)
+            row |= {"phi_deg": phi, "phi_ref_deg": 0.0, "phi_target_deg": 0.0}
+        rows.append(row)
+    if not legacy:
+        return recording_text(rows)
+    names = ["t_s", "finger", "alpha_deg", "phi_deg", "alpha_ref_deg", "phi_ref_deg", "coil"]
+    names += ["alpha_target_deg", "phi_target_deg", "state"]
+    return "\n".join([",".join(names)] + [",".join(str(r[n]) for n in names) for r in rows])
 
 
 def test_plot_writes_a_png_that_shows_something(
@@ -605,11 +669,62 @@ def test_plot_writes_a_png_that_shows_something(
     assert "has no finger 5" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("legacy", [False, True])
+def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, legacy: bool) -> None:
+    """Issue 10: a finger held within 0.27 deg of the centre had a phi panel spanning
+    -1753 to +65 deg (unwrapped noise).  Now phi is drawn only where alpha >= 1 deg, x and
+    y are drawn against the target; an older recording gets x/y from alpha/phi."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
+    from gripperd.sim.plot import figure  # noqa: PLC0415
+
+    csv = tmp_path / "centre.csv"
+    csv.write_text(_held_near_the_centre(legacy))
+    columns = read_recording(csv)
+    assert np.all(np.hypot(columns["x_deg"], columns["y_deg"]) < 0.27)
+    fig = figure(columns, [0])
+    try:
+        _, ax_xy, ax_phi, _, _ = fig.axes[:5]
+        drawn = {line.get_label(): np.asarray(line.get_ydata()) for line in ax_phi.lines}
+        assert set(drawn) == {"phi", "phi ref", "phi target"}
+        assert all(np.isnan(v).all() for v in drawn.values())  # not one point of noise
+        xy = {line.get_label(): np.asarray(line.get_ydata()) for line in ax_xy.lines}
+        assert np.array_equal(xy["x"], columns["x_deg"])
+        assert np.array_equal(xy["y"], columns["y_deg"])
+        assert np.array_equal(xy["x target"], np.zeros(1000))
+    finally:
+        plt.close(fig)
+    assert main(["plot", str(csv), "-o", str(tmp_path / "centre.png")]) == 0
+
+
+def test_plot_reads_columns_by_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Columns in another order, one more than today, empty fields: read by name."""
+    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
+
+    text = recording_csv().splitlines()
+    header = text[0].split(",")
+    order = list(reversed(range(len(header))))
+    lines = [",".join([header[i] for i in order] + ["future_column"])]
+    lines += [",".join([row.split(",")[i] for i in order] + ["7"]) for row in text[1:]]
+    csv = tmp_path / "shuffled.csv"
+    csv.write_text("\n".join(lines) + "\n")
+    columns = read_recording(csv)
+    assert list(columns["finger"]) == [0, 1, 2, 0, 1, 2]
+    assert columns["alpha_target_deg"].tolist() == [20.0] * 6
+    assert columns["x_target_deg"][1] == pytest.approx(-10.0)
+    assert math.isnan(columns["p1_rate_per_s"][0])  # empty: not a number
+    assert main(["plot", str(csv), "-o", str(tmp_path / "o.png")]) == 0
+    assert "wrote" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(
     ("content", "fragment"),
     [
         (None, "cannot read"),
         ("a,b\n1,2\n", "not a gripperd recording"),
+        ("t_s,finger,state,coil,alpha_deg,phi_deg,x_deg\n1,2,3,4,5,6,7\n", "no column(s) "),
         (recording_csv().splitlines()[0] + "\n", "has no rows"),
         (recording_csv() + "1,2,x\n", "not a CSV of numbers"),
     ],

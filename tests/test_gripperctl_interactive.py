@@ -143,6 +143,39 @@ def test_hold_in_place_retargets_every_finger_to_its_measured_pose(
     assert fake.target == fake.pose
 
 
+def test_hold_in_place_near_the_centre_uses_the_tilt_plane(
+    server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    """Below 1 deg the status sends phi null: the finger is still held where it is (from
+    x/y), not called unknown (which would disable the gripper)."""
+    fake.state = "enabled"
+    fake.pose[1] = [0.5, 40.0]
+    with ControlClient(str(sock)) as client:
+        s = JogSession(client, finger=1)
+        s.refresh()
+        rows = s.lines(120)
+        text = hold_in_place(client)
+    assert "every finger re-targeted to its measured pose" in text
+    assert fake.state == "enabled"
+    jog = [r for r in server.requests() if r["cmd"] == "jog"][1]
+    assert (jog["alpha_deg"], jog["phi_deg"]) == pytest.approx((0.5, 40.0), abs=1e-9)
+    # The status line: phi "-", x/y and the target's x/y instead.
+    assert rows[1].split() == [
+        "finger",
+        "alpha",
+        "phi",
+        "x",
+        "y",
+        "tgt",
+        "x",
+        "tgt",
+        "y",
+        "coil",
+        "settled",
+    ]
+    assert rows[3].split()[:7] == [">", "1", "0.50", "-", "0.38", "0.32", "-5.00"]
+
+
 def test_hold_in_place_disables_when_a_finger_cannot_be_held(
     server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:

@@ -20,11 +20,14 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, Final, Self
 
 import yaml
+
+from gripperd.daemon.record_format import RECORD_COLUMNS
+from gripperd.display import PHI_MIN_ALPHA_DEG
 
 CLOSE: Final = b"<close>"
 """The end of a handler's answer that closes the connection after the bytes before it."""
@@ -147,7 +150,9 @@ class FakeGripperd:
 
     ``settle_after``: status requests after a jog until that finger is at its target and
     ``settled`` (None: never).  ``record_after``: status requests until a recording is
-    written (None: never); ``record_error`` makes the write fail.
+    written (None: never); ``record_error`` makes the write fail.  ``null_phi``: phi is
+    ``null`` below ``PHI_MIN_ALPHA_DEG`` as the protocol says (False: an older gripperd that
+    sends a phi for a straight finger too).
     """
 
     def __init__(self, record_dir: Path | None = None) -> None:
@@ -163,6 +168,7 @@ class FakeGripperd:
         self.record_error: str | None = None
         self.recording: dict[str, Any] | None = None
         self._record_left = 0
+        self.null_phi = True
         self.lock = threading.Lock()
 
     def __call__(self, line: bytes) -> bytes | None:
@@ -261,6 +267,9 @@ class FakeGripperd:
                         "error": self.record_error,
                     }
 
+    def _phi(self, alpha: float, phi: float) -> float | None:
+        return None if self.null_phi and alpha < PHI_MIN_ALPHA_DEG else phi
+
     def status(self) -> dict[str, Any]:
         self._advance()
         fingers = []
@@ -277,11 +286,11 @@ class FakeGripperd:
                 {
                     "finger": i,
                     "alpha_deg": a,
-                    "phi_deg": p,
+                    "phi_deg": self._phi(a, p),
                     "ref_alpha_deg": ra,
-                    "ref_phi_deg": rp,
+                    "ref_phi_deg": self._phi(ra, rp),
                     "target_alpha_deg": ta,
-                    "target_phi_deg": tp,
+                    "target_phi_deg": self._phi(ta, tp),
                     "x_deg": a * math.cos(math.radians(p)),
                     "y_deg": a * math.sin(math.radians(p)),
                     "target_x_deg": ta * math.cos(math.radians(tp)),
@@ -303,18 +312,45 @@ class FakeGripperd:
         }
 
 
+def recording_text(rows: Iterable[Mapping[str, float]]) -> str:
+    """A recording in the format of ``RECORD_COLUMNS``: a missing value or NaN is empty.
+
+    Written here field by field, independently of the daemon's recorder.
+    """
+
+    def field(value: float | None) -> str:
+        return "" if value is None or math.isnan(value) else repr(float(value))
+
+    lines = [",".join(RECORD_COLUMNS)]
+    lines += [",".join(field(row.get(c)) for c in RECORD_COLUMNS) for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def pose_fields(suffix: str, alpha_deg: float, phi_deg: float) -> dict[str, float]:
+    """``alpha{suffix}_deg`` .. ``y{suffix}_deg`` of a pose; phi NaN below the threshold."""
+    x = alpha_deg * math.cos(math.radians(phi_deg))
+    y = alpha_deg * math.sin(math.radians(phi_deg))
+    phi = phi_deg if alpha_deg >= PHI_MIN_ALPHA_DEG else math.nan
+    return {
+        f"alpha{suffix}_deg": alpha_deg,
+        f"phi{suffix}_deg": phi,
+        f"x{suffix}_deg": x,
+        f"y{suffix}_deg": y,
+    }
+
+
 def recording_csv() -> str:
     """A tiny recording with the protocol's columns: two ticks of three fingers."""
-    header = (
-        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
-        "alpha_target_deg,phi_target_deg,state\n"
-    )
-    rows = [
-        f"{t},{f},{10 + t},{120 * f},{10 + t},{120 * f},{1 + f},20,{120 * f},1\n"
-        for t in (0.0, 0.002)
-        for f in range(3)
-    ]
-    return header + "".join(rows)
+    rows = []
+    for t in (0.0, 0.002):
+        for f in range(3):
+            row = {"t_s": t, "lateness_us": 12.5, "finger": f, "state": 1, "coil": 1 + f}
+            row |= pose_fields("", 10 + t, 120.0 * f)
+            row |= pose_fields("_ref", 10 + t, 120.0 * f)
+            row |= pose_fields("_target", 20.0, 120.0 * f)
+            row |= {"lvdt1_mm": 0.1, "lvdt2_mm": -0.05, "lvdt3_mm": -0.05}
+            rows.append(row)
+    return recording_text(rows)
 
 
 # ----------------------------------------------------------------------------- a real gripperd

@@ -39,8 +39,9 @@ from gripperd.ctl.errors import (
     UnreachableError,
     UsageError,
 )
-from gripperd.ctl.render import fault_text, num
+from gripperd.ctl.render import fault_text, num, phi_cell
 from gripperd.ctl.terminal import RawTerminal
+from gripperd.ctl.tilt import polar_pose, pose_xy
 from hal.base import N_FINGERS
 
 STEPS_DEG: Final = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
@@ -127,8 +128,7 @@ class JogSession:
             self.jogs += 1
             return (
                 f"jog finger {f} dx {dx:+g} dy {dy:+g}: target alpha "
-                f"{num(reply.get('target_alpha_deg'))} phi "
-                f"{num(reply.get('target_phi_deg'), '.1f')}"
+                f"{num(reply.get('target_alpha_deg'))} phi {phi_cell(reply, 'target_')}"
             )
 
         self._command("jog", done, finger=f, dx_deg=dx, dy_deg=dy)
@@ -160,17 +160,18 @@ class JogSession:
         rows = [
             f"state {s.get('state', '?')}   step {self.step_deg:g} deg   "
             f"fault: {fault_text(s.get('fault'))}",
-            "   finger   alpha     phi   ref a  ref phi   tgt a  tgt phi  coil  settled",
+            "   finger   alpha     phi       x       y   tgt x   tgt y  coil  settled",
         ]
         fingers = s.get("fingers")
         for i in range(N_FINGERS):
             f = fingers[i] if isinstance(fingers, list) and i < len(fingers) else {}
             f = f if isinstance(f, dict) else {}
             mark = ">" if i == self.finger else " "
+            tx, ty = pose_xy(f, "target_") or (None, None)
             rows.append(
-                f" {mark} {i:>6} {num(f.get('alpha_deg')):>7} {num(f.get('phi_deg'), '.1f'):>7}"
-                f" {num(f.get('ref_alpha_deg')):>7} {num(f.get('ref_phi_deg'), '.1f'):>8}"
-                f" {num(f.get('target_alpha_deg')):>7} {num(f.get('target_phi_deg'), '.1f'):>8}"
+                f" {mark} {i:>6} {num(f.get('alpha_deg')):>7} {phi_cell(f):>7}"
+                f" {num(f.get('x_deg')):>7} {num(f.get('y_deg')):>7}"
+                f" {num(tx):>7} {num(ty):>7}"
                 f" {num(f.get('coil'), 'd'):>5}  {'yes' if f.get('settled') is True else 'no'}"
             )
         rows.append(f"> {self.message}")
@@ -193,13 +194,13 @@ def hold_in_place(client: ControlClient) -> str:
     fingers = status.get("fingers")
     for i in range(N_FINGERS):
         f = fingers[i] if isinstance(fingers, list) and i < len(fingers) else None
-        alpha = f.get("alpha_deg") if isinstance(f, dict) else None
-        phi = f.get("phi_deg") if isinstance(f, dict) else None
-        if not (isinstance(alpha, (int, float)) and isinstance(phi, (int, float))):
+        pose = polar_pose(f)  # from x/y where phi is not defined (near the centre)
+        if pose is None:
             failed.append(f"finger {i}: its pose is unknown")
             continue
+        alpha, phi = pose
         try:
-            client.command("jog", finger=i, alpha_deg=float(alpha), phi_deg=float(phi))
+            client.command("jog", finger=i, alpha_deg=alpha, phi_deg=phi)
         except RefusedError as exc:
             failed.append(f"finger {i}: {exc.error}")
     if not failed:

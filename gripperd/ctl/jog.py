@@ -18,8 +18,8 @@ from gripperd.ctl import argtypes
 from gripperd.ctl.client import ControlClient, Reply
 from gripperd.ctl.context import Context
 from gripperd.ctl.errors import EXIT_OK, CtlError, ProtocolError, UsageError, WaitTimeoutError
-from gripperd.ctl.render import fault_text, num
-from gripperd.ctl.tilt import distance_deg, pose_xy, xy_deg
+from gripperd.ctl.render import fault_text, num, pose_text
+from gripperd.ctl.tilt import Point, distance_at_most_deg, distance_deg, pose_xy
 
 SAME_TARGET_DEG: Final = 0.05
 """Two targets closer than this in the tilt plane are the same (the daemon may round)."""
@@ -130,20 +130,14 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.client() as client:
         reply = client.command("jog", **{k: v for k, v in request.items() if k != "cmd"})
         finger = int(request["finger"])
-        ctx.print(
-            f"finger {finger}: target alpha {num(reply.get('target_alpha_deg'))} "
-            f"phi {num(reply.get('target_phi_deg'), '.1f')} deg"
-        )
+        ctx.print(f"finger {finger}: target {pose_text(reply, 'target_')}")
         if not args.wait:
             return EXIT_OK
         status = wait_settled(
             client, finger, reply, args.wait_timeout, args.tolerance, args.interval
         )
     f = status["fingers"][finger]
-    ctx.print(
-        f"finger {finger}: settled at alpha {num(f.get('alpha_deg'))} "
-        f"phi {num(f.get('phi_deg'), '.1f')} deg (error {num(f.get('error_deg'))} deg)"
-    )
+    ctx.print(f"finger {finger}: settled at {pose_text(f)} (error {num(f.get('error_deg'))} deg)")
     return EXIT_OK
 
 
@@ -179,25 +173,21 @@ def wait_settled(
         if ours is not None and target is not None and distance_deg(ours, target) > SAME_TARGET_DEG:
             raise CtlError(
                 f"finger {finger} was given another target while waiting "
-                f"(alpha {num(f.get('target_alpha_deg'))} phi "
-                f"{num(f.get('target_phi_deg'), '.1f')}; by another client?)"
+                f"({pose_text(f, 'target_')}; by another client?)"
             )
         if _settled(f, tolerance_deg):
             return status
         if time.monotonic() >= deadline:
             raise WaitTimeoutError(
                 f"finger {finger} did not settle within {timeout_s:g} s: error "
-                f"{num(f.get('error_deg'))} deg (alpha {num(f.get('alpha_deg'))} phi "
-                f"{num(f.get('phi_deg'), '.1f')}, target {num(f.get('target_alpha_deg'))}/"
-                f"{num(f.get('target_phi_deg'), '.1f')})"
+                f"{num(f.get('error_deg'))} deg (at {pose_text(f)}, target "
+                f"{pose_text(f, 'target_')})"
             )
 
 
-def _target_xy(jog_reply: Reply) -> tuple[float, float] | None:
-    alpha, phi = jog_reply.get("target_alpha_deg"), jog_reply.get("target_phi_deg")
-    if isinstance(alpha, (int, float)) and isinstance(phi, (int, float)):
-        return xy_deg(float(alpha), float(phi))
-    return None
+def _target_xy(jog_reply: Reply) -> Point | None:
+    """The target's point of a jog reply (None: its direction not given, near the centre)."""
+    return pose_xy(jog_reply, "target_")
 
 
 def _finger(status: Reply, finger: int) -> dict[str, Any]:
@@ -211,10 +201,11 @@ def _finger(status: Reply, finger: int) -> dict[str, Any]:
 def _settled(f: dict[str, Any], tolerance_deg: float | None) -> bool:
     if tolerance_deg is None:
         return f.get("settled") is True
-    target, measured, ref = pose_xy(f, "target_"), pose_xy(f), pose_xy(f, "ref_")
-    if target is None or measured is None or ref is None:
+    target = pose_xy(f, "target_")
+    if target is None:
         return False
-    return (
-        distance_deg(measured, target) <= tolerance_deg
-        and distance_deg(ref, target) <= tolerance_deg
-    )
+    for prefix in ("", "ref_"):
+        d = distance_at_most_deg(f, prefix, target)
+        if d is None or d > tolerance_deg:
+            return False
+    return True

@@ -1,29 +1,24 @@
 """``gripperctl plot FILE.csv -o FILE.png``: a recording as figures (the ``plot`` extra).
 
-One row of four panels per finger: alpha and phi against their reference and target over
-time (the step response of the paper's Fig. 6-7), the activity of the three coils (share
-of the ticks each fired in a 10 ms window, with the disabled stretches shaded), and the tip
-path in the tilt plane (x = alpha cos phi, y = alpha sin phi).  Angles in degrees, time in
-seconds from the start of the recording.
+Per finger, one row of panels (``gripperd.sim.plot``): alpha against its reference and
+target over time (the step response of the paper's Fig. 6-7); the tilt plane's x and y
+the same way; phi only where it is defined (alpha >= 1 deg); the coil activity; the tip
+path in the tilt plane.  Columns are read by name (docs/control-protocol.md, ``record``);
+a recording of an older gripperd, without the tilt-plane columns, gets them from its
+alpha and phi.  Angles in degrees, time in seconds from the start of the recording.
 """
 
 from __future__ import annotations
 
 import argparse
-import io
-import warnings
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from gripperd.ctl import argtypes
 from gripperd.ctl.context import Context
 from gripperd.ctl.errors import EXIT_OK, UsageError
-from gripperd.daemon.record_format import RECORD_COLUMNS
 from gripperd.fileio import atomic_write, umask_mode
-
-COLUMNS: Final = RECORD_COLUMNS
-"""The recording's columns (docs/control-protocol.md, ``record``)."""
-DUTY_WINDOW_S: Final = 0.01
 
 if TYPE_CHECKING:  # numpy is imported when a plot is made, not at every gripperctl start
     import numpy as np
@@ -31,15 +26,28 @@ if TYPE_CHECKING:  # numpy is imported when a plot is made, not at every gripper
 
     Columns = dict[str, NDArray[np.float64]]
 
+POSES: Final = ("", "_ref", "_target")
+"""The poses of a recording, by column suffix: measured, reference, target."""
+NEEDED: Final = (
+    "t_s",
+    "finger",
+    "state",
+    "coil",
+    *(f"{q}{pose}_deg" for pose in POSES for q in ("alpha", "phi", "x", "y")),
+)
+"""The columns the figure is drawn from (a recording has more: docs/control-protocol.md)."""
+_EMPTY_FIELD: Final = re.compile(r"(?:^|(?<=,))(?=,|$)", re.MULTILINE)
+
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "plot",
-        help="plot a recording: step response, coil activity, tip path (needs matplotlib)",
+        help="plot a recording: step response, tilt plane, coil activity (needs matplotlib)",
         description=argtypes.paragraph(
-            "Plot a recording made by `gripperctl record`: per finger, alpha and phi "
-            "against their reference and target over time (the step response, like the "
-            "paper's Fig. 6-7), the coil activity, and the tip path in the tilt plane.  Needs "
+            "Plot a recording made by `gripperctl record`: per finger, alpha against its "
+            "reference and target over time (the step response, like the paper's Fig. "
+            "6-7), the tilt-plane x and y the same way, phi where it is defined (alpha >= 1 "
+            "deg), the coil activity, and the tip path in the tilt plane.  Needs "
             "matplotlib: pip install 'gripperd[plot]'.  Works without a daemon."
         ),
         epilog="examples:\n"
@@ -78,31 +86,51 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
 
 
 def read_recording(path: Path) -> Columns:
-    """A recording's columns by name; ``UsageError`` for a file that is not one."""
+    """A recording's columns by name (an empty field is NaN); ``UsageError`` if not one."""
     import numpy as np  # noqa: PLC0415
 
     try:
         with path.open(encoding="utf-8") as fh:
             header = fh.readline().strip()
-            names = [n.strip() for n in header.split(",")] if header else []
-            missing = [c for c in COLUMNS if c not in names]
-            if missing:
-                raise UsageError(
-                    f"{path} is not a gripperd recording: no column(s) {', '.join(missing)} "
-                    f"(the header is {header[:100]!r})"
-                )
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
-                data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=float)
+            body = fh.read()
     except OSError as exc:
         raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (ValueError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
         raise UsageError(f"{path}: not a CSV of numbers: {exc}") from None
-    if data.size == 0:
+    names = [n.strip() for n in header.split(",")] if header else []
+    _check_header(path, header, names)
+    body = body.strip()
+    if not body:
         raise UsageError(f"{path} has no rows")
+    body = _EMPTY_FIELD.sub("nan", body)
+    try:
+        data = np.loadtxt(body.splitlines(), delimiter=",", ndmin=2, dtype=float)
+    except ValueError as exc:
+        raise UsageError(f"{path}: not a CSV of numbers: {exc}") from None
     if data.shape[1] != len(names):
         raise UsageError(f"{path}: {data.shape[1]} values per row for {len(names)} columns")
-    return {name: np.asarray(data[:, i], dtype=float) for i, name in enumerate(names)}
+    columns = {name: np.asarray(data[:, i], dtype=float) for i, name in enumerate(names)}
+    for pose in POSES:
+        if f"x{pose}_deg" not in columns:  # an older recording: alpha/phi only
+            alpha, phi = columns[f"alpha{pose}_deg"], np.radians(columns[f"phi{pose}_deg"])
+            centre = alpha == 0.0  # whatever phi says there
+            columns[f"x{pose}_deg"] = np.where(centre, 0.0, alpha * np.cos(phi))
+            columns[f"y{pose}_deg"] = np.where(centre, 0.0, alpha * np.sin(phi))
+    return columns
+
+
+def _check_header(path: Path, header: str, names: list[str]) -> None:
+    have = set(names)
+    plane = [f"{q}{pose}_deg" for pose in POSES for q in ("x", "y")]
+    needed = [c for c in NEEDED if c not in plane]
+    if have & set(plane):  # the tilt plane is given (not an older recording): all of it
+        needed += plane
+    missing = [c for c in needed if c not in have]
+    if missing:
+        raise UsageError(
+            f"{path} is not a gripperd recording: no column(s) {', '.join(missing)} "
+            f"(the header is {header[:100]!r})"
+        )
 
 
 def _duration(columns: Columns) -> float:
@@ -112,100 +140,14 @@ def _duration(columns: Columns) -> float:
 
 def render_png(columns: Columns, fingers: list[int], title: str) -> bytes:
     """The figure as PNG bytes; ``UsageError`` without matplotlib."""
+    from gripperd.sim.plot import PlotUnavailableError, figure_png  # noqa: PLC0415 - numpy
 
     try:
-        import matplotlib  # noqa: PLC0415 - the optional plot extra
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt  # noqa: PLC0415
-    except ImportError:
+        return figure_png(columns, fingers, title)
+    except PlotUnavailableError:
         raise UsageError(
             "plot needs matplotlib, which is not installed: pip install 'gripperd[plot]'"
         ) from None
-    fig, axes = plt.subplots(len(fingers), 4, figsize=(17, 3.4 * len(fingers)), squeeze=False)
-    try:
-        for row, finger in enumerate(fingers):
-            sel = columns["finger"] == finger
-            _finger_row(axes[row], finger, {k: v[sel] for k, v in columns.items()})
-        if title:
-            fig.suptitle(title)
-        fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=80)
-    finally:
-        plt.close(fig)
-    return buf.getvalue()
-
-
-def _finger_row(axes: Any, finger: int, c: Columns) -> None:
-    import numpy as np  # noqa: PLC0415
-
-    ax_a, ax_f, ax_c, ax_p = axes
-    t = c["t_s"]
-    ax_a.plot(t, c["alpha_deg"], lw=1.2, label="alpha")
-    ax_a.plot(t, c["alpha_ref_deg"], "--", lw=1.0, label="alpha ref")
-    ax_a.plot(t, c["alpha_target_deg"], ":", lw=1.2, drawstyle="steps-post", label="target")
-    ax_a.set_ylabel(f"finger {finger}\nalpha [deg]")
-    # phi unwrapped for display: a turn through +-180 deg is not a jump of the finger
-    ax_f.plot(t, unwrapped_deg(c["phi_deg"]), lw=1.2, label="phi")
-    ax_f.plot(t, unwrapped_deg(c["phi_ref_deg"]), "--", lw=1.0, label="phi ref")
-    ax_f.plot(
-        t, unwrapped_deg(c["phi_target_deg"]), ":", lw=1.2, drawstyle="steps-post", label="target"
-    )
-    ax_f.set_ylabel("phi [deg]")
-    _coil_panel(ax_c, t, c["coil"], c["state"])
-    x, y = tilt_xy(c["alpha_deg"], c["phi_deg"])
-    xr, yr = tilt_xy(c["alpha_ref_deg"], c["phi_ref_deg"])
-    targets = np.unique(
-        np.round(np.column_stack(tilt_xy(c["alpha_target_deg"], c["phi_target_deg"])), 3), axis=0
-    )
-    xt, yt = targets[:, 0], targets[:, 1]
-    ax_p.plot(x, y, lw=1.2, label="tip")
-    ax_p.plot(xr, yr, "--", lw=1.0, label="ref")
-    ax_p.plot(xt, yt, "x", ms=8, label="targets")
-    ax_p.plot(x[:1], y[:1], "o", ms=5, label="start")
-    ax_p.set_aspect("equal", adjustable="datalim")
-    ax_p.set_xlabel("x = alpha cos phi [deg]")
-    ax_p.set_ylabel("y = alpha sin phi [deg]")
-    for ax in (ax_a, ax_f, ax_c):
-        ax.set_xlabel("t [s]")
-    for ax in (ax_a, ax_f, ax_c, ax_p):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
-
-
-def _coil_panel(ax: Any, t: NDArray[np.float64], coil: NDArray[np.float64], state: Any) -> None:
-    import numpy as np  # noqa: PLC0415
-
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    window = max(1, round(DUTY_WINDOW_S / max(1e-9, dt)))
-    kernel = np.ones(window) / window
-    for i in (1, 2, 3):
-        duty = np.convolve((coil == i).astype(float), kernel, mode="same")
-        ax.plot(t, duty, lw=0.8, label=f"coil {i}")
-    disabled = np.asarray(state) < 0.5
-    if disabled.any():
-        ax.fill_between(t, 0, 1, where=disabled, color="0.85", step="post", label="not enabled")
-    ax.set_ylabel(f"coil duty ({DUTY_WINDOW_S * 1e3:g} ms)")
-    ax.set_ylim(-0.05, 1.05)
-
-
-def tilt_xy(
-    alpha_deg: NDArray[np.float64], phi_deg: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Tilt-plane coordinates (degrees) of poses in degrees."""
-    import numpy as np  # noqa: PLC0415
-
-    phi = np.radians(phi_deg)
-    return alpha_deg * np.cos(phi), alpha_deg * np.sin(phi)
-
-
-def unwrapped_deg(phi_deg: NDArray[np.float64]) -> NDArray[np.float64]:
-    """phi without the +-180 deg jumps, in degrees."""
-    import numpy as np  # noqa: PLC0415
-
-    out: NDArray[np.float64] = np.degrees(np.unwrap(np.radians(phi_deg)))
-    return out
 
 
 def write_atomic(path: Path, data: bytes) -> None:

@@ -1,36 +1,70 @@
 """Text for people: a ``status`` reply as a table, and one-line summaries.
 
 The renderers take the reply as the daemon sent it (angles in degrees, times in seconds)
-and never fail on a missing or ``null`` field: it shows as ``-``.
+and never fail on a missing or ``null`` field: it shows as ``-``.  phi shows only where
+it is defined, from ``gripperd.display.PHI_MIN_ALPHA_DEG`` of tilt up (whatever the daemon
+sent: an older one sends a phi for a straight finger too); x and y say where the finger
+is near the centre.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
-_COLUMNS = (
-    ("finger", "finger", "d", 6),
-    ("alpha", "alpha_deg", ".2f", 7),
-    ("phi", "phi_deg", ".1f", 7),
-    ("ref a", "ref_alpha_deg", ".2f", 7),
-    ("ref phi", "ref_phi_deg", ".1f", 7),
-    ("tgt a", "target_alpha_deg", ".2f", 7),
-    ("tgt phi", "target_phi_deg", ".1f", 7),
-    ("x", "x_deg", ".2f", 7),
-    ("y", "y_deg", ".2f", 7),
-    ("error", "error_deg", ".2f", 6),
-    ("coil", "coil", "d", 4),
-)
+from gripperd.ctl.tilt import is_number
+from gripperd.display import PHI_MIN_ALPHA_DEG
 
 
 def num(value: Any, fmt: str = ".2f") -> str:
-    """``value`` formatted, or ``-`` when it is null or not a number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    """``value`` formatted, or ``-`` when it is null or not a (finite) number; no ``-0.00``."""
+    if not is_number(value):
         return "-"
     if fmt == "d":
         return str(int(value))
-    return format(value, fmt)
+    text = format(value, fmt)
+    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
+
+
+def phi_cell(finger: Mapping[str, Any], prefix: str = "") -> str:
+    """The phi of pose ``prefix`` (``""``, ``"ref_"``, ``"target_"``), ``-`` if undefined."""
+    alpha: Any = finger.get(f"{prefix}alpha_deg")
+    if not (is_number(alpha) and alpha >= PHI_MIN_ALPHA_DEG):
+        return "-"
+    return num(finger.get(f"{prefix}phi_deg"), ".1f")
+
+
+def pose_text(finger: Mapping[str, Any], prefix: str = "") -> str:
+    """``alpha 20.00 phi 60.0 deg``; near the centre ``alpha 0.40 phi - deg (x 0.28 y 0.28)``."""
+    text = f"alpha {num(finger.get(f'{prefix}alpha_deg'))} phi {phi_cell(finger, prefix)} deg"
+    if phi_cell(finger, prefix) == "-":
+        x, y = finger.get(f"{prefix}x_deg"), finger.get(f"{prefix}y_deg")
+        if is_number(x) and is_number(y):
+            text += f" (x {num(x)} y {num(y)})"
+    return text
+
+
+def _cell(key: str, fmt: str) -> Callable[[Mapping[str, Any]], str]:
+    return lambda finger: num(finger.get(key), fmt)
+
+
+def _phi(prefix: str) -> Callable[[Mapping[str, Any]], str]:
+    return lambda finger: phi_cell(finger, prefix)
+
+
+_COLUMNS = (
+    ("finger", _cell("finger", "d"), 6),
+    ("alpha", _cell("alpha_deg", ".2f"), 7),
+    ("phi", _phi(""), 7),
+    ("ref a", _cell("ref_alpha_deg", ".2f"), 7),
+    ("ref phi", _phi("ref_"), 7),
+    ("tgt a", _cell("target_alpha_deg", ".2f"), 7),
+    ("tgt phi", _phi("target_"), 7),
+    ("x", _cell("x_deg", ".2f"), 7),
+    ("y", _cell("y_deg", ".2f"), 7),
+    ("error", _cell("error_deg", ".2f"), 6),
+    ("coil", _cell("coil", "d"), 4),
+)
 
 
 def fault_text(fault: Any) -> str:
@@ -82,13 +116,13 @@ def status_table(status: Mapping[str, Any]) -> str:
         f"up {num(status.get('uptime_s'), '.1f')} s)",
         f"fault      {fault_text(status.get('fault'))}",
         "",
-        "  ".join(title.rjust(width) for title, _, _, width in _COLUMNS) + "  settled",
+        "  ".join(title.rjust(width) for title, _, width in _COLUMNS) + "  settled",
     ]
     fingers = status.get("fingers")
     for finger in fingers if isinstance(fingers, list) else []:
         if not isinstance(finger, Mapping):
             continue
-        cells = [num(finger.get(key), fmt).rjust(width) for _, key, fmt, width in _COLUMNS]
+        cells = [cell(finger).rjust(width) for _, cell, width in _COLUMNS]
         settled = finger.get("settled")
         cells.append("yes" if settled is True else "no" if settled is False else "-")
         lines.append("  ".join(cells))
@@ -96,21 +130,7 @@ def status_table(status: Mapping[str, Any]) -> str:
         "",
         f"loop       {loop_text(status.get('loop'))}",
         f"recording  {recording_text(status.get('recording'))}",
-        "(angles in degrees; x = alpha cos phi, y = alpha sin phi; coil 0: none)",
+        f"(angles in degrees; x = alpha cos phi, y = alpha sin phi; phi - below "
+        f"{PHI_MIN_ALPHA_DEG:g} deg of tilt, where it has no meaning; coil 0: none)",
     ]
     return "\n".join(lines)
-
-
-def finger_line(status: Mapping[str, Any], finger: int) -> str:
-    """One finger's pose, reference and target: ``alpha 10.02 phi 0.1 | ref ... | ...``."""
-    fingers = status.get("fingers")
-    f: Mapping[str, Any] = {}
-    if isinstance(fingers, list) and 0 <= finger < len(fingers):
-        item = fingers[finger]
-        f = item if isinstance(item, Mapping) else {}
-    return (
-        f"alpha {num(f.get('alpha_deg'))} phi {num(f.get('phi_deg'), '.1f')} | "
-        f"ref {num(f.get('ref_alpha_deg'))}/{num(f.get('ref_phi_deg'), '.1f')} | "
-        f"target {num(f.get('target_alpha_deg'))}/{num(f.get('target_phi_deg'), '.1f')} | "
-        f"coil {num(f.get('coil'), 'd')}{' settled' if f.get('settled') is True else ''}"
-    )
