@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -54,6 +55,39 @@ def test_simulate_writes_trace_summary_and_plot(tmp_path: Path) -> None:
     png = (out / "plot.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(png) > 20_000
+    # What each time figure is (issue 10: "in 0.14 s" was the loop of a 6.9 s command).
+    timing = summary["timing"]
+    assert set(timing) == {"load_s", "loop_s", "trace_s", "plot_s", "command_s"}
+    assert timing["loop_s"] == summary["wall_s"]
+    parts = timing["load_s"] + timing["loop_s"] + timing["trace_s"] + timing["plot_s"]
+    assert parts <= timing["command_s"]
+    line = r.stdout.splitlines()[0]
+    assert line.startswith(f"simulated {summary['duration_s']:.3f} s of gripper time: ")
+    assert f"the loop took {timing['loop_s']:.2f} s" in line
+    assert f"the command {timing['command_s']:.2f} s after start-up (load " in line
+    assert f"plot {timing['plot_s']:.2f} s)" in line
+    assert "simulate: " not in r.stderr  # a second of work: no progress lines in a log
+
+
+def test_simulate_shows_progress_on_a_terminal(tmp_path: Path) -> None:
+    import pexpect  # type: ignore[import-untyped]  # noqa: PLC0415
+
+    argv = ["simulate", "--config", "config/sim.yaml", "--no-plot", "--out", str(tmp_path)]
+    argv += ["--scenario", "config/scenarios/step.yaml"]
+    for quiet in (False, True):
+        child = pexpect.spawn(
+            GRIPPERD[0],
+            [*GRIPPERD[1:], *argv, *(["--quiet"] if quiet else [])],
+            cwd=ROOT,
+            encoding="utf-8",
+            timeout=120,
+        )
+        child.expect(pexpect.EOF)
+        child.close()
+        assert child.exitstatus == 0, child.before
+        shown = re.search(r"\rsimulate: 0\.0 / \d+\.\d s \(0 %\), \? left\x1b\[K", child.before)
+        assert (shown is None) == quiet, child.before
+        assert "simulated " in child.before
 
 
 @pytest.mark.parametrize("name", ["circle.yaml", "centre.yaml", "open_loop.yaml"])

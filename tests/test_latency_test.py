@@ -85,6 +85,42 @@ def test_text_output_states_the_rule_and_follows_it() -> None:
     assert f"max lateness {lat[3]:.1f} us" in line
     assert f"compute p99 {c99:.1f} us" in line
     assert "warning: a short run" in out
+    # Work shorter than a few seconds prints no progress into a log (stderr is a pipe).
+    assert "latency-test: " not in r.stderr
+
+
+def test_progress_on_a_terminal_and_quiet() -> None:
+    """A line updated in place on a terminal (stderr); nothing with --quiet."""
+    import pexpect  # type: ignore[import-untyped]  # noqa: PLC0415
+
+    argv = ["latency-test", "--config", "config/sim.yaml", "--seconds", "1.5"]
+    argv += ["--rate", "200", "500", "--tick", "empty"]
+    child = pexpect.spawn(GRIPPERD[0], [*GRIPPERD[1:], *argv], cwd=ROOT, encoding="utf-8")
+    child.expect(r"\rlatency-test: \d+\.\d / 3\.0 s \(\d+ %\), (200|500) Hz, rate [12] of 2, ")
+    child.expect(r"\r\x1b\[K")  # cleared before the results
+    child.expect("gripperd latency-test: config/sim.yaml")
+    child.expect(pexpect.EOF, timeout=120)
+    child.close()
+    assert child.exitstatus == 0
+    child = pexpect.spawn(
+        GRIPPERD[0], [*GRIPPERD[1:], *argv, "--quiet"], cwd=ROOT, encoding="utf-8", timeout=120
+    )
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    assert "gripperd latency-test: " in child.before
+    assert "latency-test: " not in child.before.replace("gripperd latency-test: ", "")
+
+
+def test_progress_in_a_log_says_it_is_alive() -> None:
+    """Not a terminal (systemd, a log): a plain line now and then, stdout untouched."""
+    r = _run("--config", "config/sim.yaml", "--seconds", "7", "--rate", "200", "--tick", "empty")
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("latency-test: ")]
+    assert lines, r.stderr
+    for line in lines:
+        assert re.fullmatch(r"latency-test: \d+\.\d / 7\.0 s \(\d+ %\), 200 Hz, \d+ s left", line)
+    assert "latency-test: " not in r.stdout.replace("gripperd latency-test: ", "")
 
 
 def test_json_several_rates_empty_tick() -> None:

@@ -16,6 +16,11 @@ period is at least twice the max lateness plus the controller's p99 compute time
 the ``can`` backend the bus budget (``hal.can.max_bus_load``, as in ``check-config``)
 caps it too.  The longer the run, the more of the machine's rare late wake-ups it sees:
 10 s is a smoke test, minutes under load are a measurement.
+
+While it measures, progress goes to stderr (``gripperd.progress``: a line updated in place
+on a terminal, a plain line now and then in a log).  A thread started before the
+real-time set-up (so under the normal scheduler) reads the loop's tick count once a
+second; ``--quiet`` leaves the loop alone entirely.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import argparse
 import json
 import math
 import signal
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -47,6 +53,7 @@ from gripperd.loop.latency import (
     measure,
     recommend,
 )
+from gripperd.progress import Progress
 from hal.base import CoilCommand, Measurement
 from hal.sim.backend import SimBackend
 
@@ -94,6 +101,12 @@ def add_parser(sub: Any) -> None:
         help="what each tick runs: the three-finger controller (default) or nothing",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (by default a thread reads the tick count once a second)",
+    )
     p.set_defaults(handler=handle)
 
 
@@ -235,6 +248,7 @@ class _Stopper:
     def __init__(self) -> None:
         self.loop: FixedRateLoop | None = None
         self.interrupted = False
+        self.runs_done = 0
 
     def attach(self, loop: FixedRateLoop) -> None:
         self.loop = loop
@@ -245,8 +259,57 @@ class _Stopper:
             self.loop.request_stop()
 
 
+class _ProgressThread:
+    """Reports the measured time done, from the loop's tick count, every ``EVERY_S``.
+
+    Reading ``loop.ticks`` (an int) from another thread is safe; the thread wakes once a
+    second and writes a short line, so the loop's figures barely notice it (``--quiet``:
+    no thread at all).
+    """
+
+    EVERY_S = 1.0
+
+    def __init__(
+        self, stopper: _Stopper, rates: list[float], seconds: float, progress: Progress | None
+    ) -> None:
+        self.stopper = stopper
+        self.rates = rates
+        self.seconds = seconds
+        self.progress = progress
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="latency-progress", daemon=True)
+
+    def start(self) -> None:
+        if self.progress is not None:
+            self.progress.restart()  # the ticks are built: the measurement starts
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._done.set()
+        if self._thread.is_alive():
+            self._thread.join(5.0)
+        if self.progress is not None:
+            self.progress.close()
+
+    def _run(self) -> None:
+        assert self.progress is not None
+        while not self._done.wait(self.EVERY_S):
+            i = self.stopper.runs_done
+            loop = self.stopper.loop
+            if i >= len(self.rates):
+                continue
+            rate, n = self.rates[i], len(self.rates)
+            ticks = loop.ticks if loop is not None else 0  # None: warming up
+            done = i * self.seconds + min(self.seconds, ticks / rate)
+            self.progress.update(done, f"{rate:g} Hz" + (f", rate {i + 1} of {n}" if n > 1 else ""))
+
+
 def _measure_all(
-    config: GripperdConfig, rates: list[float], seconds: float, kind: str
+    config: GripperdConfig,
+    rates: list[float],
+    seconds: float,
+    kind: str,
+    progress: Progress | None = None,
 ) -> tuple[list[LatenessRun], RealtimeReport, float, str, bool]:
     """Every run under the real-time set-up; the controller's compute p99 and its source."""
     ticks: list[Tick] = []
@@ -266,6 +329,8 @@ def _measure_all(
         source = f"measured in {CALIBRATION_STEPS} unpaced controller steps"
     stopper = _Stopper()
     previous = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
+    reporter = _ProgressThread(stopper, rates, seconds, progress)
+    reporter.start()  # before the real-time set-up: it stays under the normal scheduler
     # After the start-up allocations, before the first measured tick (as gripperd run).
     report = apply_realtime(config.realtime)
     runs: list[LatenessRun] = []
@@ -274,8 +339,10 @@ def _measure_all(
             if stopper.interrupted:
                 break
             runs.append(measure(r, seconds, tick, config.loop, on_loop=stopper.attach))
+            stopper.loop, stopper.runs_done = None, len(runs)
     finally:
         undo_realtime(report)
+        reporter.stop()
         for s, h in previous.items():
             signal.signal(s, h)
     if kind == "controller":
@@ -287,8 +354,9 @@ def handle(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     rates = _check_args(args, config)
     configure_logging(config.log.level, config.log.format)
+    progress = None if args.quiet else Progress("latency-test", args.seconds * len(rates))
     runs, report, compute_p99, source, interrupted = _measure_all(
-        config, rates, args.seconds, args.tick
+        config, rates, args.seconds, args.tick, progress
     )
     if not runs:
         raise GripperdError("interrupted before any measurement")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,10 +56,23 @@ def make_backend(config: GripperdConfig, scenario: Scenario) -> SimBackend:
     return SimBackend.from_config(config)
 
 
-def run_scenario(config: GripperdConfig, scenario: Scenario) -> SimResult:
-    """Simulate ``scenario`` closed or open loop; returns the per-tick record."""
+PROGRESS_CALLS = 200
+"""How many times ``run_scenario`` calls its ``progress`` over a run (at most)."""
+
+
+def run_scenario(
+    config: GripperdConfig,
+    scenario: Scenario,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Simulate ``scenario`` closed or open loop; returns the per-tick record.
+
+    ``progress(simulated_s)``, if given, is called now and then (``PROGRESS_CALLS`` times
+    over the run) with the simulated time done so far.
+    """
     dt = config.control.period_s
     n = round(scenario.duration_s / dt)
+    every = max(1, -(-n // PROGRESS_CALLS)) if progress is not None else n + 1
     backend = make_backend(config, scenario)
     controller = GripperController(config)
     closed = scenario.mode == "closed_loop"
@@ -90,6 +104,8 @@ def run_scenario(config: GripperdConfig, scenario: Scenario) -> SimResult:
                 # true p, measured p, reference p, target p, coil
                 rec[f] += (p1, p2, fc.p1, fc.p2, ref.p1, ref.p2, tgt[0], tgt[1], coils[f])
             backend.read(m)
+            if k % every == 0 and progress is not None:
+                progress(k * dt)
         wall = time.perf_counter() - wall0
     data = np.stack([np.asarray(r).reshape(n, 9) for r in rec], axis=1)  # (n, 3, 9)
     return SimResult(
