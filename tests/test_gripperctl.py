@@ -34,6 +34,7 @@ from tests.test_gripperctl_support import (
     FakeGripperd,
     FakeServer,
     always,
+    gripperctl_argv,
     gripperctl_as_nobody,
     pose_fields,
     recording_csv,
@@ -570,6 +571,24 @@ def test_record_copies_the_daemons_file(
     reqs = server.requests()
     assert reqs[0] == {"cmd": "record", "seconds": 0.5, "name": "s1.csv"}
     assert {r["cmd"] for r in reqs[1:]} == {"status"}
+
+
+def test_record_shows_progress_on_a_terminal(
+    server: FakeServer, sock: Path, fake: FakeGripperd, tmp_path: Path
+) -> None:
+    """On a terminal a line updated in place (stderr), cleared before the result."""
+    import pexpect  # type: ignore[import-untyped]  # noqa: PLC0415
+
+    fake.record_after = 6  # six polls of 0.2 s: written at "1.0 s"
+    argv = ["--socket", str(sock), "record", "--seconds", "1", str(tmp_path / "r.csv")]
+    child = pexpect.spawn(
+        gripperctl_argv()[0], [*gripperctl_argv()[1:], *argv], encoding="utf-8", timeout=30
+    )
+    child.expect(r"\rrecord: 0\.\d / 1\.0 s \(\d+ %\), \d+ s left\x1b\[K")
+    child.expect(r"\r\x1b\[Ksaved ")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
 
 
 def _umask() -> int:

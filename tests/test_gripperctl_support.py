@@ -253,6 +253,9 @@ class FakeGripperd:
         rec = self.recording
         if rec is not None and rec.get("active") and self._record_left > 0:
             self._record_left -= 1
+            assert self.record_after is not None
+            done = 1.0 - self._record_left / self.record_after
+            rec["elapsed_s"] = round(rec["seconds"] * done, 6)
             if self._record_left == 0:
                 path = Path(rec["path"])
                 if self.record_error is None:

@@ -4,7 +4,9 @@ The daemon records every tick for N seconds and writes the CSV into its
 ``record.directory`` (atomically).  gripperctl sends ``record``, polls ``status`` until
 ``recording`` shows that file written (``active: false``), then copies it to FILE.csv
 atomically: a temporary file in FILE's directory, fsync, ``os.replace``, so FILE.csv is
-either the old file or the whole new one.  Columns: docs/control-protocol.md.
+either the old file or the whole new one.  Columns: docs/control-protocol.md.  While it
+waits, the recording's progress (from ``status``) goes to stderr (``gripperd.progress``;
+``--quiet``: none).
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ from gripperd.ctl.errors import (
     WaitTimeoutError,
 )
 from gripperd.ctl.render import num
+from gripperd.ctl.tilt import is_number
 from gripperd.fileio import atomic_open, umask_mode
+from gripperd.progress import Progress
 
 POLL_S: Final = 0.2
 """Seconds between two status polls while the daemon records."""
@@ -73,6 +77,9 @@ def add_parser(sub: Any) -> None:
         metavar="S",
         help="wait at most N + S seconds for the file (default 30), then exit code 5",
     )
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress on stderr while it records"
+    )
     p.add_argument("file", metavar="FILE.csv", help="where to save the recording")
     p.set_defaults(handler=handle)
 
@@ -90,11 +97,15 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
             raise CtlError("gripperd accepted the recording but did not say where it goes")
         seconds = float(reply.get("seconds") or args.seconds)
         ctx.print(f"recording {seconds:g} s to {source} ...")
+        progress = Progress("record", seconds, stream=ctx.err, enabled=not args.quiet)
         try:
-            rows = wait_written(client, source, seconds + args.wait_timeout)
+            rows = wait_written(client, source, seconds + args.wait_timeout, progress)
         except KeyboardInterrupt:
+            progress.close()
             ctx.warn(f"interrupted: gripperd goes on recording and writes {source}")
             raise
+        finally:
+            progress.close()
     copy_atomic(Path(source), dest)
     ctx.print(f"saved {dest} ({num(rows, 'd')} rows; gripperd's copy: {source})")
     return EXIT_OK
@@ -111,12 +122,21 @@ def check_destination(dest: Path) -> None:
         raise PermissionDeniedError(f"cannot save to {dest}: {parent} is not writable for you")
 
 
-def wait_written(client: ControlClient, path: str, timeout_s: float) -> int | None:
-    """Poll ``status`` until the recording to ``path`` is written; its row count."""
+def wait_written(
+    client: ControlClient, path: str, timeout_s: float, progress: Progress | None = None
+) -> int | None:
+    """Poll ``status`` until the recording to ``path`` is written; its row count.
+
+    ``progress`` is told the recording's ``elapsed_s`` at every poll.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         recording = client.command("status").get("recording")
         if isinstance(recording, dict) and recording.get("path") == path:
+            elapsed = recording.get("elapsed_s")
+            if progress is not None and recording.get("active") and is_number(elapsed):
+                writing = float(elapsed) >= progress.total_s
+                progress.update(float(elapsed), "writing the file" if writing else "")
             if recording.get("active") is False:
                 if recording.get("error"):
                     raise CtlError(f"the recording failed: {recording['error']} ({path})")

@@ -8,7 +8,7 @@ so positions are taken from x/y where the reply has them, from alpha/phi otherwi
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, TypeGuard
 
 from gripperd.display import PHI_MIN_ALPHA_DEG
 
@@ -87,6 +87,6 @@ def distance_at_most_deg(finger: Any, prefix: str, to: Point) -> float | None:
     return None
 
 
-def is_number(value: Any) -> bool:
+def is_number(value: object) -> TypeGuard[float]:
     """A finite JSON number (not a bool, not null)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
