@@ -8,6 +8,7 @@ against a real ``gripperd run`` are in test_gripperctl_e2e.py.
 
 from __future__ import annotations
 
+import contextlib
 import grp
 import json
 import math
@@ -18,7 +19,7 @@ import socket
 import stat
 import sys
 import tempfile
-import time
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ from tests.test_gripperctl_support import (
     CLOSE,
     FakeGripperd,
     FakeServer,
+    Handler,
     always,
     gripperctl_argv,
     gripperctl_as_nobody,
@@ -183,16 +185,17 @@ def test_connection_closed_before_a_full_reply(
     assert fragment in err
 
 
-def test_daemon_gone_before_the_request_is_connection_lost(sock: Path) -> None:
+def test_a_dropped_idle_connection_is_replaced_and_a_gone_daemon_reported(sock: Path) -> None:
     with FakeServer(sock, FakeGripperd()) as srv:
         client = ControlClient(str(sock)).connect()
-        deadline = time.monotonic() + 10
-        while srv.connections == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        srv.drop_clients()  # EPIPE on the send, or EOF on the read: the same error
-        with pytest.raises(errors.ConnectionLostError, match="closed the connection"):
-            client.call({"cmd": "status"})
-        assert not client.connected
+        assert client.call({"cmd": "status"})["ok"] is True
+        srv.drop_clients()  # the daemon closes an idle client
+        assert client.call({"cmd": "status"})["ok"] is True  # on a new connection
+        assert srv.connections == 2
+    # Now it is gone altogether: the reconnection says so.
+    with pytest.raises(errors.DaemonNotRunningError, match="not running"):
+        client.call({"cmd": "status"})
+    assert not client.connected
 
 
 def test_no_reply_times_out(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
@@ -240,6 +243,240 @@ def test_refused_reply_raises_with_reply(sock: Path) -> None:
             c.command("reset")
     assert info.value.error == "nope"
     assert info.value.reply["state"] == "fault"
+
+
+# ----------------------------------------------------------------------------- trust
+
+
+def _untrusted(capsys: pytest.CaptureFixture[str], path: Path) -> str:
+    code = main(["--socket", str(path), "--timeout", "2", "status"])
+    err = capsys.readouterr().err
+    assert code == errors.EXIT_UNTRUSTED == 7, err
+    assert err.startswith(f"gripperctl: refusing to talk to {path}")
+    assert "set control_socket.path to a socket in a private directory" in err
+    assert "Traceback" not in err
+    return err
+
+
+@pytest.mark.parametrize(("mode", "whom"), [(0o1777, "others"), (0o770, "its group")])
+def test_a_socket_in_a_directory_others_can_write_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, mode: int, whom: str
+) -> None:
+    """Issue 10: in a world-writable directory (sim.yaml's /tmp) another user who listened
+    first got gripperctl's commands.  Refused before connecting, sticky or not."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(mode)
+    with FakeServer(shared / "ctl.sock", FakeGripperd()) as srv:
+        err = _untrusted(capsys, shared / "ctl.sock")
+        assert srv.connections == 0  # not even connected
+    assert f"its directory {shared} is writable by {whom} (mode {mode:04o}" in err
+    assert ("sticky or not" in err) == (mode == 0o1777)
+
+
+def test_a_private_directory_reached_through_a_link_is_trusted(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    private = tmp_path / "private"
+    private.mkdir(mode=0o700)
+    (tmp_path / "link").symlink_to(private)
+    with FakeServer(private / "ctl.sock", FakeGripperd()) as srv:
+        code, out, err = run(capsys, tmp_path / "link" / "ctl.sock", "status")
+        assert srv.commands() == ["status"]
+    assert (code, err) == (0, "")
+    assert out.startswith("state      disabled")
+
+
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="needs root (other users' files)")
+
+
+@pytest.fixture
+def shared_tmp() -> Iterator[Path]:
+    """A directory in /tmp (which ``nobody`` can reach), removed afterwards."""
+    d = Path(tempfile.mkdtemp(prefix="gripperctl-trust-", dir="/tmp"))
+    d.chmod(0o755)
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@needs_root
+def test_another_user_listening_on_the_socket_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    """The socket file is root's, in root's directory, but ``nobody`` listens on it (an
+    impostor that bound it first): the peer's credentials give it away; it gets nothing."""
+    from tests.daemon_harness import run_as  # noqa: PLC0415
+
+    nobody = pwd.getpwnam("nobody")
+    path = shared_tmp / "ctl.sock"
+    shared_tmp.chmod(0o777)  # for the impostor's bind only
+    ready_r, ready_w = os.pipe()
+
+    def impostor() -> int:
+        """Listen, say so, then answer whatever comes: 0 if no request line came."""
+        os.close(ready_r)
+        srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        srv.bind(str(path))
+        srv.listen(4)
+        os.write(ready_w, b"x")
+        srv.settimeout(20)
+        conn, _ = srv.accept()
+        conn.settimeout(5)
+        data = b""
+        with contextlib.suppress(OSError):
+            while chunk := conn.recv(4096):
+                data += chunk
+                conn.sendall(b'{"ok": true, "state": "enabled", "backend": "fake"}\n')
+        return 1 if data else 0
+
+    result: list[int] = []
+    child = threading.Thread(
+        target=lambda: result.append(run_as(nobody.pw_uid, nobody.pw_gid, [], impostor))
+    )
+    child.start()
+    try:
+        os.close(ready_w)
+        assert os.read(ready_r, 1) == b"x"
+        shared_tmp.chmod(0o755)
+        os.chown(path, 0, 0)  # the file looks like root's: only the peer check can tell
+        err = _untrusted(capsys, path)
+    finally:
+        os.close(ready_r)
+        child.join(30)
+    assert result == [0]  # the impostor got no request
+    assert "the process listening there (pid " in err
+    assert "user nobody) is not the socket's owner (root)" in err
+    assert "nothing was sent" in err
+
+
+@needs_root
+def test_a_socket_not_owned_by_its_directorys_owner_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    path = shared_tmp / "ctl.sock"
+    with FakeServer(path, FakeGripperd()) as srv:
+        os.chown(path, pwd.getpwnam("nobody").pw_uid, -1)
+        err = _untrusted(capsys, path)
+        assert srv.connections == 0
+    assert f"the socket belongs to user nobody, its directory {shared_tmp} to root" in err
+
+
+@needs_root
+def test_a_directory_someone_else_made_in_tmp_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    """Anyone can create a directory in the sticky /tmp first: unless it is root's or
+    this user's, the directories above must be root's and closed to others."""
+    nobody = pwd.getpwnam("nobody").pw_uid
+    os.chown(shared_tmp, nobody, -1)
+    path = shared_tmp / "ctl.sock"
+    with FakeServer(path, FakeGripperd()) as srv:
+        err = _untrusted(capsys, path)
+        assert srv.connections == 0
+    assert f"its directory {shared_tmp} belongs to nobody (not root, not you)" in err
+    assert "/tmp above it is writable by others (mode 1777)" in err
+
+
+# ----------------------------------------------------------------------------- busy, idle, lost
+
+
+def _fill_listen_queue(path: Path) -> list[socket.socket]:
+    """Connections that fill a listen queue nobody accepts from, up to EAGAIN."""
+    held: list[socket.socket] = []
+    while True:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.setblocking(False)
+        try:
+            s.connect(str(path))
+        except BlockingIOError:
+            s.close()
+            return held
+        held.append(s)
+        assert len(held) < 100
+
+
+def test_a_full_listen_queue_is_waited_for(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
+    """Issue 10: beyond the backlog a connection got EAGAIN and gripperctl gave up at
+    once; it is retried until --timeout."""
+    with FakeServer(sock, FakeGripperd(), backlog=0, accepting=False) as srv:
+        held = _fill_listen_queue(sock)
+        timer = threading.Timer(0.3, srv.accept_now)
+        timer.start()
+        try:
+            code, out, err = run(capsys, sock, "status")
+        finally:
+            timer.cancel()
+            for s in held:
+                s.close()
+    assert (code, err) == (0, "")
+    assert "state      disabled" in out
+
+
+def test_a_queue_that_stays_full_is_unreachable(
+    capsys: pytest.CaptureFixture[str], sock: Path
+) -> None:
+    with FakeServer(sock, FakeGripperd(), backlog=0, accepting=False) as srv:
+        held = _fill_listen_queue(sock)
+        try:
+            code = main(["--socket", str(sock), "--timeout", "0.3", "status"])
+        finally:
+            for s in held:
+                s.close()
+        assert srv.requests() == []
+    err = capsys.readouterr().err
+    assert code == errors.EXIT_UNREACHABLE
+    assert "did not accept the connection" in err
+    assert "listen queue stayed full" in err
+    assert "within 0.3 s" in err
+
+
+def _closing_after_each_reply(fake: FakeGripperd, farewell: bytes = b"") -> Handler:
+    """gripperd dropping every client once it has answered (as an idle close would)."""
+    return lambda line: (fake(line) or b"") + farewell + CLOSE
+
+
+@pytest.mark.parametrize("farewell", [b"", b'{"ok": false, "error": "idle: closed"}\n'])
+def test_status_watch_survives_the_daemon_closing_idle_clients(
+    capsys: pytest.CaptureFixture[str], sock: Path, farewell: bytes
+) -> None:
+    fake = FakeGripperd()
+    with FakeServer(sock, _closing_after_each_reply(fake, farewell)) as srv:
+        argv = ("status", "--watch", "--interval", "0.05", "--count", "3")
+        code, out, err = run(capsys, sock, *argv)
+    assert (code, err) == (0, "")
+    assert out.count("state      disabled") == 3
+    # One request per connection: every poll after the first needed a new one (found the
+    # old one closed, or, if it sent just before the close, repeated the poll once).
+    assert set(srv.commands()) == {"status"}
+    assert srv.connections == len(srv.commands()) >= 3
+
+
+@pytest.mark.parametrize(
+    ("lost", "code", "tables"),
+    [({2}, 0, 3), ({2, 3}, errors.EXIT_UNREACHABLE, 1)],
+)
+def test_status_watch_repeats_a_poll_lost_under_it_once(
+    capsys: pytest.CaptureFixture[str], sock: Path, lost: set[int], code: int, tables: int
+) -> None:
+    """A request whose connection closes before the reply is sent once more on a new
+    connection; lost again, the daemon is reported unreachable."""
+    fake = FakeGripperd()
+    seen = 0
+
+    def handler(line: bytes) -> bytes | None:
+        nonlocal seen
+        seen += 1
+        return CLOSE if seen in lost else fake(line)  # closed without a reply
+
+    with FakeServer(sock, handler) as srv:
+        argv = ("status", "--watch", "--interval", "0.05", "--count", "3")
+        got, out, err = run(capsys, sock, *argv)
+        assert srv.commands() == ["status"] * (4 if code == 0 else 3)
+    assert got == code
+    assert out.count("state      disabled") == tables
+    assert ("closed the connection before replying" in err) == (code != 0)
 
 
 # ----------------------------------------------------------------------------- the socket path
@@ -796,7 +1033,7 @@ def test_every_command_has_help_with_examples(capsys: pytest.CaptureFixture[str]
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    for code in ("0 ", "1 ", "2 ", "3 ", "4 ", "5 ", "6 ", "130"):
+    for code in ("0 ", "1 ", "2 ", "3 ", "4 ", "5 ", "6 ", "7 ", "130"):
         assert f"\n  {code}" in out
     assert "GRIPPERD_SOCKET" in out
 

@@ -28,6 +28,7 @@ from gripperd.ctl.interactive import JogSession, hold_in_place, leave
 from gripperd.ctl.main import main
 from gripperd.ctl.terminal import decode_keys
 from tests.test_gripperctl_support import (
+    CLOSE,
     FakeGripperd,
     FakeServer,
     RealDaemon,
@@ -229,6 +230,40 @@ def test_estop_goes_out_on_a_new_connection_if_needed(
     assert server.commands()[-1] == "estop"
 
 
+def test_session_survives_the_daemon_closing_idle_clients(sock: Path) -> None:
+    """gripperd drops idle clients: the next key goes out on a new connection; a command
+    lost under its request is reported and not repeated (a relative jog would add up)."""
+    fake = FakeGripperd()
+    lose_next_jog = False
+
+    def handler(line: bytes) -> bytes:
+        nonlocal lose_next_jog
+        if lose_next_jog and b'"jog"' in line:
+            lose_next_jog = False
+            return CLOSE  # lost before the reply
+        return (fake(line) or b"") + CLOSE  # answered, then dropped
+
+    with FakeServer(sock, handler) as srv, ControlClient(str(sock)) as client:
+        s = JogSession(client, finger=0)
+        s.refresh()
+        srv.wait_all_closed()  # dropped before the next key, as an idle client would be
+        s.handle_key("e")
+        assert s.message == "enable: state enabled"
+        srv.wait_all_closed()
+        s.handle_key("right")
+        assert s.message.startswith("jog finger 0 dx +1 dy +0: target")
+        srv.wait_all_closed()
+        lose_next_jog = True
+        s.handle_key("up")
+        assert "connection was lost before gripperd answered jog: not repeated" in s.message
+        assert not s.done
+        s.refresh()
+        assert s.status["state"] == "enabled"
+        jogs = [r for r in srv.requests() if r["cmd"] == "jog"]
+    assert [(r["dx_deg"], r["dy_deg"]) for r in jogs] == [(1.0, 0.0), (0.0, 1.0)]  # once each
+    assert fake.target[0] == pytest.approx([11.0, 0.0])  # the lost one was not applied
+
+
 def test_refused_status_and_estop_keep_the_session(sock: Path) -> None:
     busy = b'{"ok": false, "error": "timeout: the loop did not take the command"}\n'
     with FakeServer(sock, always(busy)), ControlClient(str(sock)) as client:
@@ -353,6 +388,29 @@ def test_pty_lost_connection(server: FakeServer, sock: Path, fake: FakeGripperd)
     code, stty = finish(child)
     assert code == 3
     assert_terminal_restored(stty)
+
+
+def test_pty_survives_idle_disconnects(sock: Path) -> None:
+    """With a status poll every 2 s and gripperd dropping clients idle for 0.2 s, keys
+    pressed in between still work (issue 10: the daemon closes idle connections)."""
+    import time  # noqa: PLC0415
+
+    fake = FakeGripperd()
+    with FakeServer(sock, fake, idle_timeout_s=0.2) as srv:
+        child = spawn(sock, "--interval", "2")
+        child.expect("state disabled")
+        time.sleep(0.5)  # dropped meanwhile (on a slow machine perhaps not: then it is easy)
+        child.send("e")
+        child.expect("enable: state enabled")
+        time.sleep(0.5)
+        child.send(RIGHT)
+        child.expect(r"jog finger 0 dx \+1 dy \+0: target")
+        child.send("q")
+        code, stty = finish(child)
+        assert code == 0
+        assert_terminal_restored(stty)
+        assert fake.state == "enabled"
+        assert srv.commands().count("enable") == 1
 
 
 def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: FakeGripperd) -> None:

@@ -36,21 +36,46 @@ Handler = Callable[[bytes], bytes | None]
 
 
 class FakeServer:
-    """A thread serving one Unix socket; every connection in its own (daemon) thread."""
+    """A thread serving one Unix socket; every connection in its own (daemon) thread.
 
-    def __init__(self, path: Path, handler: Handler) -> None:
+    ``idle_timeout_s``: a client that sends no complete request for that long is hung up
+    on, after ``farewell`` (as gripperd drops idle clients).  ``backlog`` is the listen
+    queue; with ``accepting=False`` nothing is accepted until ``accept_now()``.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        handler: Handler,
+        *,
+        idle_timeout_s: float | None = None,
+        farewell: bytes = b"",
+        backlog: int = 16,
+        accepting: bool = True,
+    ) -> None:
         self.path = path
         self.handler = handler
+        self.idle_timeout_s = idle_timeout_s
+        self.farewell = farewell
+        self.backlog = backlog
         self.lines: list[bytes] = []
         self.connections = 0
+        self.closed = 0
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._conns: list[socket.socket] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._accepting = threading.Event()
+        if accepting:
+            self._accepting.set()
+
+    def accept_now(self) -> None:
+        """Start accepting the connections queued so far and every later one."""
+        self._accepting.set()
 
     def start(self) -> Self:
         self._listener.bind(str(self.path))
-        self._listener.listen(16)
+        self._listener.listen(self.backlog)
         self._listener.settimeout(0.1)
         threading.Thread(target=self._accept, daemon=True, name="fake-accept").start()
         return self
@@ -76,6 +101,16 @@ class FakeServer:
     def commands(self) -> list[str]:
         return [str(r.get("cmd")) for r in self.requests()]
 
+    def wait_all_closed(self, timeout_s: float = 10.0) -> None:
+        """Until every connection accepted so far has been closed by this server."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                if self.closed >= self.connections:
+                    return
+            assert time.monotonic() < deadline, "the fake did not close its connections"
+            time.sleep(0.005)
+
     def drop_clients(self) -> None:
         """Hang up on every connected client, keep listening (a daemon dropping clients)."""
         with self._lock:
@@ -99,6 +134,8 @@ class FakeServer:
 
     def _accept(self) -> None:
         while not self._stop.is_set():
+            if not self._accepting.wait(0.05):
+                continue
             try:
                 conn, _ = self._listener.accept()
             except TimeoutError:
@@ -113,9 +150,14 @@ class FakeServer:
     def _serve(self, conn: socket.socket) -> None:
         buf = b""
         try:
-            conn.settimeout(None)
+            conn.settimeout(self.idle_timeout_s)
             while not self._stop.is_set():
-                chunk = conn.recv(65536)
+                try:
+                    chunk = conn.recv(65536)
+                except TimeoutError:  # idle: say goodbye, hang up
+                    if self.farewell:
+                        conn.sendall(self.farewell)
+                    return
                 if not chunk:
                     return
                 buf += chunk
@@ -134,6 +176,8 @@ class FakeServer:
         finally:
             with contextlib.suppress(OSError):
                 conn.close()
+            with self._lock:
+                self.closed += 1
 
 
 def always(answer: bytes | None) -> Handler:

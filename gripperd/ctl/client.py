@@ -5,6 +5,14 @@ line.  Sockets are plain blocking sockets with a timeout: every ``recv`` waits a
 is left of the request's ``timeout_s``, so a stuck daemon ends in ``NoReplyError``, never in
 a hang and never in a busy loop.  Operating-system errors become the exceptions of
 ``gripperd.ctl.errors``, each with a sentence that says what to do.
+
+Before anything is sent, the socket's place and its listener are checked
+(``gripperd.ctl.trust``: an impostor's socket is refused, exit 7).  A full listen queue
+(``EAGAIN``: more clients connecting at once than the daemon's backlog) is retried until
+the timeout.  A connection the daemon closed since the last reply (it drops idle clients)
+is noticed before the next request, which then goes out on a new connection; a request
+whose connection is lost before its reply is repeated once only by ``command_again``,
+for requests that may be repeated (``status``).
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ import grp
 import json
 import os
 import pwd
+import select
 import socket
 import stat
 import time
@@ -32,6 +41,7 @@ from gripperd.ctl.errors import (
     UnreachableError,
     UsageError,
 )
+from gripperd.ctl.trust import check_peer, check_place
 
 Reply = dict[str, Any]
 
@@ -40,6 +50,8 @@ DEFAULT_TIMEOUT_S: Final = 5.0
 MAX_REPLY_BYTES: Final = 1 << 20
 """A reply line longer than this (1 MiB) is not the protocol's."""
 _RECV_BYTES: Final = 65536
+_BUSY_RETRY_S: Final = (0.005, 0.1)
+"""First and longest pause between two connection attempts on a full listen queue [s]."""
 
 START_HINT: Final = (
     "start it with `sudo systemctl start gripperd` (installed service) or "
@@ -65,19 +77,51 @@ class ControlClient:
     # ------------------------------------------------------------------ connection
 
     def connect(self) -> Self:
-        """Connect, or raise the error that explains why not."""
+        """Connect to a trusted socket, or raise the error that explains why not.
+
+        A full listen queue (``EAGAIN``) is retried until ``timeout_s``, with pauses
+        growing from 5 to 100 ms.
+        """
         if self._sock is not None:
             return self
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        sock.settimeout(self.timeout_s)
-        try:
-            sock.connect(self.path)
-        except BaseException as exc:
-            sock.close()
-            raise self._connect_error(exc) from None
+        checked = check_place(self.path)
+        target = self.path
+        if checked is not None and len(checked.real_path.encode()) < 108:
+            target = checked.real_path  # the checked file, even if a link changes now
+        deadline = time.monotonic() + self.timeout_s
+        pause = _BUSY_RETRY_S[0]
+        while True:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            sock.settimeout(max(0.001, deadline - time.monotonic()))
+            try:
+                sock.connect(target)
+                break
+            except BlockingIOError:  # EAGAIN: the listen queue is full, for now
+                sock.close()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise self._busy() from None
+                time.sleep(min(pause, left))
+                pause = min(2 * pause, _BUSY_RETRY_S[1])
+            except BaseException as exc:
+                sock.close()
+                raise self._connect_error(exc) from None
+        if checked is not None:
+            try:
+                check_peer(sock, self.path, checked)
+            except BaseException:
+                sock.close()
+                raise
         self._sock = sock
         self._buf = b""
         return self
+
+    def _busy(self) -> NoReplyError:
+        return NoReplyError(
+            f"gripperd did not accept the connection on {self.path} within "
+            f"{self.timeout_s:g} s: its listen queue stayed full (many clients connecting at "
+            "once); try again, or a longer --timeout"
+        )
 
     def _connect_error(self, exc: BaseException) -> BaseException:
         path, where = self.path, f" ({self.where})" if self.where else ""
@@ -136,8 +180,11 @@ class ControlClient:
         either the connection is closed: a late reply would otherwise answer the next
         request.
         """
+        if self._sock is not None and _hung_up(self._sock):
+            self.close()  # dropped while idle: nothing was outstanding, so connect again
         sock = self.connect()._sock
         assert sock is not None
+        self._buf = b""
         deadline = time.monotonic() + self.timeout_s
         line = json.dumps(dict(request), allow_nan=False).encode() + b"\n"
         try:
@@ -165,6 +212,19 @@ class ControlClient:
         if reply["ok"] is not True:
             raise RefusedError(cmd, reply)
         return reply
+
+    def command_again(self, cmd: str, **args: Any) -> Reply:
+        """``command``, sent once more on a new connection if the first was lost before
+        its reply (the daemon restarted, or dropped this client just then).
+
+        Only for requests that may be repeated without harm (``status``); a relative jog
+        must not be.
+        """
+        try:
+            return self.command(cmd, **args)
+        except ConnectionLostError:
+            self.close()
+            return self.command(cmd, **args)
 
     def _read_line(self, sock: socket.socket, deadline: float) -> bytes:
         while True:
@@ -217,6 +277,26 @@ class ControlClient:
         if not isinstance(value.get("ok"), bool):
             raise ProtocolError(f'gripperd\'s reply has no boolean "ok": {shown!r}')
         return value
+
+
+def _hung_up(sock: socket.socket) -> bool:
+    """Whether the daemon closed ``sock`` since the last reply (no request outstanding).
+
+    Bytes waiting there answer no request of ours (a farewell line before an idle
+    close, say) and are dropped.
+    """
+    while True:
+        try:
+            ready, _, _ = select.select([sock], [], [], 0)
+            if not ready:
+                return False
+            chunk = sock.recv(_RECV_BYTES, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return False
+        except (OSError, ValueError):
+            return True
+        if not chunk:
+            return True
 
 
 def permission_message(path: str) -> str:

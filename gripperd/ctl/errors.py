@@ -29,6 +29,10 @@ EXIT_WAIT_TIMEOUT: Final = 5
 """A wait ran out of time: ``jog --wait`` (not settled) or ``record`` (file not written)."""
 EXIT_PROTOCOL: Final = 6
 """The daemon's reply is not the protocol's (not one JSON object line with ``"ok"``)."""
+EXIT_UNTRUSTED: Final = 7
+"""The control socket is somewhere an impostor could have put it (a directory others can
+write to, an owner that does not match), or another user listens on it: nothing was sent
+(docs/gripperctl.md, *Trust before talking*)."""
 EXIT_INTERRUPTED: Final = 130
 """Ctrl-C (SIGINT) outside the modes where it is the normal way out."""
 
@@ -42,6 +46,8 @@ exit codes:
   4    permission denied (control socket: join its group; recording file)
   5    wait timed out (jog --wait, record)
   6    protocol error: a reply that is not one JSON object line with "ok"
+  7    untrusted socket: in a directory others can write to, or owned or served
+       by another user than its directory's owner; nothing was sent
   130  interrupted (Ctrl-C)"""
 
 
@@ -79,6 +85,12 @@ class PermissionDeniedError(CtlError):
     """The operating system refused access (the socket's mode and group, a file's)."""
 
     exit_code = EXIT_PERMISSION
+
+
+class UntrustedSocketError(CtlError):
+    """The socket's place or its listener could be an impostor's: refused before talking."""
+
+    exit_code = EXIT_UNTRUSTED
 
 
 class ProtocolError(CtlError):

@@ -33,6 +33,7 @@ from gripperd.ctl.errors import (
     EXIT_OK,
     EXIT_REFUSED,
     EXIT_UNREACHABLE,
+    ConnectionLostError,
     CtlError,
     ProtocolError,
     RefusedError,
@@ -62,7 +63,10 @@ class JogSession:
     """The state of the interactive mode and what each key does; no terminal I/O here.
 
     ``client`` errors that mean the daemon is gone (``UnreachableError``,
-    ``ProtocolError``) propagate; a refused command only sets ``message``.
+    ``ProtocolError``) propagate; a refused command only sets ``message``.  The
+    connection survives the daemon dropping idle clients: the client reconnects before
+    the next request, a status poll is repeated once on a new connection if the old one
+    is lost under it, and a command lost that way is reported, not repeated.
     """
 
     def __init__(self, client: ControlClient, finger: int = 0, step_deg: float = 1.0) -> None:
@@ -78,7 +82,7 @@ class JogSession:
     def refresh(self) -> None:
         """Fetch a new status (a refused one, e.g. a loop timeout, keeps the last)."""
         try:
-            self.status = self.client.command("status")
+            self.status = self.client.command_again("status")
         except RefusedError as exc:
             self.message = f"status refused: {exc.error}"
 
@@ -152,6 +156,15 @@ class JogSession:
         except RefusedError as exc:
             self.message = f"{cmd} refused: {exc.error}"
             return
+        except ConnectionLostError:
+            # Lost in the very moment: not repeated (a relative jog would add up twice).
+            # The next status poll connects again, or ends the mode if gripperd is gone.
+            self.client.close()
+            self.message = (
+                f"the connection was lost before gripperd answered {cmd}: not repeated; "
+                "check the status, then press again"
+            )
+            return
         self.message = describe(reply)
 
     def lines(self, width: int) -> list[str]:
@@ -184,7 +197,7 @@ def hold_in_place(client: ControlClient) -> str:
     Returns what was done, in words.  Raises ``UnreachableError`` / ``ProtocolError`` when
     nothing can be sent.
     """
-    status = client.command("status")
+    status = client.command_again("status")
     state = status.get("state")
     if state == "fault":
         return "gripperd is in fault: every coil is off, no finger is driven"

@@ -159,7 +159,7 @@ def wait_settled(
     deadline = time.monotonic() + timeout_s
     while True:
         time.sleep(min(interval_s, max(0.0, deadline - time.monotonic())))
-        status = client.command("status")
+        status = client.command_again("status")
         state = status.get("state")
         if state == "fault":
             raise CtlError(

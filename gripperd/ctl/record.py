@@ -131,7 +131,7 @@ def wait_written(
     """
     deadline = time.monotonic() + timeout_s
     while True:
-        recording = client.command("status").get("recording")
+        recording = client.command_again("status").get("recording")
         if isinstance(recording, dict) and recording.get("path") == path:
             elapsed = recording.get("elapsed_s")
             if progress is not None and recording.get("active") and is_number(elapsed):

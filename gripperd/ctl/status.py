@@ -63,7 +63,7 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
             while count is None or n < count:
                 if n:
                     time.sleep(args.interval)
-                reply = client.command("status")
+                reply = client.command_again("status")
                 n += 1
                 if args.json:
                     ctx.print(json.dumps(reply, separators=(",", ":")))
