@@ -432,9 +432,11 @@ def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: Fak
 
 @pytest.fixture(scope="module")
 def daemon() -> Iterator[RealDaemon]:
-    """gripperd on sim with a slow reference (1 deg/s), so a jog takes seconds to finish."""
+    """gripperd on sim with a very slow reference (0.1 deg/s): a jog of a few degrees is
+    still on its way a minute later, whatever the machine's load; the tests look at
+    targets and at what gripperctl reports, not at the chattering pose."""
     tmp = Path(tempfile.mkdtemp(prefix="gctl-i-", dir="/tmp"))
-    d = RealDaemon(tmp, reference={"max_speed_rad_s": 0.02})
+    d = RealDaemon(tmp, reference={"max_speed_rad_s": 0.002})
     try:
         yield d.start()
     finally:
@@ -480,7 +482,6 @@ def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
     child.expect(r"jog finger 1 dx \+0 dy \+2")
     up = target_xy(status_json(daemon), 1)
     assert up == pytest.approx((moved[0], moved[1] + 2.0), abs=0.02)
-    assert status_json(daemon)["fingers"][1]["settled"] is False  # 1 deg/s: still on its way
     child.send(" ")
     child.expect("E-STOP: state fault")
     status = status_json(daemon)
@@ -507,10 +508,9 @@ def test_leaving_holds_a_moving_finger_where_it_is(daemon: RealDaemon) -> None:
     assert_terminal_restored(stty)
     status = status_json(daemon)
     assert status["state"] == "enabled"
-    x, _ = target_xy(status, 0)
-    # The target is no longer the jogged one (start + 5): it is where the finger was.
-    assert x < start[0] + 4.0
-    f = status["fingers"][0]
-    # Within the chatter band of a finger held at 500 Hz (up to ~3 deg in one sample).
-    assert math.hypot(f["x_deg"] - x, f["y_deg"] - target_xy(status, 0)[1]) < 3.5
+    # The jogged target (start + 5 along x) was replaced by the pose the finger was in:
+    # at 0.1 deg/s its reference had gone a few hundredths of that way, and the pose
+    # chatters within a few degrees of the reference, so 5 deg along x is out of reach.
+    held = target_xy(status, 0)
+    assert math.hypot(held[0] - (start[0] + 5.0), held[1] - start[1]) > 1.0
     assert os.path.exists(daemon.socket)
