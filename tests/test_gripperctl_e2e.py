@@ -397,8 +397,8 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
     # The recording format of record_format.py (this fails until the daemon's recorder
     # writes it: the lead's side of issue 10).
     assert list(rows[0]) == list(RECORD_COLUMNS)
-    assert {r["finger"] for r in rows} == {"0", "1", "2"}
-    f1 = [r for r in rows if r["finger"] == "1"]
+    assert {float(r["finger"]) for r in rows} == {0, 1, 2}
+    f1 = [r for r in rows if float(r["finger"]) == 1]
     assert float(f1[0]["alpha_target_deg"]) == pytest.approx(10.0, abs=0.01)
     assert float(f1[-1]["alpha_target_deg"]) == pytest.approx(20.0, abs=0.01)  # the step
     t = [float(r["t_s"]) for r in f1]
@@ -408,7 +408,7 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
     # last 0.4 s (some 40 chatter periods), with room for any control quality.
     tail = [float(r["alpha_deg"]) for r in f1[-200:]]
     assert sum(tail) / len(tail) > 15.0
-    assert {r["state"] for r in rows} == {"1"}
+    assert {float(r["state"]) for r in rows} == {1}
     png = tmp_path / "step.png"
     assert "wrote" in ok(gd, "plot", str(dest), "-o", str(png))
     image = np.asarray(matplotlib.image.imread(str(png)))
