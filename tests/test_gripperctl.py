@@ -8,8 +8,10 @@ against a real ``gripperd run`` are in test_gripperctl_e2e.py.
 
 from __future__ import annotations
 
+import contextlib
 import grp
 import json
+import math
 import os
 import pwd
 import shutil
@@ -17,7 +19,7 @@ import socket
 import stat
 import sys
 import tempfile
-import time
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -32,9 +34,13 @@ from tests.test_gripperctl_support import (
     CLOSE,
     FakeGripperd,
     FakeServer,
+    Handler,
     always,
+    gripperctl_argv,
     gripperctl_as_nobody,
+    pose_fields,
     recording_csv,
+    recording_text,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -179,16 +185,17 @@ def test_connection_closed_before_a_full_reply(
     assert fragment in err
 
 
-def test_daemon_gone_before_the_request_is_connection_lost(sock: Path) -> None:
+def test_a_dropped_idle_connection_is_replaced_and_a_gone_daemon_reported(sock: Path) -> None:
     with FakeServer(sock, FakeGripperd()) as srv:
         client = ControlClient(str(sock)).connect()
-        deadline = time.monotonic() + 10
-        while srv.connections == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        srv.drop_clients()  # EPIPE on the send, or EOF on the read: the same error
-        with pytest.raises(errors.ConnectionLostError, match="closed the connection"):
-            client.call({"cmd": "status"})
-        assert not client.connected
+        assert client.call({"cmd": "status"})["ok"] is True
+        srv.drop_clients()  # the daemon closes an idle client
+        assert client.call({"cmd": "status"})["ok"] is True  # on a new connection
+        assert srv.connections == 2
+    # Now it is gone altogether: the reconnection says so.
+    with pytest.raises(errors.DaemonNotRunningError, match="not running"):
+        client.call({"cmd": "status"})
+    assert not client.connected
 
 
 def test_no_reply_times_out(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
@@ -236,6 +243,240 @@ def test_refused_reply_raises_with_reply(sock: Path) -> None:
             c.command("reset")
     assert info.value.error == "nope"
     assert info.value.reply["state"] == "fault"
+
+
+# ----------------------------------------------------------------------------- trust
+
+
+def _untrusted(capsys: pytest.CaptureFixture[str], path: Path) -> str:
+    code = main(["--socket", str(path), "--timeout", "2", "status"])
+    err = capsys.readouterr().err
+    assert code == errors.EXIT_UNTRUSTED == 7, err
+    assert err.startswith(f"gripperctl: refusing to talk to {path}")
+    assert "set control_socket.path to a socket in a private directory" in err
+    assert "Traceback" not in err
+    return err
+
+
+@pytest.mark.parametrize(("mode", "whom"), [(0o1777, "others"), (0o770, "its group")])
+def test_a_socket_in_a_directory_others_can_write_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, mode: int, whom: str
+) -> None:
+    """Issue 10: in a world-writable directory (sim.yaml's /tmp) another user who listened
+    first got gripperctl's commands.  Refused before connecting, sticky or not."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(mode)
+    with FakeServer(shared / "ctl.sock", FakeGripperd()) as srv:
+        err = _untrusted(capsys, shared / "ctl.sock")
+        assert srv.connections == 0  # not even connected
+    assert f"its directory {shared} is writable by {whom} (mode {mode:04o}" in err
+    assert ("sticky or not" in err) == (mode == 0o1777)
+
+
+def test_a_private_directory_reached_through_a_link_is_trusted(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    private = tmp_path / "private"
+    private.mkdir(mode=0o700)
+    (tmp_path / "link").symlink_to(private)
+    with FakeServer(private / "ctl.sock", FakeGripperd()) as srv:
+        code, out, err = run(capsys, tmp_path / "link" / "ctl.sock", "status")
+        assert srv.commands() == ["status"]
+    assert (code, err) == (0, "")
+    assert out.startswith("state      disabled")
+
+
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="needs root (other users' files)")
+
+
+@pytest.fixture
+def shared_tmp() -> Iterator[Path]:
+    """A directory in /tmp (which ``nobody`` can reach), removed afterwards."""
+    d = Path(tempfile.mkdtemp(prefix="gripperctl-trust-", dir="/tmp"))
+    d.chmod(0o755)
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@needs_root
+def test_another_user_listening_on_the_socket_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    """The socket file is root's, in root's directory, but ``nobody`` listens on it (an
+    impostor that bound it first): the peer's credentials give it away; it gets nothing."""
+    from tests.daemon_harness import run_as  # noqa: PLC0415
+
+    nobody = pwd.getpwnam("nobody")
+    path = shared_tmp / "ctl.sock"
+    shared_tmp.chmod(0o777)  # for the impostor's bind only
+    ready_r, ready_w = os.pipe()
+
+    def impostor() -> int:
+        """Listen, say so, then answer whatever comes: 0 if no request line came."""
+        os.close(ready_r)
+        srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        srv.bind(str(path))
+        srv.listen(4)
+        os.write(ready_w, b"x")
+        srv.settimeout(20)
+        conn, _ = srv.accept()
+        conn.settimeout(5)
+        data = b""
+        with contextlib.suppress(OSError):
+            while chunk := conn.recv(4096):
+                data += chunk
+                conn.sendall(b'{"ok": true, "state": "enabled", "backend": "fake"}\n')
+        return 1 if data else 0
+
+    result: list[int] = []
+    child = threading.Thread(
+        target=lambda: result.append(run_as(nobody.pw_uid, nobody.pw_gid, [], impostor))
+    )
+    child.start()
+    try:
+        os.close(ready_w)
+        assert os.read(ready_r, 1) == b"x"
+        shared_tmp.chmod(0o755)
+        os.chown(path, 0, 0)  # the file looks like root's: only the peer check can tell
+        err = _untrusted(capsys, path)
+    finally:
+        os.close(ready_r)
+        child.join(30)
+    assert result == [0]  # the impostor got no request
+    assert "the process listening there (pid " in err
+    assert "user nobody) is not the socket's owner (root)" in err
+    assert "nothing was sent" in err
+
+
+@needs_root
+def test_a_socket_not_owned_by_its_directorys_owner_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    path = shared_tmp / "ctl.sock"
+    with FakeServer(path, FakeGripperd()) as srv:
+        os.chown(path, pwd.getpwnam("nobody").pw_uid, -1)
+        err = _untrusted(capsys, path)
+        assert srv.connections == 0
+    assert f"the socket belongs to user nobody, its directory {shared_tmp} to root" in err
+
+
+@needs_root
+def test_a_directory_someone_else_made_in_tmp_is_refused(
+    capsys: pytest.CaptureFixture[str], shared_tmp: Path
+) -> None:
+    """Anyone can create a directory in the sticky /tmp first: unless it is root's or
+    this user's, the directories above must be root's and closed to others."""
+    nobody = pwd.getpwnam("nobody").pw_uid
+    os.chown(shared_tmp, nobody, -1)
+    path = shared_tmp / "ctl.sock"
+    with FakeServer(path, FakeGripperd()) as srv:
+        err = _untrusted(capsys, path)
+        assert srv.connections == 0
+    assert f"its directory {shared_tmp} belongs to nobody (not root, not you)" in err
+    assert "/tmp above it is writable by others (mode 1777)" in err
+
+
+# ----------------------------------------------------------------------------- busy, idle, lost
+
+
+def _fill_listen_queue(path: Path) -> list[socket.socket]:
+    """Connections that fill a listen queue nobody accepts from, up to EAGAIN."""
+    held: list[socket.socket] = []
+    while True:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.setblocking(False)
+        try:
+            s.connect(str(path))
+        except BlockingIOError:
+            s.close()
+            return held
+        held.append(s)
+        assert len(held) < 100
+
+
+def test_a_full_listen_queue_is_waited_for(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
+    """Issue 10: beyond the backlog a connection got EAGAIN and gripperctl gave up at
+    once; it is retried until --timeout."""
+    with FakeServer(sock, FakeGripperd(), backlog=0, accepting=False) as srv:
+        held = _fill_listen_queue(sock)
+        timer = threading.Timer(0.3, srv.accept_now)
+        timer.start()
+        try:
+            code, out, err = run(capsys, sock, "status")
+        finally:
+            timer.cancel()
+            for s in held:
+                s.close()
+    assert (code, err) == (0, "")
+    assert "state      disabled" in out
+
+
+def test_a_queue_that_stays_full_is_unreachable(
+    capsys: pytest.CaptureFixture[str], sock: Path
+) -> None:
+    with FakeServer(sock, FakeGripperd(), backlog=0, accepting=False) as srv:
+        held = _fill_listen_queue(sock)
+        try:
+            code = main(["--socket", str(sock), "--timeout", "0.3", "status"])
+        finally:
+            for s in held:
+                s.close()
+        assert srv.requests() == []
+    err = capsys.readouterr().err
+    assert code == errors.EXIT_UNREACHABLE
+    assert "did not accept the connection" in err
+    assert "listen queue stayed full" in err
+    assert "within 0.3 s" in err
+
+
+def _closing_after_each_reply(fake: FakeGripperd, farewell: bytes = b"") -> Handler:
+    """gripperd dropping every client once it has answered (as an idle close would)."""
+    return lambda line: (fake(line) or b"") + farewell + CLOSE
+
+
+@pytest.mark.parametrize("farewell", [b"", b'{"ok": false, "error": "idle: closed"}\n'])
+def test_status_watch_survives_the_daemon_closing_idle_clients(
+    capsys: pytest.CaptureFixture[str], sock: Path, farewell: bytes
+) -> None:
+    fake = FakeGripperd()
+    with FakeServer(sock, _closing_after_each_reply(fake, farewell)) as srv:
+        argv = ("status", "--watch", "--interval", "0.05", "--count", "3")
+        code, out, err = run(capsys, sock, *argv)
+    assert (code, err) == (0, "")
+    assert out.count("state      disabled") == 3
+    # One request per connection: every poll after the first needed a new one (found the
+    # old one closed, or, if it sent just before the close, repeated the poll once).
+    assert set(srv.commands()) == {"status"}
+    assert srv.connections == len(srv.commands()) >= 3
+
+
+@pytest.mark.parametrize(
+    ("lost", "code", "tables"),
+    [({2}, 0, 3), ({2, 3}, errors.EXIT_UNREACHABLE, 1)],
+)
+def test_status_watch_repeats_a_poll_lost_under_it_once(
+    capsys: pytest.CaptureFixture[str], sock: Path, lost: set[int], code: int, tables: int
+) -> None:
+    """A request whose connection closes before the reply is sent once more on a new
+    connection; lost again, the daemon is reported unreachable."""
+    fake = FakeGripperd()
+    seen = 0
+
+    def handler(line: bytes) -> bytes | None:
+        nonlocal seen
+        seen += 1
+        return CLOSE if seen in lost else fake(line)  # closed without a reply
+
+    with FakeServer(sock, handler) as srv:
+        argv = ("status", "--watch", "--interval", "0.05", "--count", "3")
+        got, out, err = run(capsys, sock, *argv)
+        assert srv.commands() == ["status"] * (4 if code == 0 else 3)
+    assert got == code
+    assert out.count("state      disabled") == tables
+    assert ("closed the connection before replying" in err) == (code != 0)
 
 
 # ----------------------------------------------------------------------------- the socket path
@@ -328,6 +569,31 @@ def test_status_table_and_json(
     reply = json.loads(out)
     assert reply == fake.status() | {"fingers": reply["fingers"]}
     assert len(reply["fingers"]) == 3
+
+
+@pytest.mark.parametrize("null_phi", [True, False])
+def test_status_shows_phi_only_where_it_is_defined(
+    capsys: pytest.CaptureFixture[str],
+    server: FakeServer,
+    sock: Path,
+    fake: FakeGripperd,
+    null_phi: bool,
+) -> None:
+    """Issue 10: after start ``status`` printed phi 120.0 for a straight finger.  phi is
+    ``-`` below 1 deg of tilt, whether the daemon sends null (the protocol) or a number (an
+    older gripperd); x and y say where the finger is."""
+    fake.null_phi = null_phi
+    fake.pose = [[0.0, 120.0], [0.4, 30.0], [1.0, -120.0]]
+    fake.target = [[0.0, 120.0], [0.4, 30.0], [1.0, -120.0]]
+    code, out, _ = run(capsys, sock, "status")
+    assert code == 0
+    rows = {r[0]: r for r in (ln.split() for ln in out.splitlines()) if r and r[0].isdigit()}
+    # finger alpha phi ref-a ref-phi tgt-a tgt-phi x y error coil settled
+    assert rows["0"][1:8] == ["0.00", "-", "0.00", "-", "0.00", "-", "0.00"]
+    assert rows["1"][1:3] == ["0.40", "-"]
+    assert rows["1"][7:9] == ["0.35", "0.20"]  # 0.4 (cos 30, sin 30)
+    assert rows["2"][1:3] == ["1.00", "-120.0"]  # from 1 deg up: defined
+    assert "phi - below 1 deg of tilt" in out
 
 
 def test_status_watch_count(
@@ -459,6 +725,18 @@ def test_jog_wait_settles(
     assert server.commands() == ["jog", "status", "status", "status"]
 
 
+def test_jog_to_the_centre_waits_and_reports_in_the_tilt_plane(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    """At the centre the status has no phi (null): --tolerance works from x/y, and the
+    report says where the finger is without a made-up direction."""
+    fake.state, fake.settle_after = "enabled", 2
+    argv = ("jog", "1", "--alpha", "0", "--phi", "0", "--wait", "--interval", "0.01")
+    code, out, err = run(capsys, sock, *argv, "--tolerance", "0.5", "--timeout", "5")
+    assert (code, err) == (0, "")
+    assert "finger 1: settled at alpha 0.00 phi - deg (x 0.00 y 0.00) (error 0.00 deg)" in out
+
+
 def test_jog_wait_times_out(
     capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
@@ -532,6 +810,24 @@ def test_record_copies_the_daemons_file(
     assert {r["cmd"] for r in reqs[1:]} == {"status"}
 
 
+def test_record_shows_progress_on_a_terminal(
+    server: FakeServer, sock: Path, fake: FakeGripperd, tmp_path: Path
+) -> None:
+    """On a terminal a line updated in place (stderr), cleared before the result."""
+    import pexpect  # type: ignore[import-untyped]  # noqa: PLC0415
+
+    fake.record_after = 6  # six polls of 0.2 s: written at "1.0 s"
+    argv = ["--socket", str(sock), "record", "--seconds", "1", str(tmp_path / "r.csv")]
+    child = pexpect.spawn(
+        gripperctl_argv()[0], [*gripperctl_argv()[1:], *argv], encoding="utf-8", timeout=30
+    )
+    child.expect(r"\rrecord: 0\.\d / 1\.0 s \(\d+ %\), \d+ s left\x1b\[K")
+    child.expect(r"\r\x1b\[Ksaved ")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -566,21 +862,45 @@ def test_record_failure_timeout_and_bad_destination(
 
 
 def _write_step_csv(path: Path) -> None:
-    import numpy as np  # noqa: PLC0415
-
-    t = np.arange(0, 0.4, 0.002)
-    lines = [
-        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
-        "alpha_target_deg,phi_target_deg,state"
-    ]
-    for k, tk in enumerate(t):
+    """A recording in the daemon's format: each finger steps from 10 to 20 deg at 0.1 s."""
+    rows = []
+    for k in range(200):
+        tk = 0.002 * k
         for f in range(3):
             target = (20.0, 60.0 + 120 * f) if tk >= 0.1 else (10.0, 120.0 * f)
             s = min(1.0, max(0.0, (tk - 0.1) / 0.1))
             a, p = 10 + 10 * s, 120.0 * f + 60 * s
-            coil = 1 + (k + f) % 3 if 0 < s < 1 else 0
-            lines.append(f"{tk:.4f},{f},{a},{p},{a},{p},{coil},{target[0]},{target[1]},1")
-    path.write_text("\n".join(lines) + "\n")
+            row = {"t_s": tk, "lateness_us": 20.0, "finger": f, "state": 1}
+            row |= pose_fields("", a, p) | pose_fields("_ref", a, p)
+            row |= pose_fields("_target", *target)
+            row["coil"] = 1 + (k + f) % 3 if 0 < s < 1 else 0
+            rows.append(row)
+    path.write_text(recording_text(rows))
+
+
+def _held_near_the_centre(legacy: bool) -> str:
+    """Finger 0 held within 0.27 deg of the centre for 2 s at 500 Hz (phi: noise there).
+
+    ``legacy``: the columns of an older gripperd (no x/y, phi written everywhere).
+    """
+    import numpy as np  # noqa: PLC0415
+
+    rng = np.random.default_rng(10)
+    rows = []
+    for k in range(1000):
+        x, y = rng.uniform(-0.19, 0.19, 2)
+        alpha, phi = math.hypot(x, y), math.degrees(math.atan2(y, x))
+        row = {"t_s": 0.002 * k, "finger": 0, "state": 1, "coil": int(rng.integers(0, 4))}
+        row |= pose_fields("", alpha, phi) | pose_fields("_ref", 0.0, 0.0)
+        row |= pose_fields("_target", 0.0, 0.0)
+        if legacy:  # an older gripperd wrote phi everywhere (0 at the centre)
+            row |= {"phi_deg": phi, "phi_ref_deg": 0.0, "phi_target_deg": 0.0}
+        rows.append(row)
+    if not legacy:
+        return recording_text(rows)
+    names = ["t_s", "finger", "alpha_deg", "phi_deg", "alpha_ref_deg", "phi_ref_deg", "coil"]
+    names += ["alpha_target_deg", "phi_target_deg", "state"]
+    return "\n".join([",".join(names)] + [",".join(str(r[n]) for n in names) for r in rows])
 
 
 def test_plot_writes_a_png_that_shows_something(
@@ -605,11 +925,62 @@ def test_plot_writes_a_png_that_shows_something(
     assert "has no finger 5" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("legacy", [False, True])
+def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, legacy: bool) -> None:
+    """Issue 10: a finger held within 0.27 deg of the centre had a phi panel spanning
+    -1753 to +65 deg (unwrapped noise).  Now phi is drawn only where alpha >= 1 deg, x and
+    y are drawn against the target; an older recording gets x/y from alpha/phi."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
+    from gripperd.sim.plot import figure  # noqa: PLC0415
+
+    csv = tmp_path / "centre.csv"
+    csv.write_text(_held_near_the_centre(legacy))
+    columns = read_recording(csv)
+    assert np.all(np.hypot(columns["x_deg"], columns["y_deg"]) < 0.27)
+    fig = figure(columns, [0])
+    try:
+        _, ax_xy, ax_phi, _, _ = fig.axes[:5]
+        drawn = {line.get_label(): np.asarray(line.get_ydata()) for line in ax_phi.lines}
+        assert set(drawn) == {"phi", "phi ref", "phi target"}
+        assert all(np.isnan(v).all() for v in drawn.values())  # not one point of noise
+        xy = {line.get_label(): np.asarray(line.get_ydata()) for line in ax_xy.lines}
+        assert np.array_equal(xy["x"], columns["x_deg"])
+        assert np.array_equal(xy["y"], columns["y_deg"])
+        assert np.array_equal(xy["x target"], np.zeros(1000))
+    finally:
+        plt.close(fig)
+    assert main(["plot", str(csv), "-o", str(tmp_path / "centre.png")]) == 0
+
+
+def test_plot_reads_columns_by_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Columns in another order, one more than today, empty fields: read by name."""
+    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
+
+    text = recording_csv().splitlines()
+    header = text[0].split(",")
+    order = list(reversed(range(len(header))))
+    lines = [",".join([header[i] for i in order] + ["future_column"])]
+    lines += [",".join([row.split(",")[i] for i in order] + ["7"]) for row in text[1:]]
+    csv = tmp_path / "shuffled.csv"
+    csv.write_text("\n".join(lines) + "\n")
+    columns = read_recording(csv)
+    assert list(columns["finger"]) == [0, 1, 2, 0, 1, 2]
+    assert columns["alpha_target_deg"].tolist() == [20.0] * 6
+    assert columns["x_target_deg"][1] == pytest.approx(-10.0)
+    assert math.isnan(columns["p1_rate_per_s"][0])  # empty: not a number
+    assert main(["plot", str(csv), "-o", str(tmp_path / "o.png")]) == 0
+    assert "wrote" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(
     ("content", "fragment"),
     [
         (None, "cannot read"),
         ("a,b\n1,2\n", "not a gripperd recording"),
+        ("t_s,finger,state,coil,alpha_deg,phi_deg,x_deg\n1,2,3,4,5,6,7\n", "no column(s) "),
         (recording_csv().splitlines()[0] + "\n", "has no rows"),
         (recording_csv() + "1,2,x\n", "not a CSV of numbers"),
     ],
@@ -662,7 +1033,7 @@ def test_every_command_has_help_with_examples(capsys: pytest.CaptureFixture[str]
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    for code in ("0 ", "1 ", "2 ", "3 ", "4 ", "5 ", "6 ", "130"):
+    for code in ("0 ", "1 ", "2 ", "3 ", "4 ", "5 ", "6 ", "7 ", "130"):
         assert f"\n  {code}" in out
     assert "GRIPPERD_SOCKET" in out
 

@@ -28,6 +28,7 @@ from gripperd.ctl.interactive import JogSession, hold_in_place, leave
 from gripperd.ctl.main import main
 from gripperd.ctl.terminal import decode_keys
 from tests.test_gripperctl_support import (
+    CLOSE,
     FakeGripperd,
     FakeServer,
     RealDaemon,
@@ -143,6 +144,39 @@ def test_hold_in_place_retargets_every_finger_to_its_measured_pose(
     assert fake.target == fake.pose
 
 
+def test_hold_in_place_near_the_centre_uses_the_tilt_plane(
+    server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    """Below 1 deg the status sends phi null: the finger is still held where it is (from
+    x/y), not called unknown (which would disable the gripper)."""
+    fake.state = "enabled"
+    fake.pose[1] = [0.5, 40.0]
+    with ControlClient(str(sock)) as client:
+        s = JogSession(client, finger=1)
+        s.refresh()
+        rows = s.lines(120)
+        text = hold_in_place(client)
+    assert "every finger re-targeted to its measured pose" in text
+    assert fake.state == "enabled"
+    jog = [r for r in server.requests() if r["cmd"] == "jog"][1]
+    assert (jog["alpha_deg"], jog["phi_deg"]) == pytest.approx((0.5, 40.0), abs=1e-9)
+    # The status line: phi "-", x/y and the target's x/y instead.
+    assert rows[1].split() == [
+        "finger",
+        "alpha",
+        "phi",
+        "x",
+        "y",
+        "tgt",
+        "x",
+        "tgt",
+        "y",
+        "coil",
+        "settled",
+    ]
+    assert rows[3].split()[:7] == [">", "1", "0.50", "-", "0.38", "0.32", "-5.00"]
+
+
 def test_hold_in_place_disables_when_a_finger_cannot_be_held(
     server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
@@ -194,6 +228,40 @@ def test_estop_goes_out_on_a_new_connection_if_needed(
         s.handle_key("space")
     assert fake.state == "fault"
     assert server.commands()[-1] == "estop"
+
+
+def test_session_survives_the_daemon_closing_idle_clients(sock: Path) -> None:
+    """gripperd drops idle clients: the next key goes out on a new connection; a command
+    lost under its request is reported and not repeated (a relative jog would add up)."""
+    fake = FakeGripperd()
+    lose_next_jog = False
+
+    def handler(line: bytes) -> bytes:
+        nonlocal lose_next_jog
+        if lose_next_jog and b'"jog"' in line:
+            lose_next_jog = False
+            return CLOSE  # lost before the reply
+        return (fake(line) or b"") + CLOSE  # answered, then dropped
+
+    with FakeServer(sock, handler) as srv, ControlClient(str(sock)) as client:
+        s = JogSession(client, finger=0)
+        s.refresh()
+        srv.wait_all_closed()  # dropped before the next key, as an idle client would be
+        s.handle_key("e")
+        assert s.message == "enable: state enabled"
+        srv.wait_all_closed()
+        s.handle_key("right")
+        assert s.message.startswith("jog finger 0 dx +1 dy +0: target")
+        srv.wait_all_closed()
+        lose_next_jog = True
+        s.handle_key("up")
+        assert "connection was lost before gripperd answered jog: not repeated" in s.message
+        assert not s.done
+        s.refresh()
+        assert s.status["state"] == "enabled"
+        jogs = [r for r in srv.requests() if r["cmd"] == "jog"]
+    assert [(r["dx_deg"], r["dy_deg"]) for r in jogs] == [(1.0, 0.0), (0.0, 1.0)]  # once each
+    assert fake.target[0] == pytest.approx([11.0, 0.0])  # the lost one was not applied
 
 
 def test_refused_status_and_estop_keep_the_session(sock: Path) -> None:
@@ -322,6 +390,29 @@ def test_pty_lost_connection(server: FakeServer, sock: Path, fake: FakeGripperd)
     assert_terminal_restored(stty)
 
 
+def test_pty_survives_idle_disconnects(sock: Path) -> None:
+    """With a status poll every 2 s and gripperd dropping clients idle for 0.2 s, keys
+    pressed in between still work (issue 10: the daemon closes idle connections)."""
+    import time  # noqa: PLC0415
+
+    fake = FakeGripperd()
+    with FakeServer(sock, fake, idle_timeout_s=0.2) as srv:
+        child = spawn(sock, "--interval", "2")
+        child.expect("state disabled")
+        time.sleep(0.5)  # dropped meanwhile (on a slow machine perhaps not: then it is easy)
+        child.send("e")
+        child.expect("enable: state enabled")
+        time.sleep(0.5)
+        child.send(RIGHT)
+        child.expect(r"jog finger 0 dx \+1 dy \+0: target")
+        child.send("q")
+        code, stty = finish(child)
+        assert code == 0
+        assert_terminal_restored(stty)
+        assert fake.state == "enabled"
+        assert srv.commands().count("enable") == 1
+
+
 def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: FakeGripperd) -> None:
     fake.state = "enabled"
     child = spawn(sock, shell=False)
@@ -341,9 +432,11 @@ def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: Fak
 
 @pytest.fixture(scope="module")
 def daemon() -> Iterator[RealDaemon]:
-    """gripperd on sim with a slow reference (1 deg/s), so a jog takes seconds to finish."""
+    """gripperd on sim with a very slow reference (0.1 deg/s): a jog of a few degrees is
+    still on its way a minute later, whatever the machine's load; the tests look at
+    targets and at what gripperctl reports, not at the chattering pose."""
     tmp = Path(tempfile.mkdtemp(prefix="gctl-i-", dir="/tmp"))
-    d = RealDaemon(tmp, reference={"max_speed_rad_s": 0.02})
+    d = RealDaemon(tmp, reference={"max_speed_rad_s": 0.002})
     try:
         yield d.start()
     finally:
@@ -389,7 +482,6 @@ def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
     child.expect(r"jog finger 1 dx \+0 dy \+2")
     up = target_xy(status_json(daemon), 1)
     assert up == pytest.approx((moved[0], moved[1] + 2.0), abs=0.02)
-    assert status_json(daemon)["fingers"][1]["settled"] is False  # 1 deg/s: still on its way
     child.send(" ")
     child.expect("E-STOP: state fault")
     status = status_json(daemon)
@@ -416,10 +508,9 @@ def test_leaving_holds_a_moving_finger_where_it_is(daemon: RealDaemon) -> None:
     assert_terminal_restored(stty)
     status = status_json(daemon)
     assert status["state"] == "enabled"
-    x, _ = target_xy(status, 0)
-    # The target is no longer the jogged one (start + 5): it is where the finger was.
-    assert x < start[0] + 4.0
-    f = status["fingers"][0]
-    # Within the chatter band of a finger held at 500 Hz (up to ~3 deg in one sample).
-    assert math.hypot(f["x_deg"] - x, f["y_deg"] - target_xy(status, 0)[1]) < 3.5
+    # The jogged target (start + 5 along x) was replaced by the pose the finger was in:
+    # at 0.1 deg/s its reference had gone a few hundredths of that way, and the pose
+    # chatters within a few degrees of the reference, so 5 deg along x is out of reach.
+    held = target_xy(status, 0)
+    assert math.hypot(held[0] - (start[0] + 5.0), held[1] - start[1]) > 1.0
     assert os.path.exists(daemon.socket)

@@ -20,11 +20,14 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, Final, Self
 
 import yaml
+
+from gripperd.daemon.record_format import RECORD_COLUMNS
+from gripperd.display import PHI_MIN_ALPHA_DEG
 
 CLOSE: Final = b"<close>"
 """The end of a handler's answer that closes the connection after the bytes before it."""
@@ -33,21 +36,46 @@ Handler = Callable[[bytes], bytes | None]
 
 
 class FakeServer:
-    """A thread serving one Unix socket; every connection in its own (daemon) thread."""
+    """A thread serving one Unix socket; every connection in its own (daemon) thread.
 
-    def __init__(self, path: Path, handler: Handler) -> None:
+    ``idle_timeout_s``: a client that sends no complete request for that long is hung up
+    on, after ``farewell`` (as gripperd drops idle clients).  ``backlog`` is the listen
+    queue; with ``accepting=False`` nothing is accepted until ``accept_now()``.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        handler: Handler,
+        *,
+        idle_timeout_s: float | None = None,
+        farewell: bytes = b"",
+        backlog: int = 16,
+        accepting: bool = True,
+    ) -> None:
         self.path = path
         self.handler = handler
+        self.idle_timeout_s = idle_timeout_s
+        self.farewell = farewell
+        self.backlog = backlog
         self.lines: list[bytes] = []
         self.connections = 0
+        self.closed = 0
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._conns: list[socket.socket] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._accepting = threading.Event()
+        if accepting:
+            self._accepting.set()
+
+    def accept_now(self) -> None:
+        """Start accepting the connections queued so far and every later one."""
+        self._accepting.set()
 
     def start(self) -> Self:
         self._listener.bind(str(self.path))
-        self._listener.listen(16)
+        self._listener.listen(self.backlog)
         self._listener.settimeout(0.1)
         threading.Thread(target=self._accept, daemon=True, name="fake-accept").start()
         return self
@@ -73,6 +101,16 @@ class FakeServer:
     def commands(self) -> list[str]:
         return [str(r.get("cmd")) for r in self.requests()]
 
+    def wait_all_closed(self, timeout_s: float = 10.0) -> None:
+        """Until every connection accepted so far has been closed by this server."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                if self.closed >= self.connections:
+                    return
+            assert time.monotonic() < deadline, "the fake did not close its connections"
+            time.sleep(0.005)
+
     def drop_clients(self) -> None:
         """Hang up on every connected client, keep listening (a daemon dropping clients)."""
         with self._lock:
@@ -96,6 +134,8 @@ class FakeServer:
 
     def _accept(self) -> None:
         while not self._stop.is_set():
+            if not self._accepting.wait(0.05):
+                continue
             try:
                 conn, _ = self._listener.accept()
             except TimeoutError:
@@ -110,9 +150,14 @@ class FakeServer:
     def _serve(self, conn: socket.socket) -> None:
         buf = b""
         try:
-            conn.settimeout(None)
+            conn.settimeout(self.idle_timeout_s)
             while not self._stop.is_set():
-                chunk = conn.recv(65536)
+                try:
+                    chunk = conn.recv(65536)
+                except TimeoutError:  # idle: say goodbye, hang up
+                    if self.farewell:
+                        conn.sendall(self.farewell)
+                    return
                 if not chunk:
                     return
                 buf += chunk
@@ -131,6 +176,8 @@ class FakeServer:
         finally:
             with contextlib.suppress(OSError):
                 conn.close()
+            with self._lock:
+                self.closed += 1
 
 
 def always(answer: bytes | None) -> Handler:
@@ -147,7 +194,9 @@ class FakeGripperd:
 
     ``settle_after``: status requests after a jog until that finger is at its target and
     ``settled`` (None: never).  ``record_after``: status requests until a recording is
-    written (None: never); ``record_error`` makes the write fail.
+    written (None: never); ``record_error`` makes the write fail.  ``null_phi``: phi is
+    ``null`` below ``PHI_MIN_ALPHA_DEG`` as the protocol says (False: an older gripperd that
+    sends a phi for a straight finger too).
     """
 
     def __init__(self, record_dir: Path | None = None) -> None:
@@ -163,6 +212,7 @@ class FakeGripperd:
         self.record_error: str | None = None
         self.recording: dict[str, Any] | None = None
         self._record_left = 0
+        self.null_phi = True
         self.lock = threading.Lock()
 
     def __call__(self, line: bytes) -> bytes | None:
@@ -247,6 +297,9 @@ class FakeGripperd:
         rec = self.recording
         if rec is not None and rec.get("active") and self._record_left > 0:
             self._record_left -= 1
+            assert self.record_after is not None
+            done = 1.0 - self._record_left / self.record_after
+            rec["elapsed_s"] = round(rec["seconds"] * done, 6)
             if self._record_left == 0:
                 path = Path(rec["path"])
                 if self.record_error is None:
@@ -260,6 +313,9 @@ class FakeGripperd:
                         "rows": 0,
                         "error": self.record_error,
                     }
+
+    def _phi(self, alpha: float, phi: float) -> float | None:
+        return None if self.null_phi and alpha < PHI_MIN_ALPHA_DEG else phi
 
     def status(self) -> dict[str, Any]:
         self._advance()
@@ -277,11 +333,11 @@ class FakeGripperd:
                 {
                     "finger": i,
                     "alpha_deg": a,
-                    "phi_deg": p,
+                    "phi_deg": self._phi(a, p),
                     "ref_alpha_deg": ra,
-                    "ref_phi_deg": rp,
+                    "ref_phi_deg": self._phi(ra, rp),
                     "target_alpha_deg": ta,
-                    "target_phi_deg": tp,
+                    "target_phi_deg": self._phi(ta, tp),
                     "x_deg": a * math.cos(math.radians(p)),
                     "y_deg": a * math.sin(math.radians(p)),
                     "target_x_deg": ta * math.cos(math.radians(tp)),
@@ -303,18 +359,45 @@ class FakeGripperd:
         }
 
 
+def recording_text(rows: Iterable[Mapping[str, float]]) -> str:
+    """A recording in the format of ``RECORD_COLUMNS``: a missing value or NaN is empty.
+
+    Written here field by field, independently of the daemon's recorder.
+    """
+
+    def field(value: float | None) -> str:
+        return "" if value is None or math.isnan(value) else repr(float(value))
+
+    lines = [",".join(RECORD_COLUMNS)]
+    lines += [",".join(field(row.get(c)) for c in RECORD_COLUMNS) for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def pose_fields(suffix: str, alpha_deg: float, phi_deg: float) -> dict[str, float]:
+    """``alpha{suffix}_deg`` .. ``y{suffix}_deg`` of a pose; phi NaN below the threshold."""
+    x = alpha_deg * math.cos(math.radians(phi_deg))
+    y = alpha_deg * math.sin(math.radians(phi_deg))
+    phi = phi_deg if alpha_deg >= PHI_MIN_ALPHA_DEG else math.nan
+    return {
+        f"alpha{suffix}_deg": alpha_deg,
+        f"phi{suffix}_deg": phi,
+        f"x{suffix}_deg": x,
+        f"y{suffix}_deg": y,
+    }
+
+
 def recording_csv() -> str:
     """A tiny recording with the protocol's columns: two ticks of three fingers."""
-    header = (
-        "t_s,finger,alpha_deg,phi_deg,alpha_ref_deg,phi_ref_deg,coil,"
-        "alpha_target_deg,phi_target_deg,state\n"
-    )
-    rows = [
-        f"{t},{f},{10 + t},{120 * f},{10 + t},{120 * f},{1 + f},20,{120 * f},1\n"
-        for t in (0.0, 0.002)
-        for f in range(3)
-    ]
-    return header + "".join(rows)
+    rows = []
+    for t in (0.0, 0.002):
+        for f in range(3):
+            row = {"t_s": t, "lateness_us": 12.5, "finger": f, "state": 1, "coil": 1 + f}
+            row |= pose_fields("", 10 + t, 120.0 * f)
+            row |= pose_fields("_ref", 10 + t, 120.0 * f)
+            row |= pose_fields("_target", 20.0, 120.0 * f)
+            row |= {"lvdt1_mm": 0.1, "lvdt2_mm": -0.05, "lvdt3_mm": -0.05}
+            rows.append(row)
+    return recording_text(rows)
 
 
 # ----------------------------------------------------------------------------- a real gripperd
