@@ -20,6 +20,8 @@ import os
 import re
 import shutil
 import signal
+import socket
+import struct
 import subprocess
 import tempfile
 import time
@@ -302,7 +304,16 @@ def test_not_running_and_stale_socket(tmp_path: Path) -> None:
         daemon = RealDaemon(d).start()
         assert ok(daemon, "status").startswith("state      disabled")
         assert daemon.proc is not None
-        daemon.proc.kill()  # SIGKILL: the socket file stays behind, nobody listens
+        # SIGKILL both processes, the one serving the socket first (killed alone, the loop's
+        # control process would remove the socket): the file stays behind, nobody listens.
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        probe.connect(str(daemon.socket))
+        server, _, _ = struct.unpack(
+            "3i", probe.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12)
+        )
+        probe.close()
+        os.kill(server, signal.SIGKILL)
+        daemon.proc.kill()
         daemon.proc.wait(timeout=30)
         assert daemon.socket.exists()
         err = refused(daemon, "status", code=3)

@@ -137,6 +137,7 @@ class StatusBuilder:
         ra, rphi = polar_deg(r1, r2)
         ta, tphi = polar_deg(t1, t2)
         x, y = plane_deg(p1, p2)
+        rx, ry = plane_deg(r1, r2)
         tx, ty = plane_deg(t1, t2)
         err = tip_angle_deg(p1, p2, t1, t2)
         return {
@@ -149,6 +150,8 @@ class StatusBuilder:
             "target_phi_deg": known(tphi),
             "x_deg": known(x),
             "y_deg": known(y),
+            "ref_x_deg": known(rx),
+            "ref_y_deg": known(ry),
             "target_x_deg": known(tx),
             "target_y_deg": known(ty),
             "error_deg": known(err),
