@@ -464,7 +464,8 @@ def target_xy(status: dict[str, Any], finger: int) -> tuple[float, float]:
 
 def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
     daemon.call({"cmd": "reset"})
-    assert daemon.call({"cmd": "enable"})["ok"] is True
+    enabled = daemon.call({"cmd": "enable"})
+    assert enabled["ok"] is True, (enabled, daemon.call({"cmd": "status"})["fault"])
     start = target_xy(status_json(daemon), 1)
     child = spawn(daemon.socket)
     child.expect("state enabled")

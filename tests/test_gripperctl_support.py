@@ -416,11 +416,10 @@ def gripperctl_argv() -> list[str]:
 def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
     """A light configuration: 500 Hz, plain sleep (2 cores), sim, the socket in ``tmp``.
 
-    The supervisor's overrun budget is opened wide (30000 overruns within 60 s: every other
-    tick of a minute at 500 Hz, the widest budget the configuration accepts, since a larger
-    one could never trip): on a loaded machine a burst of overruns would otherwise latch OVERRUN, or
-    block a reset, in the middle of a test about something else.  The overrun check has
-    its own tests.
+    The schedule's limits are wide, as in tests/daemon_harness.py (half the deadlines of a
+    second missed, a stall of up to 1 s): on a loaded machine a burst of missed deadlines
+    would otherwise latch a fault, or block a reset for a whole window, in the middle of a
+    test about something else.  Those checks have their own tests.
     """
     config: dict[str, Any] = {
         "control": {"rate_hz": 500},
@@ -430,7 +429,7 @@ def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
         "record": {"directory": str(tmp / "records")},
         "daemon": {"start_enabled": False},
         "log": {"status_interval_s": 0},
-        "supervisor": {"max_overruns": 30000, "overrun_window_s": 60.0},
+        "supervisor": {"max_overruns": 250, "max_stall_s": 1.0},
     }
     for name, values in sections.items():
         config[name] = {**config.get(name, {}), **values}
@@ -472,7 +471,9 @@ class RealDaemon:
                     f"gripperd run exited with {self.proc.returncode}:\n{self.log_tail()}"
                 )
             with contextlib.suppress(OSError, ValueError):
-                if self.call({"cmd": "status"}).get("ok") is True:
+                reply = self.call({"cmd": "status"})
+                # The socket answers from the start; commands once the loop has started.
+                if reply.get("ok") is True and reply.get("state") != "starting":
                     return self
             time.sleep(0.1)
         self.stop()
