@@ -61,7 +61,10 @@ def test_the_loop_runs_alone_in_its_process_and_clients_talk_to_another(tmp_path
         server_pid = _peer_pid(d.socket)
         assert server_pid != loop_pid  # the socket is served by the control process
         assert _threads(loop_pid) == 1  # no server or writer thread shares the loop's GIL
-        assert Path(f"/proc/{server_pid}/stat").read_text().split()[3] == str(loop_pid)
+        stat = Path(f"/proc/{server_pid}/stat").read_text().rsplit(")", 1)[1].split()
+        assert stat[1] == str(loop_pid)  # the control process is the loop's child
+        loop_nice = int(Path(f"/proc/{loop_pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+        assert int(stat[16]) >= loop_nice + 10  # and second to it on a shared CPU
         # A recording request allocates nothing in the loop: its buffer was made at start.
         rss0 = _rss_kib(loop_pid)
         for _ in range(40):

@@ -63,6 +63,8 @@ COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
     "record": ({"seconds": float}, {"name": str}),
 }
 
+#: The control process's niceness: the scheduler prefers the loop when they share a CPU.
+CONTROL_NICENESS: Final = 10
 #: How long the loop has to start answering once the control process listens [s].
 STARTUP_TIMEOUT_S: Final = 30.0
 #: How long the parent waits for the control process to finish (a recording to write) [s].
@@ -200,6 +202,9 @@ def _child_main(
         for sig in _IGNORED:
             signal.signal(sig, signal.SIG_IGN)
         _die_with(parent)
+        # Second to the loop wherever they share a CPU (without SCHED_FIFO on the loop).
+        with contextlib.suppress(OSError):
+            os.nice(CONTROL_NICENESS)
         router = ControlRouter(config, shared, channel, parent=parent)
         server = ControlServer(config.control_socket, router.handle)
         try:
