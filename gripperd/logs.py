@@ -33,21 +33,35 @@ PRIORITIES: Final = {
 }
 
 
-class _NamedPrintLogger(structlog.PrintLogger):
-    """A ``PrintLogger`` that knows the name it was asked for (its component)."""
+class _LineLogger:
+    """Writes each rendered line with ONE write call, and knows its component's name.
+
+    Both of gripperd's processes share stderr, and under systemd it is unbuffered
+    (``PYTHONUNBUFFERED=1``): ``print`` would write the line and its newline separately,
+    and the other process's line could land between them.  A single write of less than a
+    pipe's buffer (4 KiB) is never split.
+    """
+
+    __slots__ = ("_file", "name")
 
     def __init__(self, file: TextIO, name: str) -> None:
-        super().__init__(file)
+        self._file = file
         self.name = name
 
+    def msg(self, message: str) -> None:
+        self._file.write(message + "\n")
+        self._file.flush()
 
-class _NamedPrintLoggerFactory:
+    log = debug = info = warn = warning = error = critical = exception = fatal = failure = msg
+
+
+class _LineLoggerFactory:
     def __init__(self, file: TextIO) -> None:
         self._file = file
 
-    def __call__(self, *args: Any) -> _NamedPrintLogger:
+    def __call__(self, *args: Any) -> _LineLogger:
         name = args[0] if args and isinstance(args[0], str) else "gripperd"
-        return _NamedPrintLogger(self._file, name)
+        return _LineLogger(self._file, name)
 
 
 def _add_component(logger: WrappedLogger, _method: str, event: EventDict) -> EventDict:
@@ -102,6 +116,6 @@ def configure_logging(
         wrapper_class=structlog.make_filtering_bound_logger(
             logging.getLevelNamesMapping()[level.upper()]
         ),
-        logger_factory=_NamedPrintLoggerFactory(stream),
+        logger_factory=_LineLoggerFactory(stream),
         cache_logger_on_first_use=True,
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.supervisor import Supervisor
@@ -33,6 +34,7 @@ class ControlTick:
 
     __slots__ = (
         "backend",
+        "clock",
         "command",
         "controller",
         "enabled",
@@ -42,9 +44,16 @@ class ControlTick:
     )
 
     def __init__(
-        self, backend: Backend, controller: GripperController, supervisor: Supervisor
+        self,
+        backend: Backend,
+        controller: GripperController,
+        supervisor: Supervisor,
+        clock: Callable[[], float] | None = None,
     ) -> None:
+        """``clock``: the loop's clock, to check just before the write that the tick did
+        not stall since its deadline (None: no check, for ticks without a schedule)."""
         self.backend = backend
+        self.clock = clock
         self.controller = controller
         self.supervisor = supervisor
         self.measurement = Measurement()
@@ -96,6 +105,9 @@ class ControlTick:
         sup.check_fingers(fingers)
         sup.check_sensors(fingers, m)
         sup.check_command(cmd)
+        clock = self.clock
+        if clock is not None:
+            sup.check_write(clock() - deadline_s)
         sup.apply(cmd)  # coils off while a fault is latched
         try:
             self.backend.write(cmd)

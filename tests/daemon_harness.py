@@ -81,7 +81,7 @@ class Client:
 def connect_when_ready(
     path: Path, popen: subprocess.Popen[str], log: Callable[[], str], timeout_s: float = 60.0
 ) -> Client:
-    """A client of the control socket at ``path`` once it answers past ``starting``.
+    """A client of the control socket at ``path`` once the loop runs (it has ticked).
 
     ``popen`` is the daemon: its exit ends the wait (``log()`` says why).
     """
@@ -92,11 +92,19 @@ def connect_when_ready(
         if path.exists():
             with contextlib.suppress(OSError):
                 client = Client(path)
-                if client("status").get("state") not in (None, "starting"):
+                status = client("status")
+                if status.get("state") not in (None, "starting") and _ticked(status):
                     return client
                 client.close()
         time.sleep(0.05)
     raise TimeoutError(f"the control socket never answered: {log()}")
+
+
+def _ticked(status: dict[str, Any]) -> bool:
+    """Whether the loop has run: the socket answers before it starts (signals sent in
+    between would find no loop to stop)."""
+    loop = status.get("loop") or {}
+    return bool(loop.get("ticks"))
 
 
 def wait_status(

@@ -7,9 +7,11 @@ process was stopped), never that something is fast.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
+import multiprocessing
 import os
 import signal
 import socket
@@ -17,6 +19,7 @@ import struct
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -24,6 +27,9 @@ from typing import Any
 import pytest
 import yaml
 
+from gripperd.ctl.client import ControlClient
+from gripperd.ctl.errors import CtlError
+from gripperd.daemon.control_process import CONTROL_NICENESS
 from tests.daemon_harness import GRIPPERD, ROOT, Client, Daemon, e2e_config, running
 
 
@@ -64,7 +70,7 @@ def test_the_loop_runs_alone_in_its_process_and_clients_talk_to_another(tmp_path
         stat = Path(f"/proc/{server_pid}/stat").read_text().rsplit(")", 1)[1].split()
         assert stat[1] == str(loop_pid)  # the control process is the loop's child
         loop_nice = int(Path(f"/proc/{loop_pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
-        assert int(stat[16]) >= loop_nice + 10  # and second to it on a shared CPU
+        assert int(stat[16]) >= loop_nice + CONTROL_NICENESS  # second to it on a shared CPU
         # A recording request allocates nothing in the loop: its buffer was made at start.
         rss0 = _rss_kib(loop_pid)
         for _ in range(40):
@@ -81,7 +87,7 @@ def _rss_kib(pid: int) -> int:
 
 # -- defect 2: a frozen loop latches ----------------------------------------------------------
 def test_a_frozen_loop_latches_a_stall_and_the_recording_shows_it(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path, supervisor={"max_stall_s": 0.1, "max_overruns": 250})
+    config = e2e_config(tmp_path, supervisor={"max_stall_s": 0.5, "max_overruns": 250})
     with running(tmp_path, config) as d:
         assert d("enable")["ok"]
         assert d("jog", finger=0, alpha_deg=20.0, phi_deg=60.0)["ok"]
@@ -126,10 +132,11 @@ def test_gripperctl_estop_gets_through_sixteen_hostile_clients(tmp_path: Path) -
         assert d("enable")["ok"]
         d.client.close()  # the harness's own connection would be the sixteenth
         hostile = []
-        for _ in range(16):
+        for i in range(16):  # half idle (held for idle_timeout_s), half sent "{"
             s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             s.connect(str(d.socket))
-            s.sendall(b"{")
+            if i % 2:
+                s.sendall(b"{")
             hostile.append(s)
         out = subprocess.run(
             [sys.executable, "-m", "gripperd.ctl.main", "--socket", str(d.socket), "estop"],
@@ -144,6 +151,7 @@ def test_gripperctl_estop_gets_through_sixteen_hostile_clients(tmp_path: Path) -
             s.close()
         d.client = Client(d.socket)
         assert d.status()["fault"]["code"] == "estop"
+    assert "control_socket_full" in d.event_names()  # it came in on an extra slot
 
 
 def test_sigusr1_is_an_estop_nobody_can_block(tmp_path: Path) -> None:
@@ -319,23 +327,39 @@ def test_status_shows_no_phi_for_a_straight_finger(tmp_path: Path) -> None:
 
 
 def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
-    """Under systemd every line starts with <N>, so `journalctl -p warning` shows faults."""
+    """Under systemd every line starts with <N>, so `journalctl -p warning` shows faults;
+    and with both processes writing at once (unbuffered, as the unit runs them) no line
+    is ever split by the other's."""
     config = e2e_config(tmp_path)
     path = tmp_path / "gripperd.yaml"
     path.write_text(yaml.safe_dump(config))
     read_end, write_end = os.pipe()
     st = os.fstat(write_end)
+    env = {**os.environ, "JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [*GRIPPERD, "run", "--config", str(path), "--duration", "2"],
+        [*GRIPPERD, "run", "--config", str(path), "--duration", "3"],
         cwd=ROOT,
         stderr=write_end,
-        env={**os.environ, "JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}"},
+        env=env,
     )
     os.close(write_end)
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGUSR1)  # an e-stop: a fault at priority 3
+    lines: list[str] = []
+
+    def chatter() -> None:  # commands logged by the control process, states by the loop
+        with contextlib.suppress(OSError, ConnectionError):
+            c = Client(Path(config["control_socket"]["path"]))
+            for _ in range(100):
+                c("enable")
+                c("disable")
+
     with os.fdopen(read_end) as fh:
-        lines = fh.read().splitlines()
+        for line in fh:  # the loop runs once "started" is out
+            lines.append(line.rstrip("\n"))
+            if '"started"' in line:
+                talker, _ = _in_thread(chatter)
+                talker.join(30)
+                proc.send_signal(signal.SIGUSR1)  # an e-stop: a fault at priority 3
+        lines += fh.read().splitlines()
     assert proc.wait(30) == 0
     events: list[tuple[int, dict[str, Any]]] = []
     for line in lines:
@@ -362,3 +386,114 @@ def test_a_differential_lvdt_offset_latches_instead_of_moving_the_finger(tmp_pat
         assert "finger 1" in s["fault"]["message"]
         rows = _record(d, 0.2, "after.csv")
         assert {r["coil"] for r in rows} == {"0"}
+
+
+# -- review: ordering, floods, a hung control process -----------------------------------------
+def _in_thread(fn: Any) -> tuple[threading.Thread, list[Any]]:
+    out: list[Any] = []
+    t = threading.Thread(target=lambda: out.append(fn()), daemon=True)
+    t.start()
+    return t, out
+
+
+def test_a_reset_sent_before_an_estop_does_not_undo_it(tmp_path: Path) -> None:
+    """A reset and an enable waiting in the pipe behind a frozen loop, then an e-stop: the
+    e-stop wins, whatever order the loop reads them in."""
+    with running(tmp_path, e2e_config(tmp_path)) as d:
+        assert d("enable")["ok"]
+        assert d("estop")["ok"]  # a fault to reset
+        d.signal(signal.SIGSTOP)
+        try:
+            reset, r1 = _in_thread(lambda: Client(d.socket)("reset"))
+            time.sleep(0.05)
+            enable, r2 = _in_thread(lambda: Client(d.socket)("enable"))
+            time.sleep(0.05)
+            estop, r3 = _in_thread(lambda: Client(d.socket)("estop"))
+            time.sleep(0.1)
+        finally:
+            d.signal(signal.SIGCONT)
+        for t in (reset, enable, estop):
+            t.join(10)
+        s = d.status()
+        assert s["state"] == "fault", (r1, r2, r3)
+        assert r2
+        assert not r2[0]["ok"]  # the enable did not get through
+
+
+def test_a_command_that_timed_out_is_never_applied(tmp_path: Path) -> None:
+    """The client is told "not applied" only if the loop will never apply it."""
+    lenient = e2e_config(tmp_path, supervisor={"max_overruns": 500, "max_stall_s": 1.0})
+    with running(tmp_path, lenient) as d:  # the freeze below must latch nothing
+        assert d("enable")["ok"]
+        before = d.status()["fingers"][2]
+        d.signal(signal.SIGSTOP)
+        try:
+            reply = Client(d.socket)("jog", finger=2, alpha_deg=25.0, phi_deg=-90.0)
+        finally:
+            d.signal(signal.SIGCONT)
+        assert not reply["ok"]
+        assert "it was not applied" in reply["error"]
+        time.sleep(0.3)  # the loop runs again, with the request still in its pipe
+        s = d.status()
+        assert s["state"] == "enabled", s["fault"]
+        after = s["fingers"][2]
+        assert after["target_alpha_deg"] == pytest.approx(before["target_alpha_deg"], abs=1e-6)
+
+
+def _flood(path: str, stop_after_s: float) -> None:
+    """A process of its own that connects and closes without pause."""
+    deadline = time.monotonic() + stop_after_s
+    while time.monotonic() < deadline:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        with contextlib.suppress(OSError):
+            s.connect(path)
+        s.close()
+
+
+def test_an_estop_gets_through_a_connection_flood(tmp_path: Path) -> None:
+    """A full table and another process connecting and closing without pause: each
+    e-stop still gets its answer (the flood pushes out its own extra connections)."""
+    config = e2e_config(tmp_path, control_socket={"max_clients": 2})
+    with running(tmp_path, config) as d:
+        idle = Client(d.socket)  # with the harness's own: the table is full
+        flood = multiprocessing.get_context("fork").Process(
+            target=_flood, args=(str(d.socket), 30.0), daemon=True
+        )
+        flood.start()
+        try:
+            answered = 0
+            for _ in range(5):  # gripperctl's own client: it waits out a full backlog
+                with contextlib.suppress(CtlError), ControlClient(str(d.socket), 30.0) as c:
+                    answered += c.call({"cmd": "estop"})["ok"] is True
+        finally:
+            flood.kill()
+            flood.join(10)
+            idle.close()
+        assert answered == 5
+        assert d.popen.poll() is None  # and gripperd is still there
+
+
+def test_a_hung_control_process_faults_the_loop(tmp_path: Path) -> None:
+    d = Daemon(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True}))
+    server = _peer_pid(d.socket)
+    try:
+        os.kill(server, signal.SIGSTOP)  # alive, but the socket's e-stop is lost
+        assert d.popen.wait(30) == 1
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the loop kills it on the way out
+            os.kill(server, signal.SIGCONT)
+        d.stop()
+    lost = [e for e in d.events if e.get("event") == "control_process_lost"]
+    assert lost
+    assert "has not run" in lost[0]["error"]
+
+
+def test_signals_to_the_control_process_are_the_loops_to_act_on(tmp_path: Path) -> None:
+    """`systemctl kill -s ALRM` reaches every process: the control process ignores it."""
+    with running(tmp_path, e2e_config(tmp_path)) as d:
+        server = _peer_pid(d.socket)
+        for sig in (signal.SIGALRM, signal.SIGHUP, signal.SIGUSR1, signal.SIGINT, signal.SIGPWR):
+            os.kill(server, sig)
+        time.sleep(0.3)
+        assert d.status()["state"] == "disabled"
+        assert _peer_pid(d.socket) == server

@@ -473,7 +473,12 @@ class RealDaemon:
             with contextlib.suppress(OSError, ValueError):
                 reply = self.call({"cmd": "status"})
                 # The socket answers from the start; commands once the loop has started.
-                if reply.get("ok") is True and reply.get("state") != "starting":
+                loop = reply.get("loop") or {}
+                if (
+                    reply.get("ok") is True
+                    and reply.get("state") != "starting"
+                    and loop.get("ticks")
+                ):
                     return self
             time.sleep(0.1)
         self.stop()

@@ -167,7 +167,7 @@ def test_missed_deadlines_trip_at_the_budget_within_the_window() -> None:
     k += 4
     sup.check_schedule(k, 0.0)  # three more: five within 0.1 s
     assert sup.fault is Fault.OVERRUN
-    assert "5 missed deadlines" in sup.message
+    assert "5 missed deadlines" in sup.message  # budget 5
     assert not sup.reset()  # the cause holds for a whole window after the last one
     for _ in range(200):
         k += 1

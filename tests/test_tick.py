@@ -191,3 +191,40 @@ def test_the_sensor_checks_raise_no_false_alarm_in_closed_loop(
             driver.apply(k / rate_hz, tick.command)
             tick(k, 0.0)
             assert sup.fault is None, sup.message
+
+
+class FreezingBackend(FlakyBackend):
+    """Reads that take ``freeze_s`` of the clock's time (the process stopped mid-tick)."""
+
+    def __init__(self, config: GripperdConfig, clock: list[float]) -> None:
+        super().__init__(config)
+        self.clock = clock
+        self.freeze_s = 0.0
+
+    def _read(self, out: Measurement, timeout_s: float) -> bool:
+        self.clock[0] += self.freeze_s
+        return super()._read(out, timeout_s)
+
+
+def test_a_freeze_between_read_and_write_sends_no_stale_command(
+    sim_config: GripperdConfig,
+) -> None:
+    """Issue 10 (review): lateness is measured when a tick starts; a loop frozen inside the
+    tick would have written the command it computed before the freeze."""
+    now = [100.0]
+    backend = FreezingBackend(sim_config, now)
+    sup = Supervisor(sim_config.supervisor, sim_config.control.period_s, 0.7)
+    tick = ControlTick(backend, GripperController(sim_config), sup, lambda: now[0])
+    with backend:
+        tick.start()
+        tick.controller.set_target_deg(0, 20.0, 60.0)
+        for k in range(40):
+            tick(k, now[0])  # every tick starts on its deadline
+            now[0] += sim_config.control.period_s
+        assert any(any(c) for c in backend.sent)  # coils firing
+        backend.sent.clear()
+        backend.freeze_s = 2.0  # stopped for 2 s after its deadline, inside the read
+        tick(40, now[0])
+        assert sup.fault is Fault.STALL
+        assert "within a tick" in sup.message
+        assert backend.sent == [[0, 0, 0]]  # what went out after the freeze: coils off

@@ -91,7 +91,7 @@ def _daemon(
     """The daemon on the configured backend, with its supervisor and scenario."""
     backend = create_backend(config)
     controller = GripperController(config)
-    tick = ControlTick(backend, controller, Supervisor.from_config(config))
+    tick = ControlTick(backend, controller, Supervisor.from_config(config), time.monotonic)
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
         config,
@@ -246,4 +246,7 @@ class _Run:
             self.control.channel.send({"event": "shutdown"})
         self.notifier.stopping("coils off")
         if self.control is not None:
-            self.control.finish()
+            if self.daemon is not None and self.daemon.failure is not None:
+                self.control.kill()  # gone or hung: nothing to wait for
+            else:
+                self.control.finish()

@@ -49,13 +49,23 @@ class ChannelEnd:
         """Queue ``message`` and write what the pipe takes; False if it was dropped."""
         if self.closed:
             return False
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+        try:
+            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        except (TypeError, ValueError):  # not JSON (a NaN, an object): dropped, counted
+            self.garbage += 1
+            return False
+        data += b"\n"
         if len(self._out) + len(data) > MAX_PENDING_BYTES:
             self.dropped += 1
             return False
         self._out += data
         self.flush()
         return True
+
+    @property
+    def pending(self) -> bool:
+        """Whether written messages wait for room in the pipe (``flush``)."""
+        return bool(self._out)
 
     def flush(self) -> None:
         """Write what is pending, as far as the pipe takes it now."""

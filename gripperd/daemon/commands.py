@@ -9,6 +9,7 @@ arguments before anything is applied.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -39,10 +40,19 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON")
 
 
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):  # 1e400: valid JSON, but no number a command can use
+        raise ValueError(f"number {text[:20]} is out of range")
+    return value
+
+
 def parse_request(line: bytes) -> Request | str:
     """One request line to its object, or the error message for the reply."""
     try:
-        value = json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
+        value = json.loads(
+            line.decode("utf-8"), parse_constant=_reject_constant, parse_float=_finite_float
+        )
     except UnicodeDecodeError:
         return "malformed request: not UTF-8"
     except (ValueError, RecursionError) as exc:
@@ -77,7 +87,7 @@ def _type_ok(value: Any, tp: ArgType) -> bool:
     if isinstance(value, bool):
         return bool in types
     if float in types and isinstance(value, int):
-        return True  # JSON 1 is a fine 1.0
+        return abs(value) < 1e300  # JSON 1 is a fine 1.0; 10**400 is no number of ours
     return isinstance(value, types)
 
 

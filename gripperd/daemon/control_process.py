@@ -30,6 +30,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, NoReturn
@@ -40,11 +41,24 @@ from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, channel_pair
 from gripperd.daemon.commands import CommandTable, Reply, Request, error_reply
 from gripperd.daemon.control_socket import ControlServer
-from gripperd.daemon.recorder import RecordBuffer, check_name, default_name, write_csv
+from gripperd.daemon.recorder import (
+    RecordBuffer,
+    check_name,
+    default_name,
+    write_header,
+    write_rows,
+)
 from gripperd.daemon.service import DaemonState
+from gripperd.daemon.signals import (
+    ESTOP_SIGNALS,
+    IGNORED_SIGNALS,
+    STOP_SIGNALS,
+    SUSPEND_SIGNALS,
+)
 from gripperd.daemon.status import StatusBuilder
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
+from hal.base import N_FINGERS
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig
@@ -64,26 +78,29 @@ COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
 }
 
 #: The control process's niceness: the scheduler prefers the loop when they share a CPU.
-CONTROL_NICENESS: Final = 10
+CONTROL_NICENESS: Final = 5
 #: How long the loop has to start answering once the control process listens [s].
 STARTUP_TIMEOUT_S: Final = 30.0
 #: How long the parent waits for the control process to finish (a recording to write) [s].
 SHUTDOWN_TIMEOUT_S: Final = 20.0
 #: Beyond a command's deadline, how long its reply may take to cross the pipe [s].
 _REPLY_GRACE_S: Final = 0.25
+#: How long a reply to a command the loop has taken may take (a stalled loop) [s].
+_TAKEN_WAIT_S: Final = 5.0
+#: Commands waiting for the loop at once, at most (beyond: "busy").
+_MAX_IN_FLIGHT: Final = 32
+#: Command log lines a second, at most (the journal is shared with the loop).
+_LOGS_PER_S: Final = 50
+#: How far behind the loop the writer streams a recording, and how often [s].
+_STREAM_LAG_S: Final = 0.05
+_STREAM_EVERY_S: Final = 0.1
 #: How often the control process looks at the e-stop acknowledgement and the state [s].
 _POLL_S: Final = 0.001
 _PR_SET_PDEATHSIG: Final = 1
-#: Signals the whole process group gets from a terminal: the loop's to handle.
-_IGNORED: Final = (
-    signal.SIGINT,
-    signal.SIGHUP,
-    signal.SIGQUIT,
-    signal.SIGUSR1,
-    signal.SIGUSR2,
-    signal.SIGTSTP,
-    signal.SIGTTIN,
-    signal.SIGTTOU,
+#: Every signal the loop handles, and the terminal's: the loop's to act on.  The control
+#: process ignores them (a Ctrl-C, a hang-up, `systemctl kill` reach every process).
+_CHILD_IGNORES: Final = frozenset(
+    {*STOP_SIGNALS, *ESTOP_SIGNALS, *SUSPEND_SIGNALS, *IGNORED_SIGNALS} - {signal.SIGTERM}
 )
 
 
@@ -127,10 +144,20 @@ class ControlProcess:
         """
         loop_end, control_end = channel_pair()
         parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:  # the control process
-            loop_end.close()
-            _child_main(config, shared, control_end, parent)
+        # No signal may run the loop's handlers in the child: block them across the fork,
+        # let the child set its own, then unblock (a signal sent meanwhile is not lost).
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _CHILD_IGNORES)
+        try:
+            pid = os.fork()
+            if pid == 0:  # the control process
+                for sig in _CHILD_IGNORES:
+                    signal.signal(sig, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)  # until its event loop's
+                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+                loop_end.close()
+                _child_main(config, shared, control_end, parent)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         control_end.close()
         process = cls(pid, loop_end)
         try:
@@ -199,8 +226,6 @@ def _child_main(
 ) -> NoReturn:
     code = 1
     try:
-        for sig in _IGNORED:
-            signal.signal(sig, signal.SIG_IGN)
         _die_with(parent)
         # Second to the loop wherever they share a CPU (without SCHED_FIFO on the loop).
         with contextlib.suppress(OSError):
@@ -238,13 +263,30 @@ def _die_with(parent: int) -> None:
 
 
 class _Recording:
-    """A recording asked for: its file (opened at once), its length, its progress."""
+    """A recording asked for: its file (opened at once), its length, its progress.
+
+    The writer thread streams the rows to the file while the loop records (a little
+    behind it), so at the end only the last few remain to be written: a long recording
+    never makes a stop wait.
+    """
 
     def __init__(self, pending: PendingFile, seconds: float, ticks: int) -> None:
         self.pending = pending
         self.seconds = seconds
         self.ticks = ticks
-        self.writing = False
+        self.request_id = 0
+        self.taken = False  # the loop took the record command
+        self.final_ticks: int | None = None  # set when the loop is done with it
+        self.done = threading.Event()
+        self.written = 0  # ticks written so far
+        self.cut_short = False
+
+    def finish(self, ticks: int, cut_short: bool) -> None:
+        """The loop is done: ``ticks`` were recorded (event loop thread)."""
+        if self.final_ticks is None:
+            self.final_ticks = ticks
+            self.cut_short = cut_short
+            self.done.set()
 
 
 class ControlRouter:
@@ -284,6 +326,10 @@ class ControlRouter:
         self._writer: asyncio.Task[None] | None = None
         self._stop: asyncio.Event | None = None
         self._loop_gone = False
+        self._writing_pipe = False
+        self._logged_this_second = 0
+        self._log_second = 0.0
+        self._not_logged = 0
 
     # -- running --------------------------------------------------------------------------
     async def run(self, server: ControlServer) -> None:
@@ -293,17 +339,21 @@ class ControlRouter:
         loop.add_reader(self._channel.read_fd, self._from_loop)
         loop.add_signal_handler(signal.SIGTERM, self._terminated)
         serving = loop.create_task(server.serve())
+        beating = loop.create_task(self._beat())
         reporting = loop.create_task(self._report())
         try:
             await self._stop.wait()
         finally:
             loop.remove_reader(self._channel.read_fd)
+            if self._writing_pipe:
+                loop.remove_writer(self._channel.write_fd)
             reporting.cancel()
             await server.close()
             serving.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await serving
             await self._finish_recording()
+            beating.cancel()
 
     def _terminated(self) -> None:
         """SIGTERM: the parent coordinates the stop; alone (parent gone), stop now."""
@@ -315,6 +365,13 @@ class ControlRouter:
         if self._stop is not None:
             self._stop.set()
 
+    async def _beat(self) -> None:
+        """Tell the loop this process runs: a hung one would lose the socket's e-stop."""
+        ints = self._ints
+        while True:
+            ints[sh.CONTROL_BEAT] += 1
+            await asyncio.sleep(sh.CONTROL_BEAT_S)
+
     async def _report(self) -> None:
         """The periodic ``status`` event, with the loop's percentiles (computed here)."""
         interval = self.config.log.status_interval_s
@@ -322,30 +379,66 @@ class ControlRouter:
             return
         while True:
             await asyncio.sleep(interval)
-            values, _ = self._shared.snapshot()
+            values, _ = await self._snapshot()
             self._log.info(
                 "status", state=str(self.status.state()), **self.status.loop_figures(values)
             )
 
-    # -- messages from the loop -------------------------------------------------------------
+    async def _snapshot(self) -> tuple[list[float], str]:
+        """The status snapshot under the lock, waiting for it without blocking the event
+        loop (a loop that died holding it: read anyway after ``LOCK_WAIT_S``)."""
+        lock = self._shared.lock
+        deadline = self._clock() + sh.LOCK_WAIT_S
+        while not lock.acquire(False):
+            if self._clock() >= deadline:
+                return self._shared.snapshot(locked=False)
+            await asyncio.sleep(_POLL_S)
+        try:
+            return self._shared.snapshot(locked=False)
+        finally:
+            lock.release()
+
+    # -- the pipes ------------------------------------------------------------------------------
+    def _send(self, message: dict[str, Any]) -> bool:
+        """Send to the loop; what the pipe cannot take now is flushed when it can."""
+        channel = self._channel
+        if not channel.send(message):
+            return False
+        if channel.pending and not self._writing_pipe:
+            asyncio.get_running_loop().add_writer(channel.write_fd, self._flush_pipe)
+            self._writing_pipe = True
+        return True
+
+    def _flush_pipe(self) -> None:
+        channel = self._channel
+        channel.flush()
+        if not channel.pending or channel.closed:
+            asyncio.get_running_loop().remove_writer(channel.write_fd)
+            self._writing_pipe = False
+
     def _from_loop(self) -> None:
         channel = self._channel
         alive = channel.poll()
         inbox = channel.inbox
         while inbox:
             message = inbox.popleft()
-            rid = message.get("id")
-            if rid is not None:
+            event = message.get("event")
+            if event == "recorded":
+                self._recorded(
+                    int(message.get("id", 0)),
+                    int(message.get("ticks", 0)),
+                    bool(message.get("cut_short")),
+                )
+            elif event == "shutdown":
+                self._stopping()
+            elif "id" in message:
+                rid = message["id"]
                 future = self._pending.pop(rid, None)
                 reply = message.get("reply")
                 if future is not None and not future.done():
                     future.set_result(reply if isinstance(reply, dict) else {"ok": False})
                 else:
                     self._log.warning("command_answered_late", id=rid, reply=reply)
-            elif message.get("event") == "recorded":
-                self._recorded(int(message.get("ticks", 0)), bool(message.get("cut_short")))
-            elif message.get("event") == "shutdown":
-                self._stopping()
         if not alive:
             self._loop_gone = True
             self._stopping()
@@ -358,7 +451,8 @@ class ControlRouter:
             return error
         cmd = request["cmd"]
         if cmd == "status":
-            return self.status.build(self._recording_status())
+            values, text = await self._snapshot()
+            return self.status.build(self._recording_status(), values, text)
         state = self.status.state()
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing
             reply = (
@@ -376,6 +470,17 @@ class ControlRouter:
         return self._logged(request, reply)
 
     def _logged(self, request: Request, reply: Reply) -> Reply:
+        """Log the command, at most ``_LOGS_PER_S`` a second (the journal is shared with
+        the loop: a client flooding commands must not flood it)."""
+        now = self._clock()
+        if now - self._log_second >= 1.0:
+            if self._not_logged:
+                self._log.warning("commands_not_logged", count=self._not_logged)
+            self._log_second, self._logged_this_second, self._not_logged = now, 0, 0
+        if self._logged_this_second >= _LOGS_PER_S and request["cmd"] != "estop":
+            self._not_logged += 1
+            return reply
+        self._logged_this_second += 1
         args = {k: v for k, v in request.items() if k != "cmd"}
         if reply.get("ok") is True:
             if "state" in reply:
@@ -405,44 +510,103 @@ class ControlRouter:
         return {"ok": True, "state": str(DaemonState.FAULT)}
 
     async def _forward(self, request: Request, extra_wait_s: float = 0.0) -> Reply:
-        """Hand ``request`` to the loop and wait for its reply."""
+        """Hand ``request`` to the loop and wait for its reply.
+
+        The loop takes it under the shared lock, or not at all once it is cancelled (here,
+        on a timeout, under the same lock): "not applied" is always the truth.
+        """
+        if len(self._pending) >= _MAX_IN_FLIGHT:
+            return error_reply("busy: too many commands waiting for the control loop")
         rid = self._next_id
         self._next_id += 1
         timeout = self.config.daemon.command_timeout_s
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
         self._pending[rid] = future
-        message = {**request, "id": rid, "deadline": self._clock() + timeout}
-        if not self._channel.send(message):
+        message = {
+            **request,
+            "id": rid,
+            "deadline": self._clock() + timeout,
+            "sent": self._clock(),
+            "estops": int(self._ints[sh.ESTOP_REQUESTS]),
+        }
+        if not self._send(message):
             self._pending.pop(rid, None)
             return error_reply("busy: the control loop is not taking commands")
         self._ints[sh.REQUEST_HINT] += 1
         try:
-            async with asyncio.timeout(timeout + extra_wait_s + _REPLY_GRACE_S):
-                return await future
+            async with asyncio.timeout(timeout + _REPLY_GRACE_S):
+                return await asyncio.shield(future)
         except TimeoutError:
+            pass
+        if future.done():
             self._pending.pop(rid, None)
-            return error_reply(
-                f"timeout: the control loop did not take the request within {timeout:g} s "
-                "(daemon.command_timeout_s); it was not applied"
-            )
+            return future.result()
+        if not await self._cancel(rid):  # taken: its reply comes within the loop's tick
+            try:
+                async with asyncio.timeout(extra_wait_s + _TAKEN_WAIT_S):
+                    return await future
+            except TimeoutError:
+                self._pending.pop(rid, None)
+                return error_reply(
+                    "timeout: the control loop took the request but has not answered "
+                    f"within {_TAKEN_WAIT_S:g} s (it is stalled?); see status"
+                )
+        self._pending.pop(rid, None)
+        return error_reply(
+            f"timeout: the control loop did not take the request within {timeout:g} s "
+            "(daemon.command_timeout_s); it was not applied"
+        )
+
+    async def _cancel(self, rid: int) -> bool:
+        """Cancel request ``rid`` unless the loop has taken it; True if cancelled."""
+        lock = self._shared.lock
+        deadline = self._clock() + sh.LOCK_WAIT_S
+        while not lock.acquire(False):
+            if self._clock() >= deadline:  # a loop that died holding it takes nothing
+                break
+            await asyncio.sleep(_POLL_S)
+        else:
+            try:
+                return self._cancel_locked(rid)
+            finally:
+                lock.release()
+        return self._cancel_locked(rid)
+
+    def _cancel_locked(self, rid: int) -> bool:
+        ints = self._ints
+        if ints[sh.TAKEN_ID] >= rid:
+            return False
+        ints[sh.CANCELLED_ID] = max(int(ints[sh.CANCELLED_ID]), rid)
+        return True
 
     # -- recordings ---------------------------------------------------------------------------
     async def _record(self, request: Request) -> Reply:
+        if self._recording is not None:
+            recording = self._recording
+            what = "writing" if recording.final_ticks is not None else "recording to"
+            return error_reply(f"busy: {what} {recording.pending.path}")
         try:
-            recording = self._prepare(request)
+            recording = await asyncio.to_thread(self._prepare, request)  # a slow mount
         except GripperdError as exc:
             return error_reply(str(exc))
-        self._recording = recording  # busy from now on; "recorded" may follow the reply at once
+        if self._recording is not None:  # another request won while this one was checked
+            recording.pending.discard()
+            return error_reply(f"busy: recording to {self._recording.pending.path}")
+        self._recording = recording  # busy from now on
+        recording.request_id = self._next_id
         reply = await self._forward({"cmd": "record", "ticks": recording.ticks})
         if reply.get("ok") is not True:
-            if self._recording is recording and not recording.writing:
+            if self._recording is recording:
                 self._recording = None
-                recording.pending.discard()
+            recording.pending.discard()
             return reply
+        recording.taken = True
+        self._writer = asyncio.get_running_loop().create_task(self._write(recording))
         return {"ok": True, "path": str(recording.pending.path), "seconds": recording.seconds}
 
     def _prepare(self, request: Request) -> _Recording:
-        """Check a ``record`` request and open its file, before anything is recorded."""
+        """Check a ``record`` request and open its file, before anything is recorded
+        (in a thread: the directory may be on a slow mount)."""
         seconds = float(request["seconds"])
         limit = self.config.record.max_seconds
         if not (math.isfinite(seconds) and 0.0 < seconds <= limit):
@@ -450,9 +614,6 @@ class ControlRouter:
                 f"record: seconds must be > 0 and <= {limit:g} (record.max_seconds), "
                 f"got {seconds:g}"
             )
-        if self._recording is not None:
-            what = "writing" if self._recording.writing else "recording to"
-            raise GripperdError(f"busy: {what} {self._recording.pending.path}")
         try:
             name = check_name(request.get("name") or default_name())
         except ValueError as exc:
@@ -476,24 +637,25 @@ class ControlRouter:
         ticks = max(1, math.ceil(seconds / self._period_s - 1e-9))
         return _Recording(pending, seconds, min(ticks, self._shared.record_ticks))
 
-    def _recorded(self, ticks: int, cut_short: bool) -> None:
-        """The loop has filled the buffer (or stopped): write it, away from the event loop."""
+    def _recorded(self, rid: int, ticks: int, cut_short: bool) -> None:
+        """The loop has filled the buffer (or stopped): the writer writes the rest."""
         recording = self._recording
-        if recording is None or recording.writing:
-            return
-        recording.writing = True
-        recording.ticks = ticks
-        self._writer = asyncio.get_running_loop().create_task(
-            self._write(recording, ticks, cut_short)
-        )
+        if recording is not None and recording.request_id == rid:
+            recording.finish(ticks, cut_short)
 
-    async def _write(self, recording: _Recording, ticks: int, cut_short: bool) -> None:
+    async def _write(self, recording: _Recording) -> None:
         path = recording.pending.path
         error: str | None = None
-        rows = 0
         try:
-            rows = await asyncio.to_thread(self._write_file, recording, ticks)
+            rows = await asyncio.to_thread(self._stream, recording)
+        except FileExistsError:
+            rows = 0
+            error = (
+                f"{path} appeared meanwhile; the recording is kept as {recording.pending.temporary}"
+            )
+            self._log.error("record_failed", path=str(path), error=error)
         except Exception as exc:  # a full disk must not take the daemon down
+            rows = 0
             error = f"{type(exc).__name__}: {exc}"
             recording.pending.discard()
             self._log.error("record_failed", path=str(path), error=error)
@@ -503,7 +665,7 @@ class ControlRouter:
                 path=str(path),
                 rows=rows,
                 seconds=recording.seconds,
-                cut_short=cut_short,
+                cut_short=recording.cut_short,
             )
         self._last_recording = {
             "active": False,
@@ -514,24 +676,46 @@ class ControlRouter:
         }
         self._recording = None
 
-    def _write_file(self, recording: _Recording, ticks: int) -> int:
-        values = RecordBuffer(self._shared.record_ticks, self._shared.record).values(ticks)
-        rows = write_csv(values, recording.pending.file)
+    def _stream(self, recording: _Recording) -> int:
+        """The writer thread: rows a little behind the loop, then the rest, then commit."""
+        buffer = RecordBuffer(self._shared.record_ticks, self._shared.record)
+        ints = self._ints
+        out = recording.pending.file
+        write_header(out)
+        lag = max(2, math.ceil(_STREAM_LAG_S / self._period_s))
+        t0: float | None = None
+        while True:
+            final = recording.final_ticks if recording.done.wait(_STREAM_EVERY_S) else None
+            upto = final if final is not None else int(ints[sh.RECORD_TICKS]) - lag
+            if upto > recording.written:
+                values = buffer.values(upto)
+                if t0 is None:
+                    t0 = float(values[0, 0])
+                write_rows(values[recording.written : upto], t0, out)
+                recording.written = upto
+            if final is not None:
+                break
         recording.pending.commit()
-        return rows
+        return recording.written * N_FINGERS
 
     async def _finish_recording(self) -> None:
-        """At the end: write what the loop recorded, even if it is gone without a word."""
+        """At the end: write what the loop recorded, even if it is gone without a word;
+        remove the file of a recording the loop never took."""
         recording = self._recording
-        if recording is not None and not recording.writing and self._loop_gone:
-            self._recorded(int(self._ints[sh.RECORD_TICKS]), True)
+        if recording is not None:
+            if not recording.taken:
+                recording.pending.discard()
+                self._recording = None
+            elif self._loop_gone:
+                recording.finish(int(self._ints[sh.RECORD_TICKS]), True)
         if self._writer is not None:
             await self._writer
 
     def _recording_status(self) -> dict[str, Any] | None:
         recording = self._recording
         if recording is not None:
-            done = recording.ticks if recording.writing else int(self._ints[sh.RECORD_TICKS])
+            final = recording.final_ticks
+            done = final if final is not None else int(self._ints[sh.RECORD_TICKS])
             return {
                 "active": True,
                 "path": str(recording.pending.path),

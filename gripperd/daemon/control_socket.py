@@ -16,9 +16,11 @@ so nothing a client does takes the loop's time.  ``ControlServer`` owns the sock
   read (then it is dropped).  The last line of a client that closes its side without a
   newline is still answered.
 - **The e-stop cannot be locked out**: beyond ``max_clients`` a connection is still
-  accepted, on one of ``OVERFLOW_SLOTS`` extra slots (the oldest one is closed to make
-  room), for one request within ``request_timeout_s``: an ``estop`` is served, anything
-  else is told the table is full.  E-stops are never throttled.
+  accepted, on one of ``OVERFLOW_SLOTS`` extra slots, for one request within
+  ``request_timeout_s``: an ``estop`` is served, anything else is told the table is full.
+  A newcomer when they are taken closes the oldest extra connection of the client process
+  holding the most, so a flood of connections pushes out its own.  E-stops are never
+  throttled.
 """
 
 from __future__ import annotations
@@ -27,9 +29,11 @@ import asyncio
 import collections
 import contextlib
 import grp
+import math
 import os
 import socket
 import stat
+import struct
 import time
 from collections.abc import Awaitable, Callable, Collection
 from typing import Final
@@ -45,17 +49,35 @@ Handler = Callable[[Request], Awaitable[Reply]]
 
 OVERFLOW_SLOTS: Final = 8
 """Connections accepted beyond ``max_clients``, each for one e-stop."""
+_FULL_LOG_EVERY_S: Final = 10.0
+LISTEN_BACKLOG: Final = 128
+"""Connections waiting to be accepted (beyond it a connect gets EAGAIN, which gripperctl
+waits out); also the most asyncio accepts in one pass, so a flood of connections cannot
+hold the control process's event loop (and its e-stops) for long."""
 _RECV_BYTES: Final = 65536
 
 
 class _Conn:
-    __slots__ = ("overflow", "refilled", "tokens", "writer")
+    __slots__ = ("overflow", "peer", "refilled", "tokens", "writer")
 
     def __init__(self, writer: asyncio.StreamWriter, overflow: bool, now: float, burst: float):
         self.writer = writer
         self.overflow = overflow
         self.tokens = burst
         self.refilled = now
+        self.peer = _peer_pid(writer)
+
+
+def _peer_pid(writer: asyncio.StreamWriter) -> int:
+    """The client's process id (SO_PEERCRED), 0 if unknown."""
+    sock = writer.get_extra_info("socket")
+    try:
+        pid, _uid, _gid = struct.unpack(
+            "3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12)
+        )
+    except (OSError, AttributeError, struct.error):
+        return 0
+    return int(pid)
 
 
 def _group_id(group: str) -> int:
@@ -176,6 +198,7 @@ class ControlServer:
         self._tasks: set[asyncio.Task[None]] = set()
         self._rate = float(cfg.max_requests_per_s)
         self._burst = max(1.0, self._rate / 4.0)
+        self._full_logged = -math.inf
         self._closed = False
 
     @property
@@ -217,7 +240,7 @@ class ControlServer:
                     f"control socket {cfg.path}: cannot set group {cfg.group!r} / mode "
                     f"{cfg.mode:o}: {exc.strerror} (the daemon's user must be in the group)"
                 ) from None
-            listener.listen(socket.SOMAXCONN)
+            listener.listen(LISTEN_BACKLOG)
             listener.setblocking(False)
         except BaseException:
             listener.close()
@@ -244,7 +267,7 @@ class ControlServer:
         if self._listener is None:
             raise GripperdError("control socket: bind() first")
         self._server = await asyncio.start_unix_server(
-            self._accepted, sock=self._listener, backlog=socket.SOMAXCONN
+            self._accepted, sock=self._listener, backlog=LISTEN_BACKLOG
         )
         self._log.info("control_socket_listening", path=self.cfg.path, mode=f"{self.cfg.mode:o}")
         async with self._server:
@@ -275,9 +298,11 @@ class ControlServer:
         overflow = len(self._regular) >= self.cfg.max_clients
         conn = _Conn(writer, overflow, self._clock(), self._burst)
         if overflow:
+            self._table_full()
             if len(self._overflow) >= OVERFLOW_SLOTS:
-                oldest = self._overflow.popleft()
-                oldest.writer.transport.abort()
+                victim = self._victim()
+                self._overflow.remove(victim)
+                victim.writer.transport.abort()
             self._overflow.append(conn)
         else:
             self._regular.add(conn)
@@ -333,6 +358,25 @@ class ControlServer:
             if not buf:
                 begun = clock()
             buf += data
+
+    def _victim(self) -> _Conn:
+        """The extra connection to close for a newcomer: the oldest of the client process
+        that holds the most (a flood of connections pushes out its own, not an e-stop)."""
+        counts = collections.Counter(c.peer for c in self._overflow)
+        most = max(counts.values())
+        return next(c for c in self._overflow if counts[c.peer] == most)
+
+    def _table_full(self) -> None:
+        """Say so, at most every ``_FULL_LOG_EVERY_S``: an operator should know why."""
+        now = self._clock()
+        if now - self._full_logged >= _FULL_LOG_EVERY_S:
+            self._full_logged = now
+            self._log.warning(
+                "control_socket_full",
+                clients=len(self._regular),
+                extra=len(self._overflow),
+                served="estop only",
+            )
 
     def _wait_limit(self, conn: _Conn, *, partial: bool, begun: float, last: float) -> float:
         """Until when to wait for more: a line begun must end within ``request_timeout_s``

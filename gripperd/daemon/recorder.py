@@ -151,11 +151,22 @@ def write_csv(values: Array, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -
     One row per finger per tick; ``t_s`` from the first tick's deadline.  In chunks,
     letting other threads run between them.  Returns the number of rows.
     """
-    out.write((",".join(RECORD_COLUMNS) + "\n").encode())
-    ticks = len(values)
-    if not ticks:
+    write_header(out)
+    if not len(values):
         return 0
-    t0 = values[0, 0]
+    return write_rows(values, values[0, 0], out, rows_per_chunk)
+
+
+def write_header(out: BinaryIO) -> None:
+    """The CSV's header line."""
+    out.write((",".join(RECORD_COLUMNS) + "\n").encode())
+
+
+def write_rows(values: Array, t0_s: float, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -> int:
+    """Append the rows of ``values`` (some ticks of a recording) with ``t_s`` from
+    ``t0_s``, the recording's first deadline; returns the number of rows."""
+    ticks = len(values)
+    t0 = t0_s
     per_chunk = max(1, rows_per_chunk // N_FINGERS)
     for start in range(0, ticks, per_chunk):
         block = values[start : start + per_chunk]

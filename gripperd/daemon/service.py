@@ -62,6 +62,10 @@ FAULTS: Final = tuple(Fault)
 _POLL_EVERY_S: Final = 0.1
 #: Shortest interval between two publications of the status [s].
 _PUBLISH_EVERY_S: Final = 0.001
+#: Commands read from the pipe and not yet applied, at most (the rest wait in the pipe).
+_MAX_QUEUED: Final = 16
+#: A control process whose heartbeat has not moved for this long is taken as hung [s].
+CONTROL_TIMEOUT_S: Final = 10.0
 
 
 class Daemon:
@@ -103,6 +107,7 @@ class Daemon:
             RecordBuffer(shared.record_ticks, shared.record) if shared.record_ticks else None
         )
         self._recording = False
+        self._record_id = 0
         # Pinged only from this loop's own progress: a stalled loop stops the pings.
         # A latched fault does NOT stop them: a restart would lose the latch.
         self._watchdog = WatchdogGate(notifier)
@@ -126,6 +131,10 @@ class Daemon:
         #: Set from a signal handler: the reason of an e-stop or a suspension (Ctrl-Z).
         self.signal_estop: str | None = None
         self.suspend_requested = False
+        self._signal_estop_s = -math.inf
+        self._beat_seen = -1
+        self._beat_at = 0
+        self._beat_timeout_ticks = round(CONTROL_TIMEOUT_S * self._rate_hz)
         #: Why the daemon must stop on its own (the control process died), else None.
         self.failure: str | None = None
 
@@ -163,6 +172,10 @@ class Daemon:
         ints = self._ints
         if ints[sh.ESTOP_REQUESTS] != self._estops_seen or self.signal_estop is not None:
             self._outside_estop()
+        sup = self._sup
+        loop = self.loop
+        lateness = loop.lateness_s if loop is not None else 0.0
+        sup.check_schedule(k, lateness)  # before any command: a stall refuses an enable
         channel = self._channel
         if channel is not None and (
             ints[sh.REQUEST_HINT] != self._hint_seen or k >= self._next_poll
@@ -170,10 +183,6 @@ class Daemon:
             self._poll(k)
         if self._queue or self._deferred:
             self._drain()
-        sup = self._sup
-        loop = self.loop
-        lateness = loop.lateness_s if loop is not None else 0.0
-        sup.check_schedule(k, lateness)
         # Controller time: executed ticks times the period.  The reference, the estimators
         # and a tick-driven plant (sim, the CAN node) all advance one period per executed
         # tick, so after skipped deadlines a scenario stays in step with them.
@@ -248,7 +257,11 @@ class Daemon:
             self._backend.report_fault(str(sup.fault), estop=sup.fault is Fault.ESTOP)
 
     def _outside_estop(self) -> None:
-        """An e-stop from the control socket (shared counter) or from a signal."""
+        """An e-stop from the control socket (shared counter) or from a signal.
+
+        Latched and the coils dropped at once; logged after this tick's write.  Commands
+        sent before it (a reset, an enable, a jog still in the pipe) are refused after it.
+        """
         requests = self._ints[sh.ESTOP_REQUESTS]
         if requests != self._estops_seen:
             self._estops_seen = requests
@@ -257,6 +270,7 @@ class Daemon:
         reason = self.signal_estop
         if reason is not None:
             self.signal_estop = None
+            self._signal_estop_s = time.monotonic()
             self._estop(f"e-stop by signal {reason}")
 
     def _suspend(self) -> None:
@@ -270,12 +284,11 @@ class Daemon:
         os.kill(os.getpid(), signal.SIGSTOP)
 
     def _estop(self, message: str) -> None:
+        """Latch an e-stop; the tick's fault check logs it once the coils are written."""
         self._sup.estop(message)
         self.tick.command.all_off()
-        with contextlib.suppress(HalError):  # can: the node latches it too
+        with contextlib.suppress(HalError):  # can: the node latches it too, first thing
             self._backend.estop()
-        if self.state is not DaemonState.FAULT:
-            self._fault_latched()
 
     # -- publishing (loop thread, every few ticks and on a change) ------------------------------
     def _send_replies(self) -> None:
@@ -331,21 +344,33 @@ class Daemon:
     def _poll(self, k: int) -> None:
         channel = self._channel
         assert channel is not None
-        self._hint_seen = self._ints[sh.REQUEST_HINT]
-        self._next_poll = k + self._poll_every
+        ints = self._ints
+        self._hint_seen = ints[sh.REQUEST_HINT]
+        if k >= self._next_poll:  # every 0.1 s: is the control process still alive?
+            self._next_poll = k + self._poll_every
+            beat = ints[sh.CONTROL_BEAT]
+            if beat != self._beat_seen:
+                self._beat_seen = beat
+                self._beat_at = self.executed
+            elif self.executed - self._beat_at > self._beat_timeout_ticks:
+                self._control_lost(f"the control process has not run for {CONTROL_TIMEOUT_S:g} s")
+                return
         channel.flush()
+        if len(self._queue) >= _MAX_QUEUED:
+            return  # apply what is taken before reading more
         if not channel.poll():
-            self._control_lost()
+            self._control_lost("the control process exited")
             return
         inbox = channel.inbox
         while inbox:
             self._queue.append(inbox.popleft())
 
-    def _control_lost(self) -> None:
-        """The control process is gone: nobody can command or e-stop through the socket."""
+    def _control_lost(self, why: str) -> None:
+        """The control process is gone or hung: nobody can command or e-stop through the
+        socket.  Latch, drop the coils, stop (systemd restarts gripperd, disabled)."""
         if self.failure is not None:
             return
-        self.failure = "the control process exited: operators can no longer reach gripperd"
+        self.failure = f"{why}: operators can no longer reach gripperd"
         self._channel = None
         self._sup.trip(self.failure)
         self.tick.command.all_off()
@@ -362,12 +387,34 @@ class Daemon:
             self._answer(deferred.popleft())
         queue = self._queue
         while queue and budget:
+            request = queue[0]
+            taken = self._take(request)
+            if taken is None:
+                return  # the control process holds the lock: next tick
+            queue.popleft()
             budget -= 1
-            request = queue.popleft()
+            if taken:
+                self._answer(request)
+
+    def _take(self, request: Message) -> bool | None:
+        """Take ``request`` to apply it, unless it was cancelled (its client was told it
+        timed out) or its deadline passed (then cancel it): under the shared lock, so the
+        control process's "not applied" is the truth.  None: the lock is busy."""
+        shared = self._shared
+        if not shared.lock.acquire(False):
+            return None
+        try:
+            ints = shared.ints
+            rid = int(request.get("id", 0))
+            if rid <= ints[sh.CANCELLED_ID]:
+                return False
             if time.monotonic() > request.get("deadline", math.inf):
-                self._reply(request, error_reply("expired: the control loop took too long"))
-                continue
-            self._answer(request)
+                ints[sh.CANCELLED_ID] = rid
+                return False
+            ints[sh.TAKEN_ID] = rid
+            return True
+        finally:
+            shared.lock.release()
 
     def _answer(self, request: Message) -> None:
         try:
@@ -386,6 +433,11 @@ class Daemon:
     def apply(self, request: Message) -> Reply | None:
         """Apply one checked request; None: not yet (a reset waiting for its cause to go)."""
         cmd = request.get("cmd")
+        if cmd in ("reset", "enable", "jog") and self._before_an_estop(request):
+            return error_reply(
+                f"{cmd}: an e-stop came after this request was sent: not applied "
+                "(send it again if it still holds)"
+            )
         try:
             if cmd == "enable":
                 return self._enable()
@@ -396,10 +448,18 @@ class Daemon:
             if cmd == "jog":
                 return self._jog(request)
             if cmd == "record":
-                return self._start_recording(int(request["ticks"]))
+                return self._start_recording(int(request["ticks"]), int(request.get("id", 0)))
         except CommandError as exc:
             return error_reply(str(exc))
         return error_reply(f"internal error: {cmd!r} is not a loop command")
+
+    def _before_an_estop(self, request: Message) -> bool:
+        """Whether ``request`` was sent before the last e-stop (socket or signal)."""
+        estops = request.get("estops")
+        if isinstance(estops, int) and estops < self._estops_seen:
+            return True
+        sent = request.get("sent")
+        return isinstance(sent, float) and sent < self._signal_estop_s
 
     def _fault_text(self) -> str:
         sup = self._sup
@@ -494,16 +554,19 @@ class Daemon:
         }
 
     # -- recordings -----------------------------------------------------------------------------
-    def _start_recording(self, ticks: int) -> Reply:
+    def _start_recording(self, ticks: int, rid: int) -> Reply:
         record = self._record
         if record is None:
             raise CommandError("record: recordings are off (record.max_seconds is 0)")
         if self._recording:
             raise CommandError("busy: a recording is under way")
         record.start(ticks)
-        self._ints[sh.RECORD_TICKS] = 0
-        self._ints[sh.RECORD_ACTIVE] = 1
+        ints = self._ints
+        ints[sh.RECORD_TICKS] = 0
+        ints[sh.RECORD_ID] = rid
+        ints[sh.RECORD_ACTIVE] = 1
         self._recording = True
+        self._record_id = rid
         return {"ok": True, "ticks": ticks}
 
     def _recording_done(self, *, cut_short: bool) -> None:
@@ -511,7 +574,14 @@ class Daemon:
         assert record is not None
         self._recording = False
         self._ints[sh.RECORD_ACTIVE] = 0
-        self._outbox.append({"event": "recorded", "ticks": record.ticks, "cut_short": cut_short})
+        self._outbox.append(
+            {
+                "event": "recorded",
+                "id": self._record_id,
+                "ticks": record.ticks,
+                "cut_short": cut_short,
+            }
+        )
 
 
 def cause_names(bits: float) -> list[str]:

@@ -37,7 +37,14 @@ REQUEST_HINT: Final = 2  # control process: one more per request written to the 
 RECORD_TICKS: Final = 3  # loop: ticks stored in the recording under way
 RECORD_ACTIVE: Final = 4  # loop: 1 while a recording is being filled
 TEXT_LENGTH: Final = 5  # loop (under the lock): bytes of the fault text
+TAKEN_ID: Final = 6  # loop (under the lock): the last command it took to apply
+CANCELLED_ID: Final = 7  # either (under the lock): commands up to this id are never applied
+CONTROL_BEAT: Final = 8  # control process: one more every CONTROL_BEAT_S (it is alive)
+RECORD_ID: Final = 9  # loop: the request id of the recording in the buffer
 _INTS: Final = 16
+
+CONTROL_BEAT_S: Final = 0.1
+"""How often the control process bumps ``CONTROL_BEAT``."""
 
 # -- status (float64, under the lock) -----------------------------------------------------
 PUBLISHED_S: Final = 0  # monotonic time of the publication (the tick's deadline)
@@ -108,14 +115,22 @@ class SharedRegion:
         self.text[: len(data)] = data
         self.ints[TEXT_LENGTH] = len(data)
 
-    def snapshot(self) -> tuple[list[float], str]:
-        """A consistent copy of the status and the fault text (the control process)."""
-        locked = self.lock.acquire(timeout=LOCK_WAIT_S)
+    def snapshot(self, *, locked: bool = True) -> tuple[list[float], str]:
+        """A copy of the status and the fault text (the control process).
+
+        ``locked``: the caller holds ``lock`` (a consistent copy); False: read anyway (a
+        loop that died holding it).  ``ControlRouter`` tries the lock without blocking.
+        """
+        if not locked:
+            return self._copy()
+        if not self.lock.acquire(timeout=LOCK_WAIT_S):
+            return self._copy()
         try:
-            values = [float(v) for v in self.status]
-            n = min(max(0, int(self.ints[TEXT_LENGTH])), TEXT_BYTES)
-            text = bytes(self.text[:n]).decode("utf-8", "replace")
+            return self._copy()
         finally:
-            if locked:
-                self.lock.release()
-        return values, text
+            self.lock.release()
+
+    def _copy(self) -> tuple[list[float], str]:
+        values = [float(v) for v in self.status]
+        n = min(max(0, int(self.ints[TEXT_LENGTH])), TEXT_BYTES)
+        return values, bytes(self.text[:n]).decode("utf-8", "replace")

@@ -54,8 +54,8 @@ class ControlSocketConfig:
     )
     max_clients: int = param(
         16,
-        doc="Most clients connected at once; one more is told so and disconnected (each "
-        "may buffer max_request_bytes and max_output_bytes)",
+        doc="Most clients connected at once; beyond them 8 extra connections serve only "
+        "estop (each may buffer max_request_bytes and max_output_bytes)",
         ge=1,
         le=256,
     )

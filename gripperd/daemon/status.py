@@ -105,9 +105,10 @@ class StatusBuilder:
         out["age_s"] = round(self._clock() - published, 3) if published > 0 else None
         return out
 
-    def build(self, recording: dict[str, Any] | None) -> dict[str, Any]:
-        """The whole ``status`` reply."""
-        values, text = self._shared.snapshot()
+    def build(
+        self, recording: dict[str, Any] | None, values: list[float], text: str
+    ) -> dict[str, Any]:
+        """The whole ``status`` reply, from a snapshot (``SharedRegion.snapshot``)."""
         state = STATES[int(values[sh.STATE])]
         fault_index = int(values[sh.FAULT])
         fault = None

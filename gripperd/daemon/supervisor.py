@@ -209,8 +209,10 @@ class Supervisor:
         self._estop = False
         self._external = False
         # The slots of the last max_overruns overruns (-1: none yet), as a ring.
-        self._overrun_ring = [-1] * cfg.max_overruns
-        self._overrun_i = 0
+        self._budget = cfg.max_overruns
+        self._event_slots = [0] * cfg.max_overruns
+        self._event_counts = [0] * cfg.max_overruns
+        self._event_head = self._event_size = self._event_total = 0
         self._last_k = -1
         self._last_overrun_k = -1
         self._window_ticks = max(1, round(cfg.overrun_window_s / period_s))
@@ -346,24 +348,42 @@ class Supervisor:
             if self._schedule_bad and k - self._last_overrun_k > self._window_ticks:
                 self._schedule_bad = False
             return
-        ring = self._overrun_ring
-        n = len(ring)
-        i = self._overrun_i
-        # The slots of the last n missed deadlines (k - missed .. k - 1), oldest first.
-        for slot in range(k - min(missed, n), k):
-            ring[i] = slot
-            i += 1
-            if i == n:
-                i = 0
-        self._overrun_i = i
+        # Overrun events in the window, oldest first, as a ring of (slot, missed), with
+        # their sum: O(1) per event however many deadlines one of them missed.
+        n = self._budget
+        slots, counts = self._event_slots, self._event_counts
+        head, size, total = self._event_head, self._event_size, self._event_total
+        window = self._window_ticks
+        while size and (size == n or k - slots[head] > window):
+            total -= counts[head]
+            head = (head + 1) % n
+            size -= 1
+        tail = (head + size) % n
+        slots[tail] = k
+        counts[tail] = missed
+        size += 1
+        total += missed
+        self._event_head, self._event_size, self._event_total = head, size, total
         self._last_overrun_k = k
-        oldest = ring[i]  # the first of the last n missed deadlines
-        if oldest >= 0 and k - oldest <= self._window_ticks:
+        if total >= n:
             self._schedule_bad = True
             self._latch(
                 Fault.OVERRUN,
-                f"{n} missed deadlines within {self.cfg.overrun_window_s:g} s "
-                f"(the last overrun missed {missed})",
+                f"{total} missed deadlines within {self.cfg.overrun_window_s:g} s "
+                f"(budget {n}; the last overrun missed {missed})",
+            )
+
+    def check_write(self, lateness_s: float) -> None:
+        """Just before the command is written, ``lateness_s`` after the tick's deadline: a
+        loop frozen inside the tick (between its read and its write) would otherwise send
+        a command computed before the freeze.  Beyond ``max_stall_s``: STALL."""
+        if lateness_s > self._max_stall_s:
+            self._schedule_bad = True
+            self._last_overrun_k = self._last_k
+            self._latch(
+                Fault.STALL,
+                f"the control loop stalled for {lateness_s:.3f} s within a tick (limit "
+                f"{self.cfg.max_stall_s:g} s, supervisor.max_stall_s)",
             )
 
     def check_measurement(self, m: Measurement, fresh: bool) -> None:
