@@ -195,6 +195,13 @@ def test_polar_at_the_centre() -> None:
     assert kinematics.polar_from_tilt(0.0, 0.0) == (0.0, 0.0)
 
 
+def test_polar_of_an_unknown_tilt_is_unknown_not_90_deg() -> None:
+    """A NaN reading gave alpha = pi/2 (``min(1.0, nan)`` is 1.0): a finger shown at 90 deg."""
+    assert math.isnan(kinematics.polar_from_tilt(math.nan, 0.1)[0])
+    assert math.isnan(kinematics.polar_from_tilt(0.1, math.nan)[0])
+    assert kinematics.polar_from_tilt(1.0, 1e-3)[0] == math.pi / 2  # |p| > 1: saturates
+
+
 @pytest.mark.parametrize("t", [0.0, 0.5, 1.3])
 def test_tilt_rate_from_polar_is_the_derivative(t: float) -> None:
     dt = 1e-6

@@ -82,9 +82,12 @@ def tilt_from_polar(alpha: float, phi: float) -> tuple[float, float]:
 
 
 def polar_from_tilt(p1: float, p2: float) -> tuple[float, float]:
-    """``alpha = asin |p|`` in [0, pi/2], ``phi = atan2(p2, p1)`` in (-pi, pi] (0 at the centre)."""
+    """``alpha = asin |p|`` in [0, pi/2], ``phi = atan2(p2, p1)`` in (-pi, pi] (0 at the centre).
+
+    An unknown tilt (NaN) gives NaN, not pi/2 (``min(1.0, nan)`` would be 1.0).
+    """
     r = math.hypot(p1, p2)
-    return (math.asin(min(1.0, r)), math.atan2(p2, p1))
+    return (math.asin(1.0 if r > 1.0 else r), math.atan2(p2, p1))
 
 
 def tilt_rate_from_polar(
