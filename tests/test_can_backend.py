@@ -466,18 +466,16 @@ def test_filters_of_open_bus_keep_foreign_frames_out(chan: Chan, node: Node) -> 
     assert backend.counters.ticks == 1
 
 
-def test_invalid_readings_become_nan_and_are_counted(chan: Chan, node: Node) -> None:
+def test_invalid_readings_make_their_frame_nan_and_are_counted(chan: Chan, node: Node) -> None:
     counts = list(COUNTS)
-    counts[4] = -32768  # LVDT_INVALID
+    counts[4] = -32768  # LVDT_INVALID: finger 1's frame carries no measurement
     node.answer = lambda seq: lvdt_frames(CLASSIC, seq, counts)
     backend = make_backend(chan)
     m = Measurement()
     with backend:
         backend.read(m)
-    assert math.isnan(m.lvdt_m[4])
-    assert [x for i, x in enumerate(m.lvdt_m) if i != 4] == [
-        x for i, x in enumerate(expected_m(COUNTS)) if i != 4
-    ]
+    assert all(math.isnan(x) for x in m.lvdt_m[3:6])
+    assert m.lvdt_m[:3] + m.lvdt_m[6:] == expected_m(COUNTS[:3] + COUNTS[6:])
     assert backend.counters.lvdt_invalid == 1
 
 
@@ -555,14 +553,15 @@ def test_malformed_estop_frames_are_counted_and_ignored(chan: Chan, node: Node) 
     clear = codec.encode_estop(EStopAction.CLEAR, FaultCode.NONE, 1)
     node.answer = lambda seq: [
         frame(FrameId.ESTOP_NODE, b"\x07"),  # wrong length
-        frame(FrameId.ESTOP_NODE, b"\x07\x00\x00"),  # unknown action
+        frame(FrameId.ESTOP_NODE, b"\x01\x00\x00"),  # a STOP of protocol version 1
+        frame(FrameId.ESTOP_NODE, b"\x07\x00\x00\x00"),  # unknown action
         frame(FrameId.ESTOP_NODE, clear),  # CLEAR is gripperd's alone
         *lvdt_frames(CLASSIC, seq),
     ]
     backend = make_backend(chan)
     with backend:
         backend.read(Measurement())
-    assert backend.counters.wrong_length == 1
+    assert backend.counters.wrong_length == 2
     assert backend.counters.bad_payload == 2
 
 

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from gripperd.can import protocol as p
 from gripperd.can.codec import (
+    EvidenceWindow,
     FrameError,
     SeqStatus,
     SequenceTracker,
@@ -252,7 +253,7 @@ def test_lvdt_fd_both_ways(seq: int, state: p.NodeState, counts: list[int]) -> N
 
 
 @given(counts=st.lists(any_counts, min_size=9, max_size=9), state=states)
-def test_invalid_readings_become_nan_and_set_the_flag(
+def test_invalid_readings_set_the_flag_and_a_flagged_frame_is_all_nan(
     counts: list[int], state: p.NodeState
 ) -> None:
     db = _db()
@@ -261,7 +262,13 @@ def test_invalid_readings_become_nan_and_set_the_flag(
     _, status = decode_lvdt_all(
         encode_lvdt_all(7, state, lvdt_m, COUNTS_PER_M), out_fd, M_PER_COUNT
     )
-    assert status_invalid(status) == (p.LVDT_INVALID in counts)
+    any_invalid = p.LVDT_INVALID in counts
+    assert status_invalid(status) == any_invalid
+    assert status_state(status) == state
+    for k in range(9):  # the FD frame flagged: no reading of it is a measurement
+        assert math.isnan(out_fd.lvdt_m[k]) == any_invalid
+        if not any_invalid:
+            assert out_fd.lvdt_m[k] == counts[k] * M_PER_COUNT
     for f in range(3):
         data = encode_lvdt_finger(7, state, f, lvdt_m, COUNTS_PER_M)
         decoded = db.decode_message(p.CLASSIC.lvdt[f].frame_id, data)
@@ -269,10 +276,32 @@ def test_invalid_readings_become_nan_and_set_the_flag(
             invalid = counts[3 * f + i] == p.LVDT_INVALID
             assert (decoded[f"F{f}_Lvdt{i}"] == "INVALID") == invalid
         _, status = decode_lvdt_finger(data, f, out_classic, M_PER_COUNT)
-        assert status_invalid(status) == (p.LVDT_INVALID in counts[3 * f : 3 * f + 3])
-    for out in (out_fd, out_classic):
-        for k in range(9):
-            assert math.isnan(out.lvdt_m[k]) == (counts[k] == p.LVDT_INVALID)
+        finger_invalid = p.LVDT_INVALID in counts[3 * f : 3 * f + 3]
+        assert status_invalid(status) == finger_invalid
+        for i in range(3):
+            assert math.isnan(out_classic.lvdt_m[3 * f + i]) == finger_invalid
+
+
+@given(seq=seqs, state=states, counts=st.lists(valid_counts, min_size=9, max_size=9))
+def test_a_frame_flagged_invalid_is_no_measurement_whatever_its_readings(
+    seq: int, state: p.NodeState, counts: list[int]
+) -> None:
+    """The flag alone (readings that look valid) makes the frame's readings NaN."""
+    db = _db()
+    out = Measurement()
+    for f, frame in enumerate(p.CLASSIC.lvdt):
+        values = {f"F{f}_Lvdt{i}": counts[3 * f + i] for i in range(3)}
+        values |= {"Seq": seq, "LvdtInvalid": 1, "NodeState": int(state)}
+        data = db.encode_message(frame.frame_id, values, scaling=False)
+        s, status = decode_lvdt_finger(data, f, out, M_PER_COUNT)
+        assert (s, status_state(status), status_invalid(status)) == (seq, state, True)
+        assert all(math.isnan(x) for x in out.lvdt_m[3 * f : 3 * f + 3])
+    values = {f"F{k // 3}_Lvdt{k % 3}": counts[k] for k in range(9)}
+    values |= {"Seq": seq, "LvdtInvalid": 1, "NodeState": int(state)}
+    data = db.encode_message(p.LVDT_FD.frame_id, values, scaling=False)
+    out = Measurement()
+    assert decode_lvdt_all(data, out, M_PER_COUNT)[0] == seq
+    assert all(math.isnan(x) for x in out.lvdt_m)
 
 
 def test_decoder_flags_a_sentinel_the_node_did_not_flag() -> None:
@@ -282,7 +311,7 @@ def test_decoder_flags_a_sentinel_the_node_did_not_flag() -> None:
     assert seq == 5
     assert status_invalid(status)
     assert status_state(status) == p.NodeState.ACTIVE
-    assert math.isnan(out.lvdt_m[3])
+    assert all(math.isnan(x) for x in out.lvdt_m[3:6])
 
 
 def test_counts_saturate_to_invalid() -> None:
@@ -311,18 +340,33 @@ def test_heartbeat_both_ways(
         assert tuple(hb) == (state, fault, counter % 256, errors % 256)
 
 
-@given(action=st.sampled_from(list(p.EStopAction)), fault=faults, counter=st.integers(0, 999))
-def test_estop_both_ways(action: p.EStopAction, fault: p.FaultCode, counter: int) -> None:
+@given(
+    action=st.sampled_from(list(p.EStopAction)),
+    fault=faults,
+    counter=st.integers(0, 999),
+    challenge=st.integers(0, 999),
+)
+def test_estop_both_ways(
+    action: p.EStopAction, fault: p.FaultCode, counter: int, challenge: int
+) -> None:
     db = _db()
-    data = encode_estop(action, fault, counter)
+    data = encode_estop(action, fault, counter, challenge)
+    assert len(data) == p.ESTOP_LENGTH
     for frame in (p.ESTOP_GRIPPERD, p.ESTOP_NODE):
         decoded = db.decode_message(frame.frame_id, data)
         assert (decoded["Action"], decoded["Fault"]) == (action.name, fault.name)
+        assert (decoded["Counter"], decoded["Challenge"]) == (counter % 256, challenge % 256)
         assert decode_estop(db.encode_message(frame.frame_id, decoded)) == (
             action,
             fault,
             counter % 256,
+            challenge % 256,
         )
+
+
+def test_a_three_byte_estop_of_the_first_protocol_version_is_malformed() -> None:
+    with pytest.raises(FrameError, match="ESTOP payload must be 4 bytes, got 3"):
+        decode_estop(bytes([p.EStopAction.CLEAR, 0, 1]))
 
 
 def test_unknown_fault_code_is_kept() -> None:
@@ -364,7 +408,7 @@ def test_decoders_refuse_wrong_lengths_and_values() -> None:
     with pytest.raises(FrameError, match="unknown node state 9"):
         decode_heartbeat(bytes([9, 0, 0, 0]))
     with pytest.raises(FrameError, match="unknown action 2"):
-        decode_estop(bytes([2, 0, 0]))
+        decode_estop(bytes([2, 0, 0, 0]))
     with pytest.raises(FrameError, match=r"fault code must be 0\.\.255"):
         encode_heartbeat(p.NodeState.IDLE, 256, 0)
 
@@ -453,3 +497,41 @@ def test_seq_age() -> None:
     assert seq_age(5, 4) == 1
     assert seq_age(0, 255) == 1
     assert seq_age(1, 254) == 3
+
+
+# -- evidence of foreign senders -----------------------------------------------------------------
+
+
+def test_evidence_window_trips_on_max_events_within_the_window() -> None:
+    w = EvidenceWindow(max_events=3, window_s=0.125)  # binary fractions: exact sums
+    assert not w.add(10.0)
+    assert not w.add(10.0625)
+    assert not w.add(10.25)  # the first is 0.25 s old: only two within the window
+    assert not w.add(10.3125)
+    assert w.add(10.375)  # 10.25, 10.3125, 10.375
+    assert w.active(10.4375)
+    assert w.add(10.4375)
+    assert w.active(10.5625)  # a window after the last event: still held
+    assert not w.active(10.5626)  # a whole window without one: the cause is gone
+    assert not w.tripped
+    assert w.total == 6
+
+
+def test_evidence_window_counts_several_events_at_once_and_resets() -> None:
+    w = EvidenceWindow(max_events=5, window_s=0.05)
+    assert not w.add(1.0, 4)
+    assert w.add(1.0, 1)
+    w.reset()
+    assert not w.active(1.0)
+    assert not w.add(1.0, 0)  # nothing happened
+    assert w.add(2.0, 200)  # more than the ring holds at once
+    assert w.total == 205
+
+
+def test_evidence_window_of_one_event_trips_on_the_first() -> None:
+    w = EvidenceWindow(max_events=1, window_s=1.0)
+    assert w.add(0.0)
+    with pytest.raises(ValueError, match="max_events"):
+        EvidenceWindow(0, 1.0)
+    with pytest.raises(ValueError, match="window_s"):
+        EvidenceWindow(1, 0.0)

@@ -45,7 +45,7 @@ _COMMAND = struct.Struct("<5B")  # seq, coils (2 bits per finger), force level p
 _LVDT_FINGER = struct.Struct("<3h2B")  # three readings [counts], seq, status
 _LVDT_ALL = struct.Struct("<9h2B")  # nine readings (finger-major), seq, status
 _HEARTBEAT = struct.Struct("<4B")  # state, fault, counter, sequence errors
-_ESTOP = struct.Struct("<3B")  # action, fault, counter
+_ESTOP = struct.Struct("<4B")  # action, fault, counter, challenge
 
 # Bound methods, looked up once: the per-tick functions call them directly.
 _pack_command = _COMMAND.pack
@@ -180,7 +180,8 @@ def decode_lvdt_finger(
 
     ``m_per_count`` is ``1 / finger.lvdt_counts_per_m``.  An invalid reading becomes NaN
     and the returned status has its invalid flag set (``status_invalid``), whatever the
-    node put there.
+    node put there; a frame whose flag is set carries no measurement: all three readings
+    become NaN, whatever values it holds (so the supervisor latches measurement_invalid).
     """
     try:
         a, b, c, seq, status = _unpack_lvdt_finger(data)
@@ -188,25 +189,31 @@ def decode_lvdt_finger(
         raise _wrong_length("LVDT", data, _LVDT_FINGER.size) from None
     lv = out.lvdt_m
     i = 3 * finger
+    if status & STATUS_LVDT_INVALID or LVDT_INVALID in (a, b, c):
+        lv[i] = lv[i + 1] = lv[i + 2] = _NAN
+        return seq, status | STATUS_LVDT_INVALID
     lv[i] = a * m_per_count
     lv[i + 1] = b * m_per_count
     lv[i + 2] = c * m_per_count
-    if LVDT_INVALID in (a, b, c):
-        _mark_invalid(lv, i, (a, b, c))
-        status |= STATUS_LVDT_INVALID
     return seq, status
 
 
 def decode_lvdt_all(data: bytes, out: Measurement, m_per_count: float) -> tuple[int, int]:
     """Write the nine readings [m] of an LVDT_FD payload into ``out.lvdt_m``; (seq, status).
 
-    Invalid readings as in ``decode_lvdt_finger``.
+    Invalid readings as in ``decode_lvdt_finger``: a sentinel reading is NaN, and a frame
+    flagged invalid (by the node or for a sentinel) makes all nine NaN.
     """
     try:
         r = _unpack_lvdt_all(data)
     except struct.error:
         raise _wrong_length("LVDT_FD", data, _LVDT_ALL.size) from None
     lv = out.lvdt_m
+    status = r[10]
+    if status & STATUS_LVDT_INVALID or LVDT_INVALID in r:  # seq, status < 256: a reading
+        for k in range(9):
+            lv[k] = _NAN
+        return r[9], status | STATUS_LVDT_INVALID
     lv[0] = r[0] * m_per_count
     lv[1] = r[1] * m_per_count
     lv[2] = r[2] * m_per_count
@@ -216,17 +223,7 @@ def decode_lvdt_all(data: bytes, out: Measurement, m_per_count: float) -> tuple[
     lv[6] = r[6] * m_per_count
     lv[7] = r[7] * m_per_count
     lv[8] = r[8] * m_per_count
-    status = r[10]
-    if LVDT_INVALID in r:  # seq and status are < 256, so only a reading can match
-        _mark_invalid(lv, 0, r[:9])
-        status |= STATUS_LVDT_INVALID
     return r[9], status
-
-
-def _mark_invalid(lv: list[float], base: int, raw: tuple[int, ...]) -> None:
-    for k, value in enumerate(raw):
-        if value == LVDT_INVALID:
-            lv[base + k] = _NAN
 
 
 # -- HEARTBEAT and ESTOP (10 Hz and events: clarity over speed) ------------------------------
@@ -247,11 +244,13 @@ class Heartbeat(NamedTuple):
 
 
 class EStop(NamedTuple):
-    """A decoded ESTOP frame: STOP or CLEAR, the reason's fault code and a counter."""
+    """A decoded ESTOP frame: STOP or CLEAR, the reason's fault code, a counter and, in
+    gripperd's CLEAR, the node's challenge it echoes (0 otherwise)."""
 
     action: EStopAction
     fault: int
     counter: int
+    challenge: int = 0
 
 
 def fault_name(code: int) -> str:
@@ -276,23 +275,23 @@ def decode_heartbeat(data: bytes) -> Heartbeat:
     return Heartbeat(NodeState(state), fault, counter, errors)
 
 
-def encode_estop(action: EStopAction, fault: int, counter: int) -> bytes:
-    """ESTOP payload; ``counter`` is taken modulo 256."""
+def encode_estop(action: EStopAction, fault: int, counter: int, challenge: int = 0) -> bytes:
+    """ESTOP payload; ``counter`` and ``challenge`` are taken modulo 256."""
     if not 0 <= fault <= 255:
         raise FrameError(f"fault code must be 0..255, got {fault}")
-    return _ESTOP.pack(int(action), fault, counter & _SEQ_MASK)
+    return _ESTOP.pack(int(action), fault, counter & _SEQ_MASK, challenge & _SEQ_MASK)
 
 
 def decode_estop(data: bytes) -> EStop:
     """An ESTOP payload; ``FrameError`` if it cannot be decoded.  Both sides count such a
     frame and ignore it, as any malformed frame (docs/can-protocol.md, Emergency stop)."""
     try:
-        action, fault, counter = _ESTOP.unpack(data)
+        action, fault, counter, challenge = _ESTOP.unpack(data)
     except struct.error:
         raise _wrong_length("ESTOP", data, _ESTOP.size) from None
     if action not in _VALID_ACTIONS:
         raise FrameError(f"ESTOP with unknown action {action}")
-    return EStop(EStopAction(action), fault, counter)
+    return EStop(EStopAction(action), fault, counter, challenge)
 
 
 # -- sequence counters ----------------------------------------------------------------------
@@ -395,3 +394,60 @@ class SequenceTracker:
             return SeqStatus.RESYNC
         self.stale_total += 1
         return SeqStatus.STALE
+
+
+class EvidenceWindow:
+    """Out-of-sequence or foreign frames: ``max_events`` within ``window_s`` trip it.
+
+    Both sides feed it the frames that betray another sender (docs/can-protocol.md,
+    Foreign senders): ``add(now, n)`` records ``n`` events at ``now`` [s] and returns
+    whether the window is tripped.  The last ``max_events`` event times sit in a ring, so
+    an event allocates nothing.  ``active(now)``: tripped, and the last event less than
+    ``window_s`` ago (the cause still holds); a whole window without events ends it.
+    """
+
+    __slots__ = ("_i", "_ring", "last_s", "max_events", "total", "tripped", "window_s")
+
+    def __init__(self, max_events: int, window_s: float) -> None:
+        if max_events < 1 or not window_s > 0.0:
+            raise ValueError(
+                f"max_events must be >= 1 and window_s > 0, got {max_events}, {window_s}"
+            )
+        self.max_events = max_events
+        self.window_s = window_s
+        self._ring = [-math.inf] * max_events
+        self._i = 0
+        self.last_s = -math.inf
+        self.total = 0
+        self.tripped = False
+
+    def reset(self) -> None:
+        """Forget the events (the total is kept): after a reset edge."""
+        ring = self._ring
+        for k in range(len(ring)):
+            ring[k] = -math.inf
+        self.last_s = -math.inf
+        self.tripped = False
+
+    def add(self, now: float, n: int = 1) -> bool:
+        """``n`` events at ``now``; True if ``max_events`` fell within ``window_s``."""
+        if n <= 0:
+            return self.tripped
+        ring = self._ring
+        size = len(ring)
+        i = self._i
+        for _ in range(min(n, size)):
+            ring[i] = now
+            i = (i + 1) % size
+        self._i = i
+        self.total += n
+        self.last_s = now
+        if now - ring[i] <= self.window_s:  # ring[i]: the max_events-th most recent
+            self.tripped = True
+        return self.tripped
+
+    def active(self, now: float) -> bool:
+        """Whether the window is tripped and its cause still holds at ``now``."""
+        if self.tripped and now - self.last_s > self.window_s:
+            self.tripped = False
+        return self.tripped

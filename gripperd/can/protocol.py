@@ -95,11 +95,19 @@ class FaultCode(IntEnum):
     LOOP_OVERRUN = 12
     ESTOP_REMOTE = 13
     ESTOP_LOCAL = 14
+    ENVELOPE = 15
+    COIL_DUTY = 16
+    HOST_FAULT = 17
+    LVDT_IMPLAUSIBLE = 18
     INTERNAL = 255
 
 
 class EStopAction(IntEnum):
-    """What an ESTOP frame asks: STOP latches the stop, CLEAR is the reset edge."""
+    """What an ESTOP frame asks: STOP latches the stop, CLEAR is the reset edge.
+
+    A CLEAR counts only from gripperd, with ``Fault`` NONE and ``Challenge`` echoing the
+    counter of one of the node's last two heartbeats (docs/can-protocol.md, Emergency stop).
+    """
 
     CLEAR = 0
     STOP = 1
@@ -125,7 +133,7 @@ COMMAND_LENGTH: Final = 5
 LVDT_FINGER_LENGTH: Final = 2 * COILS_PER_FINGER + 2
 LVDT_ALL_LENGTH: Final = 2 * N_FINGERS * COILS_PER_FINGER + 2
 HEARTBEAT_LENGTH: Final = 4
-ESTOP_LENGTH: Final = 3
+ESTOP_LENGTH: Final = 4
 
 ESTOP_GRIPPERD = _spec(FrameId.ESTOP_GRIPPERD, ESTOP_LENGTH, "GRIPPERD")
 ESTOP_NODE = _spec(FrameId.ESTOP_NODE, ESTOP_LENGTH, "NODE")
