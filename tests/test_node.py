@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import itertools
 import json
+import math
 import os
 import random
 import signal
@@ -37,7 +38,13 @@ from gripperd.can import protocol as p
 from gripperd.cli import node as node_cli
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
-from gripperd.node.node import GripperNode, NodeConfigError, node_receive_ids, serve
+from gripperd.node.node import (
+    GripperNode,
+    NodeConfigError,
+    node_config_warnings,
+    node_receive_ids,
+    serve,
+)
 from gripperd.node.safety import NodeSafety
 from hal.base import CoilCommand, Measurement
 from hal.sim.backend import SimBackend
@@ -74,6 +81,7 @@ class Rig:
         self.node.start(self.now)
         self.seq = -1
         self.host_counter = 0
+        self.estop_counter = 0
 
     def feed(self, frame_id: int, data: bytes) -> list[can.Message]:
         """Hand one frame to the node; the frames it sent in answer."""
@@ -103,8 +111,13 @@ class Rig:
         self.feed(p.FrameId.HEARTBEAT_GRIPPERD, codec.encode_heartbeat(state, 0, self.host_counter))
         self.host_counter += 1
 
-    def estop(self, action: p.EStopAction) -> None:
-        self.feed(p.FrameId.ESTOP_GRIPPERD, codec.encode_estop(action, 0, 0))
+    def estop(self, action: p.EStopAction, *, challenge: int | None = None, fault: int = 0) -> None:
+        """gripperd's ESTOP frame: its counter moves on; a CLEAR echoes the node's challenge."""
+        self.estop_counter += 1
+        echo = self.node.challenge if challenge is None else challenge
+        self.feed(
+            p.FrameId.ESTOP_GRIPPERD, codec.encode_estop(action, fault, self.estop_counter, echo)
+        )
 
     def advance(self, dt: float) -> None:
         self.now += dt
@@ -229,12 +242,23 @@ def test_in_sequence_command_is_applied_out_of_sequence_ignored(rig: Rig) -> Non
     assert rig.node.sequence_errors == 3
 
 
-def test_repeated_command_of_a_tick_replaces_it_and_a_stale_all_off_still_stops(rig: Rig) -> None:
+def test_a_second_different_command_of_a_tick_drops_the_coils(rig: Rig) -> None:
+    """Two senders: the node cannot tell gripperd's command, so neither drives the coils."""
+    rig.host_heartbeat()
     rig.sync()
     rig.command(1, 1, 1)
-    rig.command(2, 2, 2)  # the same SYNC again: the last command of a tick wins (as on sim)
+    rig.command(1, 1, 1)  # the same again: a harmless duplicate
+    assert rig.held_coils == (1, 1, 1)
+    rig.command(3, 3, 3)  # another sender's command for the same SYNC (it won before)
+    assert rig.held_coils == (0, 0, 0)
+    rig.command(3, 3, 3)
+    assert rig.held_coils == (0, 0, 0)  # for the rest of the tick
+    c = rig.node.counters
+    assert (c.commands_applied, c.commands_repeated, c.commands_conflicting) == (1, 1, 2)
+    assert rig.state() == p.NodeState.ACTIVE  # below sequence_max_errors: not latched
+    rig.sync()
+    rig.command(2, 2, 2)  # the next tick's first command drives the coils again
     assert rig.held_coils == (2, 2, 2)
-    assert rig.node.counters.commands_repeated == 1
     rig.command(0, 0, 0, seq=rig.seq - 1)  # stale, but all off is always safe
     assert rig.held_coils == (0, 0, 0)
     assert rig.node.counters.commands_stale == 1
@@ -313,10 +337,13 @@ def test_lost_host_heartbeat_drops_the_coils_until_it_returns(rig: Rig) -> None:
     rig.sync()
     rig.command(2, 2, 2)
     # commands keep coming, but the host's heartbeat counter is frozen: as dead as silent
+    every = round(rig.cfg.hal.can.heartbeat_period_s / PERIOD_S)
     for k in range(int(node_timeout / PERIOD_S) + 2):
         rig.sync()
         rig.rotating_command(k)
-        rig.feed(p.FrameId.HEARTBEAT_GRIPPERD, codec.encode_heartbeat(p.NodeState.ACTIVE, 0, 0))
+        if k % every == 0:
+            frozen = codec.encode_heartbeat(p.NodeState.ACTIVE, 0, 0)
+            rig.feed(p.FrameId.HEARTBEAT_GRIPPERD, frozen)
         rig.advance(PERIOD_S)
     assert rig.fault() == p.FaultCode.HEARTBEAT_TIMEOUT
     assert rig.state() == p.NodeState.IDLE
@@ -434,6 +461,7 @@ def test_plant_fault_latches_fault_with_invalid_readings(rig: Rig) -> None:
     rig.advance(1.0)  # no timeout unlatches it
     assert rig.state() == p.NodeState.FAULT
     assert rig.heartbeats()[-1][1][:2] == (p.NodeState.FAULT, p.FaultCode.INTERNAL)
+    rig.host_heartbeat()  # the host is alive (a CLEAR counts only then)
     rig.estop(p.EStopAction.CLEAR)  # the reset edge: a fresh experiment
     assert rig.state() == p.NodeState.IDLE
     assert rig.node.sim.ticks == 0
@@ -450,6 +478,244 @@ def test_safety_watchdogs_are_not_armed_before_start_or_while_idle() -> None:
     assert s.next_deadline() == pytest.approx(10.3)
     assert s.check(10.3) == p.FaultCode.HEARTBEAT_TIMEOUT
     assert s.check(11.0) is None  # reported once
+
+
+# -- defence in depth: the host's state, the node's own limits, foreign senders ----------------
+
+
+def estops_sent(rig: Rig, since: int = 0) -> list[codec.EStop]:
+    return [
+        codec.decode_estop(bytes(m.data))
+        for _, m in rig.sent[since:]
+        if m.arbitration_id == p.FrameId.ESTOP_NODE
+    ]
+
+
+def answer_states(frames: list[can.Message]) -> set[int]:
+    return {codec.status_state(f.data[-1]) for f in frames}
+
+
+def test_a_faulted_host_makes_the_node_drop_its_coils_and_refuse_every_command(rig: Rig) -> None:
+    """Issue 10, defect 8: a second sender drove the fingers while gripperd was faulted."""
+    rig.host_heartbeat(p.NodeState.ACTIVE)
+    rig.sync()
+    rig.command(1, 2, 3)
+    assert rig.held_coils == (1, 2, 3)
+    rig.host_heartbeat(p.NodeState.FAULT)  # gripperd latched a fault
+    assert rig.held_coils == (0, 0, 0)
+    assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.HOST_FAULT)
+    for _ in range(100):
+        frames = rig.sync()
+        rig.command(3, 3, 3)  # whoever sends it, first of its tick or not
+        assert rig.held_coils == (0, 0, 0)
+        rig.advance(PERIOD_S)
+    assert answer_states(frames) == {p.NodeState.IDLE}
+    assert rig.node.counters.commands_refused == 100
+    rig.host_heartbeat(p.NodeState.ESTOP)  # an e-stop is a fault of the host too
+    rig.sync()
+    rig.command(3, 3, 3)
+    assert rig.held_coils == (0, 0, 0)
+    rig.advance(rig.node.next_deadline() - rig.now)
+    beat = rig.heartbeats()[-1][1]
+    assert (beat.state, beat.fault) == (p.NodeState.IDLE, p.FaultCode.HOST_FAULT)
+    assert all(max(rig.node.sim.coil_forces_n(f)) < 1e-6 for f in range(3))
+    rig.host_heartbeat(p.NodeState.IDLE)  # gripperd's reset: not latched on the node
+    assert rig.fault() == p.FaultCode.NONE
+    rig.sync()
+    rig.command(1, 2, 3)
+    assert rig.held_coils == (1, 2, 3)
+    assert rig.state() == p.NodeState.ACTIVE
+    assert rig.node.counters.host_faults == 1
+
+
+def test_a_second_sender_of_commands_latches_sequence_within_a_few_ticks(rig: Rig) -> None:
+    """Issue 10, defect 8: commands repeated after gripperd's were applied (last one won)."""
+    n = rig.cfg.hal.can.sequence_max_errors
+    rig.host_heartbeat()
+    start = rig.node.sim.true_state(0)
+    ticks = 0
+    while rig.state() != p.NodeState.FAULT:
+        ticks += 1
+        assert ticks <= n, "no SEQUENCE fault"
+        rig.sync()
+        rig.command(0, 0, 0)  # gripperd
+        rig.command(3, 3, 3)  # the other sender, after it
+        assert rig.held_coils == (0, 0, 0)
+        rig.advance(PERIOD_S)
+    assert ticks == n  # one piece of evidence per tick
+    assert rig.fault() == p.FaultCode.SEQUENCE
+    (stop,) = estops_sent(rig)
+    assert (stop.action, stop.fault) == (p.EStopAction.STOP, p.FaultCode.SEQUENCE)
+    rig.sync()
+    rig.command(3, 3, 3)
+    assert rig.held_coils == (0, 0, 0)  # latched: refused
+    end = rig.node.sim.true_state(0)
+    assert math.hypot(end[0] - start[0], end[1] - start[1]) < 1e-3  # the finger never moved
+
+
+def test_a_rogue_stale_sync_stream_latches_sequence(rig: Rig) -> None:
+    """Issue 10, defect 12: an old SYNC repeated after each of gripperd's made its commands
+    stale at the node, and nothing noticed."""
+    rig.host_heartbeat()
+    rig.sync()
+    old = rig.seq
+    ticks = 0
+    while rig.state() != p.NodeState.FAULT:
+        ticks += 1
+        assert ticks <= 3, "no SEQUENCE fault"
+        rig.sync()
+        rig.feed(rig.layout.sync.frame_id, codec.encode_sync(old))  # the rogue's
+        rig.command(1, 1, 1)  # gripperd's: stale now
+        rig.advance(PERIOD_S)
+    assert rig.fault() == p.FaultCode.SEQUENCE
+    c = rig.node.counters
+    assert c.syncs_stale + c.commands_stale >= rig.cfg.hal.can.sequence_max_errors
+    rig.advance(rig.node.next_deadline() - rig.now)
+    beat = rig.heartbeats()[-1][1]
+    assert (beat.state, beat.fault) == (p.NodeState.FAULT, p.FaultCode.SEQUENCE)
+    assert beat.sequence_errors == rig.node.sequence_errors > 0
+
+
+def test_lost_syncs_are_not_evidence_and_one_stray_sync_is_tolerated(rig: Rig) -> None:
+    """gripperd's skipped ticks (LOST SYNCs) are its own; one random SYNC is not a stream."""
+    rig.host_heartbeat()
+    for _ in range(50):
+        rig.seq += 3  # three deadlines skipped each time
+        rig.sync()
+        rig.command(1, 1, 1)
+        rig.advance(PERIOD_S)
+    assert rig.node.sequence_errors == 0
+    rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq + 100))  # from a flood
+    for _ in range(20):
+        rig.sync()
+        rig.command(2, 2, 2)
+        rig.advance(PERIOD_S)
+    assert rig.state() == p.NodeState.ACTIVE
+    assert rig.held_coils == (2, 2, 2)
+    assert 0 < rig.node.sequence_errors < rig.cfg.hal.can.sequence_max_errors
+
+
+def test_frames_on_the_nodes_own_identifiers_are_evidence(rig: Rig) -> None:
+    rig.host_heartbeat()
+    for _ in range(rig.cfg.hal.can.sequence_max_errors):
+        rig.feed(rig.layout.lvdt[1].frame_id, bytes(8))  # another node, or a flood
+    assert (rig.state(), rig.fault()) == (p.NodeState.FAULT, p.FaultCode.SEQUENCE)
+    assert rig.node.counters.foreign_frames == rig.cfg.hal.can.sequence_max_errors
+
+
+def test_the_nodes_envelope_latches_whoever_commands_and_clear_waits_for_the_finger() -> None:
+    """Issue 10, defect 8: the node had no envelope; a sender drove a finger to 90 deg."""
+    cfg = with_can(base_config(), node_max_alpha_deg=20.0)
+    rig = Rig(cfg)
+    rig.host_heartbeat()
+    for k in range(2000):
+        rig.sync()
+        if rig.state() == p.NodeState.FAULT:
+            break
+        rig.command(1, 0, 0)  # finger 0 pushed outward, full force, every tick
+        rig.advance(PERIOD_S)
+        if k % 100 == 0:
+            rig.host_heartbeat()
+    else:
+        pytest.fail("the node's envelope never tripped")
+    assert rig.fault() == p.FaultCode.ENVELOPE
+    assert rig.held_coils == (0, 0, 0)
+    p1, p2, _, _ = rig.node.sim.true_state(0)
+    assert 20.0 < math.degrees(math.asin(math.hypot(p1, p2))) < 21.0  # the first tick beyond
+    assert [e.fault for e in estops_sent(rig)] == [p.FaultCode.ENVELOPE]
+    rig.command(1, 0, 0)
+    assert rig.held_coils == (0, 0, 0)
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR)  # still moving outwards: the cause holds
+    assert rig.state() == p.NodeState.FAULT
+    for _ in range(4000):  # coils off: the bellows bring the finger back
+        rig.sync()
+        rig.advance(PERIOD_S)
+        p1, p2, _, _ = rig.node.sim.true_state(0)
+        if math.degrees(math.asin(math.hypot(p1, p2))) < 15.0:
+            break
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR)
+    assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.NONE)
+    assert rig.node.sim.ticks > 0  # not a plant fault: the physics went on
+
+
+def test_the_nodes_coil_duty_limit_latches_a_coil_held_on() -> None:
+    cfg = with_can(base_config(), node_max_coil_on_s=0.02)
+    rig = Rig(cfg)
+    rig.host_heartbeat()
+    for k in range(200):  # alternating coils: never one held on for long
+        rig.sync()
+        rig.command(1 + k % 2, 0, 0, level=0.2)
+        rig.advance(PERIOD_S)
+    assert rig.state() == p.NodeState.ACTIVE
+    t_on = None
+    while rig.state() == p.NodeState.ACTIVE:
+        rig.sync()
+        rig.command(3, 0, 0, level=0.2)
+        t_on = rig.now if t_on is None else t_on
+        rig.advance(PERIOD_S)
+        assert rig.now - t_on < 0.03, "the duty limit never tripped"
+    assert (rig.state(), rig.fault()) == (p.NodeState.FAULT, p.FaultCode.COIL_DUTY)
+    assert rig.now - t_on == pytest.approx(0.02, abs=PERIOD_S + 1e-9)
+    assert rig.held_coils == (0, 0, 0)
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR)  # the coil is off: the cause is gone
+    assert rig.state() == p.NodeState.IDLE
+
+
+def test_only_gripperds_reset_releases_the_nodes_estop(rig: Rig) -> None:
+    """Issue 10, defect 12: a well-formed CLEAR from anyone released the node's button."""
+    rig.host_heartbeat()
+    rig.node.local_estop()
+    latched = (p.NodeState.ESTOP, p.FaultCode.ESTOP_LOCAL)
+    good = rig.node.challenge
+    rig.estop(p.EStopAction.CLEAR, challenge=good + 1)  # not the heartbeat's counter
+    rig.estop(p.EStopAction.CLEAR, fault=p.FaultCode.LEAK)  # a CLEAR has no reason
+    rig.feed(p.FrameId.ESTOP_GRIPPERD, bytes([0, 0, rig.estop_counter + 1]))  # version 1
+    replay = codec.encode_estop(p.EStopAction.CLEAR, 0, rig.estop_counter, good)
+    rig.feed(p.FrameId.ESTOP_GRIPPERD, replay)  # a counter that does not move on
+    assert (rig.state(), rig.fault()) == latched
+    assert rig.node.counters.clears_refused == 3
+    assert rig.node.counters.bad_frames == 1
+    rig.advance(rig.cfg.hal.can.node_timeout_s + 0.01)  # the host is gone
+    rig.estop(p.EStopAction.CLEAR)
+    assert (rig.state(), rig.fault()) == latched
+    rig.host_heartbeat()
+    previous = rig.node.challenge
+    rig.advance(rig.node.next_deadline() - rig.now)  # a new heartbeat: a new challenge
+    assert rig.node.challenge == (previous + 1) & 0xFF
+    rig.estop(p.EStopAction.CLEAR, challenge=previous)  # raced it: the last two count
+    assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.NONE)
+    assert rig.node.counters.clears == 1
+
+
+def test_a_random_flood_on_the_estop_identifier_never_releases_the_estop(rig: Rig) -> None:
+    """A flood produced a releasing CLEAR by chance (1 in 2304 frames of that id)."""
+    gen = random.Random(11)
+    rig.host_heartbeat()
+    rig.node.local_estop()
+    for k in range(30_000):
+        rig.feed(p.FrameId.ESTOP_GRIPPERD, gen.randbytes(gen.randrange(9)))
+        if rig.state() == p.NodeState.IDLE:
+            pytest.fail(f"frame {k} released the e-stop")
+        if k % 500 == 0:
+            rig.host_heartbeat()
+            rig.advance(0.01)
+    assert rig.state() in (p.NodeState.ESTOP, p.NodeState.FAULT)
+    rig.advance(1.0)  # the flood is over: a quiet window, then gripperd's reset
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR)
+    assert rig.state() == p.NodeState.IDLE
+
+
+def test_node_config_warns_about_limits_inside_gripperds() -> None:
+    assert node_config_warnings(base_config()) == []
+    cfg = with_can(base_config(), node_max_alpha_deg=30.0, node_max_coil_on_s=0.1)
+    warnings = node_config_warnings(cfg)
+    assert len(warnings) == 2
+    assert "inside gripperd's envelope (35 deg)" in warnings[0]
+    assert "below supervisor.max_coil_on_s (0.5 s)" in warnings[1]
 
 
 # -- garbage ----------------------------------------------------------------------------------

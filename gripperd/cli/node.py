@@ -25,8 +25,10 @@ def add_parser(sub: Any) -> None:
         help="run a software gripper node on the CAN bus (the simulated plant)",
         description="Run a software gripper node on the CAN bus of CONFIG (hal.can): the "
         "simulated plant of hal.sim answers SYNC with LVDT frames, applies COMMANDs, sends "
-        "heartbeats, and drops its coils on a command timeout, a lost gripperd heartbeat or "
-        "an e-stop.  SIGUSR1 presses its e-stop button (ESTOP latched until gripperd's reset).  "
+        "heartbeats, and drops its coils on a command timeout, a lost or faulted gripperd "
+        "heartbeat or an e-stop; its own envelope, coil duty limit and foreign-sender check "
+        "latch a fault (hal.can.node_max_alpha_deg, node_max_coil_on_s, sequence_max_errors).  "
+        "SIGUSR1 presses its e-stop button (ESTOP latched until gripperd's reset).  "
         "SIGINT/SIGTERM stop it with every coil off.",
         epilog="Example: gripperd node --config config/vcan.yaml (the file gripperd run uses "
         "with hal.backend: can)",
@@ -43,6 +45,7 @@ def handle(args: argparse.Namespace) -> int:
         GripperNode,
         NodeConfigError,
         node_config_problems,
+        node_config_warnings,
         node_receive_ids,
         serve,
     )
@@ -53,6 +56,8 @@ def handle(args: argparse.Namespace) -> int:
         raise NodeConfigError("\n".join(f"{args.config}: {key}: {msg}" for key, msg in problems))
     configure_logging(config.log.level, config.log.format)
     log = structlog.get_logger("gripperd.node")
+    for warning in node_config_warnings(config):
+        log.warning("node_config", warning=warning)
     can_cfg = config.hal.can
     layout = LAYOUTS[can_cfg.layout]
     stop_requested = False

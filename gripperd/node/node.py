@@ -16,22 +16,32 @@ events and an injected clock, so tests can feed it frames and a fake time:
 ``serve(node, bus, ...)`` is that receive loop.  Plant time advances one period per SYNC,
 so a run over CAN reproduces the ``sim`` backend tick for tick.
 
-The node's rules, beyond ``gripperd.can.protocol``:
+The node's rules, beyond ``gripperd.can.protocol`` (docs/can-protocol.md):
 
 - Every SYNC is answered and advances the plant, stale or repeated ones too (they count
-  in the heartbeat's SeqErrors, with stale COMMANDs).
-- The first valid COMMAND of a SYNC drives the coils and feeds the command watchdog.
-  Further COMMANDs of the same SYNC replace it while ACTIVE (the last command of a tick
-  wins, as on ``sim``) but feed no watchdog.  An all-off COMMAND is always obeyed, even
-  stale: coils off is the safe state.
-- Only a well-formed ESTOP_GRIPPERD counts; a malformed one is ignored like every
-  malformed frame.  CLEAR out of FAULT also resets the plant (a diverged simulation
-  cannot go on); otherwise the plant is reset only at ``start``, so a second gripperd
-  run against the same node continues the physics, as real hardware would.
+  in the heartbeat's SeqErrors and as evidence of a foreign sender, with stale COMMANDs).
+- The first valid COMMAND of a SYNC drives the coils and feeds the command watchdog.  A
+  second, identical one is a harmless duplicate; a second, different one betrays another
+  sender: the coils drop for the rest of the tick and it counts as evidence.  An all-off
+  COMMAND is always obeyed, even stale: coils off is the safe state.
+- While gripperd's heartbeat reports FAULT or ESTOP, commands are refused and the coils
+  are off (IDLE, ``HOST_FAULT``), whoever sends them.
+- Its own limits, whoever commands it: a measured tilt beyond ``node_max_alpha_deg``
+  (ENVELOPE) or a coil held on for ``node_max_coil_on_s`` (COIL_DUTY) latches FAULT;
+  ``sequence_max_errors`` pieces of evidence of a foreign sender within
+  ``sequence_window_s`` latch FAULT (SEQUENCE).  Each sends ESTOP_NODE STOP with its code.
+- Only gripperd's reset edge leaves FAULT or ESTOP: a well-formed ESTOP_GRIPPERD CLEAR
+  with Fault NONE, echoing the counter of one of the node's last two heartbeats (its
+  challenge), with a counter that moves on and the host's heartbeat alive, and only once
+  the cause is gone.  Anything else is refused, counted and taken as evidence.  CLEAR out
+  of a plant fault also resets the plant (a diverged simulation cannot go on); otherwise
+  the plant is reset only at ``start``, so a second gripperd run against the same node
+  continues the physics, as real hardware would.
 - The host's heartbeat feeds its watchdog only when its counter moves on (``SequenceTracker``);
   after a loss an older counter is accepted too (gripperd restarted), a repeated one never.
-- A plant fault answers with invalid readings (FAULT in the status byte) and sends
-  ESTOP_NODE STOP (INTERNAL) at once and with every heartbeat while latched.
+- A plant fault answers with invalid readings (FAULT in the status byte) and, as every
+  fault of the node's own, sends ESTOP_NODE STOP at once and with every heartbeat while
+  latched.
 """
 
 from __future__ import annotations
@@ -46,7 +56,7 @@ import can
 import structlog
 
 from gripperd.can import codec
-from gripperd.can.codec import FrameError, SeqStatus, SequenceTracker
+from gripperd.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker
 from gripperd.can.config import CanConfig, budget_problems
 from gripperd.can.protocol import (
     ESTOP_GRIPPERD,
@@ -60,6 +70,8 @@ from gripperd.can.protocol import (
     NodeState,
 )
 from gripperd.errors import GripperdError
+from gripperd.model.kinematics import polar_from_tilt
+from gripperd.model.lvdt import tilt_from_bellows
 from gripperd.node.safety import NodeSafety
 from hal.base import N_FINGERS, CoilCommand, HalError, HalFaultError, Measurement
 from hal.sim.backend import SimBackend
@@ -75,6 +87,7 @@ MAX_WAIT_S: Final = 0.01
 
 _SEQ_MASK: Final = 0xFF
 _INVALID_READINGS: Final = [math.nan] * (3 * N_FINGERS)
+_HOST_FAULTED: Final = frozenset({NodeState.FAULT, NodeState.ESTOP})
 
 
 class NodeConfigError(GripperdError):
@@ -93,14 +106,40 @@ def node_config_problems(config: GripperdConfig) -> list[tuple[str, str]]:
     return budget_problems(config.hal.can, config.control.rate_hz)
 
 
+def node_config_warnings(config: GripperdConfig) -> list[str]:
+    """Node limits that sit inside gripperd's own (the node would trip first): not wrong,
+    but the outer layer of a defence in depth belongs outside the inner one."""
+    can_cfg, sup = config.hal.can, config.supervisor
+    envelope_deg = config.reference.max_alpha_deg + sup.envelope_margin_deg
+    warnings = []
+    if can_cfg.node_max_alpha_deg < envelope_deg:
+        warnings.append(
+            f"hal.can.node_max_alpha_deg {can_cfg.node_max_alpha_deg:g} deg is inside "
+            f"gripperd's envelope ({envelope_deg:g} deg): the node trips first"
+        )
+    if can_cfg.node_max_coil_on_s < sup.max_coil_on_s:
+        warnings.append(
+            f"hal.can.node_max_coil_on_s {can_cfg.node_max_coil_on_s:g} s is below "
+            f"supervisor.max_coil_on_s ({sup.max_coil_on_s:g} s): the node trips first"
+        )
+    return warnings
+
+
 def node_receive_ids(layout: LayoutSpec) -> tuple[int, ...]:
-    """The identifiers the node listens to in ``layout`` (for the bus's receive filters)."""
+    """The identifiers the node listens to in ``layout`` (for the bus's receive filters):
+    gripperd's frames, and its own (which nobody else may send)."""
     return (
         ESTOP_GRIPPERD.frame_id,
         layout.sync.frame_id,
         layout.command.frame_id,
         HEARTBEAT_GRIPPERD.frame_id,
+        *node_own_ids(layout),
     )
+
+
+def node_own_ids(layout: LayoutSpec) -> tuple[int, ...]:
+    """The identifiers the node sends in ``layout``: received, they come from someone else."""
+    return (ESTOP_NODE.frame_id, *layout.lvdt_ids, HEARTBEAT_NODE.frame_id)
 
 
 @dataclass(slots=True)
@@ -110,14 +149,18 @@ class NodeCounters:
     received: int = 0
     sent: int = 0
     syncs: int = 0
+    syncs_stale: int = 0  # stale or repeated SYNC seq (answered): evidence
     commands_applied: int = 0  # first valid in-sequence COMMAND of a SYNC
-    commands_repeated: int = 0  # further COMMANDs of the same SYNC (the last one wins)
-    commands_stale: int = 0  # seq is not the last SYNC's: ignored
-    commands_refused: int = 0  # in ESTOP, FAULT or without the host's heartbeat: ignored
+    commands_repeated: int = 0  # the same COMMAND again for the same SYNC: ignored
+    commands_conflicting: int = 0  # a different COMMAND for the same SYNC: coils off, evidence
+    commands_stale: int = 0  # seq is not the last SYNC's: ignored, evidence
+    commands_refused: int = 0  # in ESTOP, FAULT, the host lost or faulted: ignored
     host_heartbeats: int = 0
     host_heartbeats_stale: int = 0  # frozen or old counter: ignored, feeds no watchdog
     estops: int = 0
-    clears: int = 0
+    clears: int = 0  # CLEARs accepted (the reset edge)
+    clears_refused: int = 0  # CLEARs not from gripperd's reset: ignored, evidence
+    foreign_frames: int = 0  # frames on the node's own identifiers: evidence
     bad_frames: int = 0  # known id, payload that does not decode (length, values, RTR)
     unknown_frames: int = 0  # an id the node does not listen to, or an extended id
     error_frames: int = 0
@@ -126,7 +169,9 @@ class NodeCounters:
     bus_errors: int = 0
     command_timeouts: int = 0
     host_timeouts: int = 0
+    host_faults: int = 0  # times the host's heartbeat turned to FAULT or ESTOP
     plant_faults: int = 0
+    limit_faults: int = 0  # ENVELOPE, COIL_DUTY and SEQUENCE latches
 
     @property
     def ignored(self) -> int:
@@ -134,7 +179,11 @@ class NodeCounters:
         return (
             self.commands_stale
             + self.commands_refused
+            + self.commands_repeated
+            + self.commands_conflicting
             + self.host_heartbeats_stale
+            + self.clears_refused
+            + self.foreign_frames
             + self.bad_frames
             + self.unknown_frames
             + self.error_frames
@@ -160,15 +209,30 @@ class GripperNode:
         self.counters = NodeCounters()
         #: The host's state from its last fresh heartbeat (None: none yet).
         self.host_state: NodeState | None = None
+        self.max_alpha_deg = can_config.node_max_alpha_deg
+        self.max_coil_on_s = can_config.node_max_coil_on_s
+        self._max_sin2 = math.sin(math.radians(can_config.node_max_alpha_deg)) ** 2
+        # The LVDTs read area_ratio x the finger bellows: the closed form on that lever arm.
+        finger = sim.finger
+        self._lvdt_lever_m = finger.lever_arm_m * finger.area_ratio
+        self._evidence = EvidenceWindow(
+            can_config.sequence_max_errors, can_config.sequence_window_s
+        )
         self._send_frame = send
-        self._counts_per_m = sim.finger.lvdt_counts_per_m
+        self._counts_per_m = finger.lvdt_counts_per_m
         self._measurement = Measurement()
         self._command = CoilCommand()
         self._off = CoilCommand()
         self._sync_seqs = SequenceTracker()
         self._host_counters = SequenceTracker()
+        self._estop_counters = SequenceTracker()
         self._sync_seq: int | None = None
-        self._commanded = False
+        self._tick_command: bytes | None = None  # the COMMAND applied for this SYNC
+        self._outside = False  # a finger beyond the envelope at the last sample
+        self._plant_failed = False
+        self._on_coil = [0] * N_FINGERS  # the coil held on per finger (0: none)
+        self._on_since = [0.0] * N_FINGERS
+        self._clear_refusal_logged = False
         self._heartbeat_counter = 0
         self._estop_counter = 0
         self._summary_interval_s = summary_interval_s
@@ -183,11 +247,13 @@ class GripperNode:
             self.layout.command.frame_id: self._on_command,
             HEARTBEAT_GRIPPERD.frame_id: self._on_host_heartbeat,
         }
+        for frame_id in node_own_ids(self.layout):
+            self._handlers[frame_id] = self._on_foreign
 
     @classmethod
     def from_config(cls, config: GripperdConfig, send: Send) -> GripperNode:
         """The node of ``config``: the plant of ``hal.sim``, ``finger`` and ``control.rate_hz``
-        (as ``SimBackend.from_config``), the link of ``hal.can``."""
+        (as ``SimBackend.from_config``), the link and the limits of ``hal.can``."""
         return cls(
             SimBackend.from_config(config),
             config.hal.can,
@@ -205,20 +271,42 @@ class GripperNode:
         return self.safety.fault
 
     @property
+    def challenge(self) -> int:
+        """The counter of the last heartbeat sent: what gripperd's CLEAR must echo."""
+        return (self._heartbeat_counter - 1) & _SEQ_MASK
+
+    @property
     def sequence_errors(self) -> int:
-        """Per-tick frames found lost, stale or repeated (the heartbeat's SeqErrors)."""
-        s = self._sync_seqs
-        return s.lost_total + s.stale_total + s.repeated_total + self.counters.commands_stale
+        """Frames found out of sequence or foreign (the heartbeat's SeqErrors).
+
+        Stale or repeated SYNCs and host heartbeats, stale or conflicting COMMANDs, frames
+        on the node's own ids, refused CLEARs; not LOST SYNCs (gripperd's skipped ticks).
+        """
+        c = self.counters
+        return (
+            c.syncs_stale
+            + c.commands_stale
+            + c.commands_conflicting
+            + c.host_heartbeats_stale
+            + c.foreign_frames
+            + c.clears_refused
+        )
 
     def next_deadline(self) -> float:
         """The time [s] at which ``poll`` has work next (heartbeat, watchdog, summary)."""
-        return min(self._next_heartbeat, self._next_summary, self.safety.next_deadline())
+        due = min(self._next_heartbeat, self._next_summary, self.safety.next_deadline())
+        for f in range(N_FINGERS):
+            if self._on_coil[f]:
+                due = min(due, self._on_since[f] + self.max_coil_on_s)
+        return due
 
     # -- lifecycle -------------------------------------------------------------------------------
     def start(self, now: float) -> None:
         """The bus is up: a fresh plant (coils off), IDLE, the first heartbeat sent."""
         self.sim.open()
         self.safety.start(now)
+        self._plant_failed = False
+        self._release_coils()
         self._running = True
         self._next_heartbeat = now
         self._next_summary = (
@@ -262,12 +350,13 @@ class GripperNode:
         self._note_state("frame")
 
     def poll(self, now: float) -> None:
-        """Watchdogs, heartbeat and summary due at ``now`` [s]."""
+        """Watchdogs, the coil duty limit, heartbeat and summary due at ``now`` [s]."""
         if not self._running:
             return
         tripped = self.safety.check(now)
         if tripped is not None:
             self._timed_out(tripped)
+        self._check_duty(now)
         if now >= self._next_heartbeat:
             self._heartbeat(now)
         if now >= self._next_summary:
@@ -285,6 +374,7 @@ class GripperNode:
         self._coils_off()
         if self.safety.estop(FaultCode.ESTOP_LOCAL):
             self.counters.estops += 1
+            self._clear_refusal_logged = False
             self._log.warning("estop", cause="local button", coils="off")
             self._send_estop_node()
         self._note_state("estop button")
@@ -293,6 +383,7 @@ class GripperNode:
         """A bug in the node's own code: coils off, FAULT (INTERNAL) latched."""
         self._coils_off()
         if self.safety.plant_fault(FaultCode.INTERNAL):
+            self._clear_refusal_logged = False
             self._log.error("internal_fault", error=repr(exc))
             self._send_estop_node()
         self._note_state("internal")
@@ -304,17 +395,21 @@ class GripperNode:
             self._log.error("bus_error", error=str(exc))
 
     # -- frames ----------------------------------------------------------------------------------
-    def _on_sync(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
+    def _on_sync(self, data: bytes, now: float) -> None:
         try:
             seq = codec.decode_sync(data)
         except FrameError:
             self.counters.bad_frames += 1
             return
         self.counters.syncs += 1
-        self._sync_seqs.classify(seq)
+        verdict = self._sync_seqs.classify(seq)
         self._sync_seq = seq
-        self._commanded = False
+        self._tick_command = None
         readings = self._sample()
+        self._check_envelope(readings)
+        if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
+            self.counters.syncs_stale += 1
+            self._suspect(now, "SYNC out of sequence")
         state = self.safety.state
         cpm = self._counts_per_m
         if self.layout.fd:
@@ -326,8 +421,8 @@ class GripperNode:
             self._send(spec.frame_id, payload)
 
     def _sample(self) -> list[float]:
-        """Advance the plant one period and sample it; invalid readings in FAULT."""
-        if self.safety.state == NodeState.FAULT:
+        """Advance the plant one period and sample it; invalid readings once it failed."""
+        if self._plant_failed:
             return _INVALID_READINGS
         try:
             self.sim.read(self._measurement)
@@ -338,6 +433,25 @@ class GripperNode:
             self._plant_fault("hal_error", str(exc))
             return _INVALID_READINGS
         return self._measurement.lvdt_m
+
+    def _check_envelope(self, lv: list[float]) -> None:
+        """The node's own envelope on the tilt it measures (closed form of its readings)."""
+        lever = self._lvdt_lever_m
+        outside = False
+        for f in range(N_FINGERS):
+            b = 3 * f
+            p1, p2 = tilt_from_bellows(lever, lv[b], lv[b + 1], lv[b + 2])
+            if p1 * p1 + p2 * p2 > self._max_sin2:  # NaN compares False: not outside
+                outside = True
+                if self.safety.state != NodeState.FAULT:
+                    alpha = math.degrees(polar_from_tilt(p1, p2)[0])
+                    self._latch(
+                        FaultCode.ENVELOPE,
+                        finger=f,
+                        alpha_deg=round(alpha, 1),
+                        limit_deg=self.max_alpha_deg,
+                    )
+        self._outside = outside
 
     def _on_command(self, data: bytes, now: float) -> None:
         c = self.counters
@@ -353,42 +467,87 @@ class GripperNode:
             c.commands_stale += 1
             if all_off:  # coils off is always safe, whatever the sequence
                 self._coils_off()
+            self._suspect(now, "COMMAND for another SYNC")
             return
-        if self._commanded:  # another command for the same SYNC: the last one wins
-            c.commands_repeated += 1
-            if all_off:
-                self._coils_off()
-            elif self.safety.state == NodeState.ACTIVE:
-                self.sim.write(cmd)
+        first = self._tick_command
+        if first is not None:  # a second COMMAND for this SYNC
+            if data == first:
+                c.commands_repeated += 1  # the same again: harmless
+                return
+            # Two senders: which one is gripperd is unknown, so neither drives the coils.
+            c.commands_conflicting += 1
+            self._coils_off()
+            self._suspect(now, "two different COMMANDs for one SYNC")
             return
-        self._commanded = True
+        self._tick_command = data
         if not self.safety.accepts_commands:
             c.commands_refused += 1
             return
-        self.sim.write(cmd)
+        self._drive(cmd, now)
         self.safety.command_applied(now)
         c.commands_applied += 1
 
-    def _on_estop(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
+    def _on_estop(self, data: bytes, now: float) -> None:
         try:
             estop = codec.decode_estop(data)
         except FrameError:  # like every malformed frame: counted, ignored; only STOP stops
             self.counters.bad_frames += 1
             return
+        verdict = self._estop_counters.classify(estop.counter)
         if estop.action == EStopAction.STOP:
             self.counters.estops += 1
             self._coils_off()
             if self.safety.estop(FaultCode.ESTOP_REMOTE):
+                self._clear_refusal_logged = False
                 self._log.warning("estop", remote_fault=codec.fault_name(estop.fault))
+            return
+        refusal = self._clear_refusal(estop, verdict)
+        if refusal is not None:
+            self.counters.clears_refused += 1
+            if self.safety.latched and not self._clear_refusal_logged:
+                self._clear_refusal_logged = True  # once per latch: a flood logs nothing more
+                self._log.warning("clear_refused", reason=refusal, state=self.safety.state.name)
+            self._suspect(now, "CLEAR not from gripperd's reset")
+            return
+        if not self.safety.latched:
+            return
+        cause = self._cause_present(now)
+        if cause is not None:
+            self._log.warning("clear_refused", reason=cause, state=self.safety.state.name)
             return
         self.counters.clears += 1
         left = self.safety.clear()
-        if left is None:
-            return
-        if left == NodeState.FAULT:  # the plant may have diverged: a fresh experiment
+        self._evidence.reset()
+        self._clear_refusal_logged = False
+        if left == NodeState.FAULT and self._plant_failed:  # a fresh experiment
+            self._plant_failed = False
             self.sim.reset()
             self._log.warning("plant_reset", ticks=0)
-        self._log.info("estop_cleared", left=left.name)
+        self._log.info("estop_cleared", left=str(left.name if left else None))
+
+    def _clear_refusal(self, clear: codec.EStop, verdict: SeqStatus) -> str | None:
+        """Why a CLEAR is not gripperd's reset edge, or None (docs/can-protocol.md)."""
+        if clear.fault != FaultCode.NONE:
+            return f"fault code {codec.fault_name(clear.fault)} in a CLEAR"
+        if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
+            return f"counter {clear.counter} does not move on"
+        if self.host_state is None or self.safety.host_lost:
+            return "no live host heartbeat"
+        last = self.challenge
+        if clear.challenge != last and clear.challenge != (last - 1) & _SEQ_MASK:
+            return f"challenge {clear.challenge} is not the heartbeat counter {last}"
+        return None
+
+    def _cause_present(self, now: float) -> str | None:
+        """What still holds a latched FAULT of the node's own (a CLEAR leaves it only then)."""
+        if self.safety.state != NodeState.FAULT:
+            return None
+        fault = self.safety.fault
+        if fault == FaultCode.ENVELOPE and self._outside:
+            return "a finger is still beyond the node's envelope"
+        if fault == FaultCode.SEQUENCE and self._evidence.active(now):
+            return "the foreign frames go on"
+        return None
 
     def _on_host_heartbeat(self, data: bytes, now: float) -> None:
         try:
@@ -403,6 +562,8 @@ class GripperNode:
             status = counters.classify(beat.counter)
         if status in (SeqStatus.STALE, SeqStatus.REPEATED):
             self.counters.host_heartbeats_stale += 1
+            if not self.safety.host_lost:
+                self._suspect(now, "host heartbeat out of sequence")
             return
         self.counters.host_heartbeats += 1
         if self.safety.host_heartbeat(now):
@@ -410,24 +571,86 @@ class GripperNode:
         if beat.state != self.host_state:
             self.host_state = beat.state
             self._log.info("host_state", state=beat.state.name, fault=codec.fault_name(beat.fault))
+        if self.safety.host_state(beat.state in _HOST_FAULTED):
+            self.counters.host_faults += 1
+            self._coils_off()
+
+    def _on_foreign(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
+        self.counters.foreign_frames += 1
+        self._suspect(now, "a frame on the node's own identifier")
 
     # -- safety actions --------------------------------------------------------------------------
+    def _drive(self, cmd: CoilCommand, now: float) -> None:
+        """Hold ``cmd``; a coil's on-time runs from the command that switched it on."""
+        self.sim.write(cmd)
+        coil, level = cmd.coil, cmd.force_fraction
+        on_coil, since = self._on_coil, self._on_since
+        for f in range(N_FINGERS):
+            c = coil[f] if level[f] > 0.0 else 0
+            if c != on_coil[f]:
+                on_coil[f] = c
+                since[f] = now
+        self._check_duty(now)
+
+    def _check_duty(self, now: float) -> None:
+        """The node's coil duty limit: a coil held on for ``max_coil_on_s`` latches FAULT."""
+        on_coil, since = self._on_coil, self._on_since
+        for f in range(N_FINGERS):
+            if on_coil[f] and now - since[f] >= self.max_coil_on_s:
+                coil, on_s = on_coil[f], now - since[f]
+                self._latch(
+                    FaultCode.COIL_DUTY,
+                    finger=f,
+                    coil=coil,
+                    on_s=round(on_s, 3),
+                    limit_s=self.max_coil_on_s,
+                )
+                return
+
     def _coils_off(self) -> None:
         self.sim.write(self._off)
+        self._release_coils()
+
+    def _release_coils(self) -> None:
+        on_coil = self._on_coil
+        on_coil[0] = on_coil[1] = on_coil[2] = 0
+
+    def _suspect(self, now: float, what: str) -> None:
+        """One piece of evidence of a foreign sender; too many latch FAULT (SEQUENCE)."""
+        w = self._evidence
+        if w.add(now) and self.safety.state != NodeState.FAULT:
+            self._latch(
+                FaultCode.SEQUENCE,
+                last=what,
+                events=w.max_events,
+                window_s=w.window_s,
+            )
+
+    def _latch(self, fault: FaultCode, **why: Any) -> None:
+        """A fault of the node's own: coils off, FAULT latched, logged once, ESTOP_NODE sent."""
+        self._coils_off()
+        if self.safety.latch_fault(fault):
+            self.counters.limit_faults += 1
+            self._clear_refusal_logged = False
+            self._log.error("node_fault", fault=fault.name, coils="off", **why)
+            self._send_estop_node()
 
     def _timed_out(self, fault: FaultCode) -> None:
         self._coils_off()
         if fault == FaultCode.COMMAND_TIMEOUT:
             self.counters.command_timeouts += 1
-        else:  # the host is gone: its next SYNC starts a new sequence
+        else:  # the host is gone: its next SYNC and ESTOP frames start new sequences
             self.counters.host_timeouts += 1
             self._sync_seqs.reset()
+            self._estop_counters.reset()
         self._log.warning("timeout", fault=fault.name, coils="off")
 
     def _plant_fault(self, code: str, message: str) -> None:
         self.counters.plant_faults += 1
+        self._plant_failed = True
         self._coils_off()
         if self.safety.plant_fault(FaultCode.INTERNAL):
+            self._clear_refusal_logged = False
             self._log.error("plant_fault", code=code, error=message, coils="off")
             self._send_estop_node()
 

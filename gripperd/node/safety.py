@@ -9,8 +9,13 @@ coil off whenever a method here reports that the coils must drop.
 - Host watchdog: no fresh gripperd heartbeat for ``host_timeout_s`` (counted from
   ``start`` until the first one) -> IDLE with ``HEARTBEAT_TIMEOUT``; commands are refused
   until a fresh heartbeat arrives.  Not latched either.
-- ESTOP_GRIPPERD STOP -> ESTOP, latched until CLEAR.  A plant fault -> FAULT, latched
-  until CLEAR.  CLEAR leaves either for IDLE.
+- The host's own state: while gripperd's heartbeat reports FAULT or ESTOP, IDLE with
+  ``HOST_FAULT`` and commands refused, whoever sends them.  Not latched: a heartbeat
+  reporting IDLE or ACTIVE (after gripperd's reset) ends it.
+- ESTOP_GRIPPERD STOP -> ESTOP, latched until CLEAR.  A fault of the node's own (the
+  plant, its envelope, its coil duty limit, a foreign sender) -> FAULT, latched until
+  CLEAR.  CLEAR leaves either for IDLE; which CLEAR counts is the node's business
+  (``gripperd.node.node``, docs/can-protocol.md).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ class NodeSafety:
         "_host_deadline",
         "command_timeout_s",
         "fault",
+        "host_faulted",
         "host_lost",
         "host_timeout_s",
         "state",
@@ -45,6 +51,7 @@ class NodeSafety:
         self.state = NodeState.BOOT
         self.fault = FaultCode.NONE
         self.host_lost = False
+        self.host_faulted = False
         self._command_deadline = math.inf
         self._host_deadline = math.inf
 
@@ -57,7 +64,11 @@ class NodeSafety:
     @property
     def accepts_commands(self) -> bool:
         """Whether a valid COMMAND may drive the coils now."""
-        return self.state in (NodeState.IDLE, NodeState.ACTIVE) and not self.host_lost
+        return (
+            self.state in (NodeState.IDLE, NodeState.ACTIVE)
+            and not self.host_lost
+            and not self.host_faulted
+        )
 
     def next_deadline(self) -> float:
         """The earliest time [s] at which ``check`` can trip a watchdog (inf: none armed)."""
@@ -71,6 +82,7 @@ class NodeSafety:
         self.state = NodeState.IDLE
         self.fault = FaultCode.NONE
         self.host_lost = False
+        self.host_faulted = False
         self._command_deadline = math.inf
         self._host_deadline = now + self.host_timeout_s
 
@@ -87,8 +99,24 @@ class NodeSafety:
             return False
         self.host_lost = False
         if self.fault == FaultCode.HEARTBEAT_TIMEOUT and not self.latched:
-            self.fault = FaultCode.NONE
+            self.fault = FaultCode.HOST_FAULT if self.host_faulted else FaultCode.NONE
         return True
+
+    def host_state(self, faulted: bool) -> bool:
+        """The host's heartbeat reports FAULT or ESTOP (``faulted``) or not; True when the
+        coils must drop now (the host has just faulted)."""
+        if faulted == self.host_faulted:
+            return False
+        self.host_faulted = faulted
+        if faulted:
+            self._command_deadline = math.inf
+            if not self.latched:
+                self.state = NodeState.IDLE
+                self.fault = FaultCode.HOST_FAULT
+            return True
+        if self.fault == FaultCode.HOST_FAULT and not self.latched:
+            self.fault = FaultCode.NONE
+        return False
 
     def check(self, now: float) -> FaultCode | None:
         """Run the watchdogs; the fault that just tripped (coils must drop), else None."""
@@ -116,8 +144,9 @@ class NodeSafety:
         self.fault = reason
         return True
 
-    def plant_fault(self, reason: FaultCode = FaultCode.INTERNAL) -> bool:
-        """The plant (the electronics) failed: latch FAULT; True if newly faulted."""
+    def latch_fault(self, reason: FaultCode) -> bool:
+        """A fault of the node's own: latch FAULT with ``reason``; True if newly faulted
+        (an ESTOP becomes FAULT; a FAULT keeps its first reason)."""
         self._command_deadline = math.inf
         if self.state == NodeState.FAULT:
             return False
@@ -125,13 +154,22 @@ class NodeSafety:
         self.fault = reason
         return True
 
+    def plant_fault(self, reason: FaultCode = FaultCode.INTERNAL) -> bool:
+        """The plant (the electronics) failed: ``latch_fault(reason)``."""
+        return self.latch_fault(reason)
+
     def clear(self) -> NodeState | None:
         """ESTOP_GRIPPERD CLEAR: leave FAULT or ESTOP for IDLE; the state left, else None."""
         if not self.latched:
             return None
         left = self.state
         self.state = NodeState.IDLE
-        self.fault = FaultCode.HEARTBEAT_TIMEOUT if self.host_lost else FaultCode.NONE
+        if self.host_lost:
+            self.fault = FaultCode.HEARTBEAT_TIMEOUT
+        elif self.host_faulted:
+            self.fault = FaultCode.HOST_FAULT
+        else:
+            self.fault = FaultCode.NONE
         return left
 
     def stop(self) -> None:
