@@ -17,6 +17,7 @@ filters (``unfiltered``), as a bus whose filters let everything through.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import functools
@@ -35,6 +36,7 @@ import pytest
 from can.interfaces import virtual
 
 from gripperd.can import codec
+from gripperd.can import protocol as p
 from gripperd.can.bus import open_bus
 from gripperd.can.config import CanConfig
 from gripperd.can.protocol import (
@@ -52,7 +54,7 @@ from gripperd.can.protocol import (
 from gripperd.config.schema import GripperdConfig
 from gripperd.model.params import FingerParams
 from hal.base import CoilCommand, HalError, HalFaultError, HalTimeoutError, Measurement
-from hal.can.backend import CanBackend
+from hal.can.backend import CLEAR_RETRIES, IDLE_TICKS, SUPERVISOR_FAULT_CODES, CanBackend
 from hal.can.error_frames import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
 from hal.registry import backend_class
 
@@ -99,8 +101,10 @@ def lvdt_frames(
     ]
 
 
-def heartbeat(state: NodeState, counter: int, fault: int = FaultCode.NONE) -> can.Message:
-    return frame(FrameId.HEARTBEAT_NODE, codec.encode_heartbeat(state, fault, counter))
+def heartbeat(
+    state: NodeState, counter: int, fault: int = FaultCode.NONE, seq_errors: int = 0
+) -> can.Message:
+    return frame(FrameId.HEARTBEAT_NODE, codec.encode_heartbeat(state, fault, counter, seq_errors))
 
 
 def error_frame(error_class: int, data: bytes = bytes(8)) -> can.Message:
@@ -139,6 +143,7 @@ class Node:
         self.heartbeats = heartbeats
         self.heartbeat_state = NodeState.ACTIVE
         self.heartbeat_fault: int = FaultCode.NONE
+        self.heartbeat_seq_errors = 0
         self.freeze_counter = False
         self.received: list[can.Message] = []
         self._stop = threading.Event()
@@ -148,6 +153,10 @@ class Node:
 
     def send(self, msg: can.Message) -> None:
         self.bus.send(msg)
+
+    def reset_counter(self) -> None:
+        """The heartbeat counter starts again from 1 (a restarted node)."""
+        self._counter = 0
 
     def close(self) -> None:
         self._stop.set()
@@ -181,7 +190,11 @@ class Node:
     def _send_heartbeat(self) -> None:
         if not self.freeze_counter:
             self._counter = (self._counter + 1) & 0xFF
-        self.bus.send(heartbeat(self.heartbeat_state, self._counter, self.heartbeat_fault))
+        self.bus.send(
+            heartbeat(
+                self.heartbeat_state, self._counter, self.heartbeat_fault, self.heartbeat_seq_errors
+            )
+        )
 
 
 # -- fixtures --------------------------------------------------------------------------------
@@ -261,12 +274,26 @@ def read_until_fault(backend: CanBackend, seconds: float = 5.0) -> HalFaultError
 
 
 class ManualClock:
-    """A monotonic clock the test moves by hand (for write/service only: reads wait on it)."""
+    """A monotonic clock the test moves by hand.  A read on it waits for its frames however
+    long they take (its deadline never comes): use it where the node answers."""
 
     def __init__(self) -> None:
         self.t = 1000.0
 
     def __call__(self) -> float:
+        return self.t
+
+
+class StepClock(ManualClock):
+    """A clock that moves ``step`` [s] each time it is read: a read's deadline comes after
+    a known number of looks, whatever the machine's speed."""
+
+    def __init__(self, step: float) -> None:
+        super().__init__()
+        self.step = step
+
+    def __call__(self) -> float:
+        self.t += self.step
         return self.t
 
 
@@ -387,12 +414,14 @@ def test_fd_layout_sends_fd_frames(chan: Chan) -> None:
 
 def test_timeout_when_no_node_answers(chan: Chan, node: Node) -> None:
     node.answer = no_answer
-    backend = make_backend(chan, read_timeout_s=0.02)
+    clock = StepClock(2.0**-8)  # ~4 ms per look at the clock
+    backend = make_backend(chan, read_timeout_s=2.0**-5, clock=clock)
     with backend:
-        t0 = time.monotonic()
+        t0 = clock.t
         with pytest.raises(HalTimeoutError):
             backend.read(Measurement())
-        assert time.monotonic() - t0 >= 0.02
+        # it gave up once its clock had passed the timeout: 8 steps of 1/256 s, not fewer
+        assert clock.t - t0 >= 2.0**-5
         node.answer = lambda seq: lvdt_frames(CLASSIC, seq)[:2]  # finger 2 never answers
         with pytest.raises(HalTimeoutError):
             backend.read(Measurement())
@@ -426,7 +455,7 @@ def test_foreign_frames_are_counted_and_ignored(chan: Chan, node: Node) -> None:
         return [
             lvdt_frames(CLASSIC, seq - 1, other)[0],  # stale, before the fresh one
             good[1],
-            lvdt_frames(CLASSIC, seq, other)[1],  # the same finger again, other values
+            good[1],  # the same frame again: an identical copy
             frame(CLASSIC.lvdt[2], bytes(good[2].data[:7])),  # one byte short
             lvdt_frames(CLASSIC, seq + 3, other)[2],  # a seq not sent yet
             frame(0x123, bytes(8)),  # unknown identifier
@@ -449,7 +478,7 @@ def test_foreign_frames_are_counted_and_ignored(chan: Chan, node: Node) -> None:
     assert c.ticks == 1
     assert c.lvdt_stale == 2
     assert c.lvdt_repeated == 1
-    assert c.lvdt_ahead == 1
+    assert c.lvdt_ahead == 1  # evidence of another master, but one is not a stream
     assert c.wrong_length == 2
     # extended, 0x123 and LVDT_FD; a classic SocketCAN socket never receives FD frames
     assert c.unknown_id == (3 if chan.interface == "virtual" else 2)
@@ -477,6 +506,117 @@ def test_invalid_readings_make_their_frame_nan_and_are_counted(chan: Chan, node:
     assert all(math.isnan(x) for x in m.lvdt_m[3:6])
     assert m.lvdt_m[:3] + m.lvdt_m[6:] == expected_m(COUNTS[:3] + COUNTS[6:])
     assert backend.counters.lvdt_invalid == 1
+
+
+# -- what counts as the tick's answer (issue 10, defects 10-12) ---------------------------------
+
+
+def test_frames_queued_before_the_sync_are_no_measurement(chan: Chan, node: Node) -> None:
+    """Defect 10: frames on the LVDT ids received before the SYNC they matched was sent
+    (a flood, a stale queue) were taken as the measurement."""
+    backend = make_backend(chan, read_timeout_s=READ_TIMEOUT_S)
+    bogus = [7000] * 9
+    m = Measurement()
+    with backend:
+        backend.read(m)
+        for msg in lvdt_frames(CLASSIC, backend.seq + 1, bogus):  # the next tick's seq
+            node.send(msg)
+        time.sleep(0.05)  # in gripperd's receive queue before its SYNC goes out
+        backend.read(m)
+    assert m.lvdt_m == expected_m(COUNTS)  # the node's answer, not what was queued
+    assert backend.counters.lvdt_early == 3
+    assert backend.counters.ticks == 2
+
+
+def test_a_frame_flagged_invalid_ahead_of_the_nodes_is_a_fault(chan: Chan, node: Node) -> None:
+    """Defect 11: an LVDT frame flagged INVALID with the tick's seq, sent just ahead of
+    the node's own, latched nothing: the backend took it (the first of its finger) and used
+    its readings, and dropped the node's as a repeat.  Now its readings are NaN, and the
+    node's own frame that follows is a second, different frame for the tick: a fault."""
+
+    def answer(seq: int) -> list[can.Message]:
+        good = lvdt_frames(CLASSIC, seq)
+        forged = bytearray(good[0].data)
+        forged[7] |= p.STATUS_LVDT_INVALID  # only the flag differs
+        return [frame(CLASSIC.lvdt[0], bytes(forged)), *good]
+
+    node.answer = answer
+    backend = make_backend(chan)
+    m = Measurement()
+    with backend, pytest.raises(HalFaultError) as err:
+        backend.read(m)
+    assert err.value.code == "lvdt_conflict"
+    assert "LVDT_F0" in err.value.message
+    assert all(math.isnan(x) for x in m.lvdt_m[:3])  # what it took is no measurement
+    assert backend.counters.lvdt_invalid == 1
+    assert backend.counters.lvdt_conflicts == 1
+
+
+def test_a_frame_flagged_invalid_is_nan_whatever_its_readings(chan: Chan, node: Node) -> None:
+    def answer(seq: int) -> list[can.Message]:
+        frames = lvdt_frames(CLASSIC, seq)
+        flagged = bytearray(frames[2].data)
+        flagged[7] |= p.STATUS_LVDT_INVALID
+        return [*frames[:2], frame(CLASSIC.lvdt[2], bytes(flagged))]
+
+    node.answer = answer
+    backend = make_backend(chan)
+    m = Measurement()
+    with backend:
+        backend.read(m)  # the supervisor latches measurement_invalid on the NaN
+    assert m.lvdt_m[:6] == expected_m(COUNTS[:6])
+    assert all(math.isnan(x) for x in m.lvdt_m[6:])
+
+
+@pytest.mark.parametrize("layout", ["classic", "fd"])
+def test_two_different_frames_for_one_tick_are_a_fault(chan: Chan, layout: Layout) -> None:
+    spec = LAYOUTS[layout]
+    node = Node(chan, spec)
+    try:
+        node.answer = lambda seq: [
+            *lvdt_frames(spec, seq),
+            lvdt_frames(spec, seq, [c + 1 for c in COUNTS])[-1],  # the same finger, other values
+        ]
+        backend = make_backend(chan, layout)
+        with backend:
+            err = read_until_fault(backend)
+    finally:
+        node.close()
+    assert err.code == "lvdt_conflict"  # never resolved either way
+    assert backend.counters.lvdt_conflicts == 1
+
+
+def test_a_late_copy_differing_from_the_frame_taken_is_a_fault(chan: Chan, node: Node) -> None:
+    backend = make_backend(chan)
+    m = Measurement()
+    with backend:
+        backend.read(m)
+        first = backend.seq
+        # the next answer comes with a copy of the last tick's F2: identical, then not
+        node.answer = lambda seq: [lvdt_frames(CLASSIC, first)[2], *lvdt_frames(CLASSIC, seq)]
+        backend.read(m)
+        assert backend.counters.lvdt_repeated == 1  # an identical late copy: harmless
+        node.answer = lambda seq: [
+            lvdt_frames(CLASSIC, seq - 1, [5] * 9)[2],
+            *lvdt_frames(CLASSIC, seq),
+        ]
+        with pytest.raises(HalFaultError) as err:
+            backend.read(m)
+    assert err.value.code == "lvdt_conflict"
+    assert f"for tick {first + 1}" in err.value.message
+
+
+def test_the_worst_node_state_of_a_tick_counts(chan: Chan, node: Node) -> None:
+    """Defect 12: a FAULT in one LVDT frame was overwritten by the next frame's ACTIVE."""
+    node.answer = lambda seq: [
+        lvdt_frames(CLASSIC, seq, state=NodeState.FAULT)[0],
+        *lvdt_frames(CLASSIC, seq)[1:],
+    ]
+    backend = make_backend(chan)
+    with backend, pytest.raises(HalFaultError) as err:
+        backend.read(Measurement())
+    assert err.value.code == "node_fault"
+    assert backend.node.lvdt_state == NodeState.FAULT
 
 
 # -- faults -------------------------------------------------------------------------------------
@@ -538,14 +678,20 @@ def test_node_state_in_lvdt_frames_is_a_fault(chan: Chan, node: Node) -> None:
     assert backend.node.lvdt_state == NodeState.ESTOP
 
 
-def test_node_estop_frame_is_a_fault(chan: Chan, node: Node) -> None:
-    stop = frame(FrameId.ESTOP_NODE, codec.encode_estop(EStopAction.STOP, FaultCode.LEAK, 1))
+@pytest.mark.parametrize(
+    ("reason", "code"),
+    [(FaultCode.ESTOP_LOCAL, "estop"), (FaultCode.LEAK, "node_leak")],
+    ids=["button", "leak"],
+)
+def test_node_estop_frame_is_a_fault(chan: Chan, node: Node, reason: int, code: str) -> None:
+    """An e-stop for its reason; a node fault it announces (a leak) is that fault."""
+    stop = frame(FrameId.ESTOP_NODE, codec.encode_estop(EStopAction.STOP, reason, 1))
     node.answer = lambda seq: [stop, *lvdt_frames(CLASSIC, seq)]
     backend = make_backend(chan)
     with backend, pytest.raises(HalFaultError) as err:
         backend.read(Measurement())
-    assert err.value.code == "estop"
-    assert "LEAK" in err.value.message
+    assert err.value.code == code
+    assert codec.fault_name(reason) in err.value.message
 
 
 def test_malformed_estop_frames_are_counted_and_ignored(chan: Chan, node: Node) -> None:
@@ -566,33 +712,41 @@ def test_malformed_estop_frames_are_counted_and_ignored(chan: Chan, node: Node) 
 
 
 def test_heartbeat_loss_is_a_fault(chan: Chan, node: Node) -> None:
-    backend = make_backend(chan)
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock)
     with backend:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 3 * HEARTBEAT_S:
+        while backend.counters.node_heartbeats < 2:
             backend.read(Measurement())
-        assert backend.counters.node_heartbeats >= 1
         node.heartbeats = False
-        t0 = time.monotonic()
-        err = read_until_fault(backend)
-        elapsed = time.monotonic() - t0
-    assert err.code == "heartbeat_timeout"
-    assert NODE_TIMEOUT_S - HEARTBEAT_S <= elapsed < 1.0
+        time.sleep(5 * HEARTBEAT_S)  # one may be on its way: let it arrive
+        backend.read(Measurement())
+        last = backend.node.last_heartbeat_s
+        assert last == clock.t  # heard on the backend's clock
+        clock.t = last + NODE_TIMEOUT_S
+        backend.read(Measurement())  # node_timeout_s after the last one: not yet
+        clock.t += 2.0**-20
+        with pytest.raises(HalFaultError) as err:
+            backend.read(Measurement())
+    assert err.value.code == "heartbeat_timeout"
+    assert f"for {NODE_TIMEOUT_S:.3f} s" in err.value.message
     assert backend.fault == FaultCode.HEARTBEAT_TIMEOUT
 
 
 def test_no_heartbeat_after_open_faults_after_the_grace(chan: Chan) -> None:
     node = Node(chan, CLASSIC, heartbeats=False)
+    clock = ManualClock()
     try:
-        backend = make_backend(chan, startup_grace_s=0.15)
+        backend = make_backend(chan, startup_grace_s=0.15, clock=clock)
         with backend:
-            t0 = time.monotonic()
-            err = read_until_fault(backend)
-            elapsed = time.monotonic() - t0
-        assert err.code == "heartbeat_timeout"
-        assert "of open" in err.message
-        assert 0.14 <= elapsed < 1.0
-        assert backend.counters.ticks > 0  # the node answered SYNCs all along
+            t_open = clock.t
+            clock.t = t_open + 0.15
+            backend.read(Measurement())  # the node answered SYNCs all along
+            clock.t += 2.0**-20
+            with pytest.raises(HalFaultError) as err:
+                backend.read(Measurement())
+        assert err.value.code == "heartbeat_timeout"
+        assert "of open" in err.value.message
+        assert backend.counters.ticks > 0
     finally:
         node.close()
 
@@ -617,6 +771,7 @@ class FlakyBus:
         self.bus = bus
         self.error = error
         self.fail: Callable[[can.Message], bool] = lambda _msg: False
+        self.recvs = 0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self.fail(msg):
@@ -624,6 +779,7 @@ class FlakyBus:
         self.bus.send(msg, timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.recvs += 1
         return self.bus.recv(timeout)
 
     def shutdown(self) -> None:
@@ -656,10 +812,10 @@ def test_full_send_buffer_drops_the_frame(chan: Chan, node: Node, error: Excepti
             backend.read(m)
             backend.write(command(1, 1, 1))  # dropped, not raised
         made[0].fail = lambda msg: msg.arbitration_id == FrameId.SYNC
-        t0 = time.monotonic()
+        recvs = made[0].recvs
         with pytest.raises(HalTimeoutError, match="SYNC dropped"):
             backend.read(m)
-        assert time.monotonic() - t0 < READ_TIMEOUT_S / 2  # no wait for an answer never asked
+        assert made[0].recvs == recvs  # no wait for an answer never asked
         made[0].fail = lambda _msg: False
         backend.read(m)
         backend.write(command(1, 1, 1))
@@ -788,14 +944,22 @@ def test_late_ticks_restart_the_heartbeat_schedule(chan: Chan, listener: can.Bus
 
 
 def test_read_sends_the_heartbeat_when_writes_stop(chan: Chan, node: Node) -> None:
-    backend = make_backend(chan)
+    clock = ManualClock()
+    backend = make_backend(chan, heartbeat_period_s=PERIOD, node_timeout_s=10.0, clock=clock)
     with backend:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 10 * HEARTBEAT_S:
+        sent = []
+        for k in range(1, 1025):  # 1 s of reads without a write
+            clock.t += STEP
+            before = backend.counters.heartbeats_sent
             backend.read(Measurement())
-    beats = node.frames(FrameId.HEARTBEAT_GRIPPERD, at_least=backend.counters.heartbeats_sent)
-    assert 10 // 2 - 1 <= len(beats) <= 10 + 1  # one per 2 periods at least, without writes
-    assert backend.counters.heartbeats_sent == len(beats)
+            if backend.counters.heartbeats_sent > before:
+                sent.append(k)
+        assert backend.counters.heartbeats_sent == 1 + len(sent)  # with the one of open
+    # half a period overdue (when a write would have sent it), then every period
+    assert sent == [192 + 128 * i for i in range(7)]
+    # close's coils-off write sends the one due at 1024 steps
+    beats = node.frames(FrameId.HEARTBEAT_GRIPPERD, at_least=9)
+    assert len(beats) == backend.counters.heartbeats_sent == 9
 
 
 def test_service_sends_heartbeats_and_watches_the_node(chan: Chan, listener: can.BusABC) -> None:
@@ -862,3 +1026,261 @@ def test_estop_is_repeated_until_cleared(chan: Chan, listener: can.BusABC) -> No
         assert not decoded_estops(frames)
         assert decoded_heartbeats(frames)[0].state == NodeState.IDLE
         assert backend.counters.estops_sent == 3
+
+
+# -- another sender on the bus (issue 10, defect 12) ----------------------------------------------
+
+
+def sync_frame(seq: int) -> can.Message:
+    return frame(CLASSIC.sync, codec.encode_sync(seq))
+
+
+def reads_until_fault(backend: CanBackend, limit: int = 50) -> tuple[int, HalFaultError]:
+    """Tick (read, write all off) until a read raises ``HalFaultError``: (reads, fault)."""
+    for k in range(1, limit + 1):
+        try:
+            backend.read(Measurement())
+        except HalFaultError as exc:
+            return k, exc
+        backend.write(CoilCommand())
+    pytest.fail(f"no fault within {limit} reads")
+
+
+def test_a_rogue_sync_stream_latches_sequence_within_a_few_ticks(chan: Chan, node: Node) -> None:
+    """An old SYNC repeated after each of gripperd's (or a second gripperd): frames on
+    gripperd's own identifiers that it did not send."""
+    clock = ManualClock()
+    node.answer = lambda seq: [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
+    backend = make_backend(chan, clock=clock)
+    n = backend.config.sequence_max_errors
+    with backend:
+        reads, err = reads_until_fault(backend)
+        assert err.code == "sequence"
+        assert "gripperd's identifier 0x010" in err.message
+        assert reads == n  # one foreign SYNC per tick
+        assert backend.counters.foreign_frames == n
+        assert backend.counters.sequence_faults == 1
+        node.answer = lambda seq: lvdt_frames(CLASSIC, seq)  # the rogue stops
+        with pytest.raises(HalFaultError, match="sequence"):
+            backend.read(Measurement())  # held: not a whole window without one yet
+        clock.t += backend.config.sequence_window_s + STEP
+        backend.read(Measurement())  # the cause is gone
+
+
+def test_lvdt_answers_to_syncs_gripperd_did_not_send_latch_sequence(chan: Chan, node: Node) -> None:
+    clock = ManualClock()
+    node.answer = lambda seq: [*lvdt_frames(CLASSIC, seq + 7)[:1], *lvdt_frames(CLASSIC, seq)]
+    backend = make_backend(chan, clock=clock)
+    with backend:
+        reads, err = reads_until_fault(backend)
+    assert (reads, err.code) == (backend.config.sequence_max_errors, "sequence")
+    assert backend.counters.lvdt_ahead == reads
+
+
+def test_the_nodes_rising_seq_errors_latch_sequence(chan: Chan, node: Node) -> None:
+    """The node counts what it found out of sequence; gripperd used to ignore the count."""
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock)
+    with backend:
+        while backend.counters.node_heartbeats < 2:
+            backend.read(Measurement())
+        node.heartbeat_seq_errors = 2  # below sequence_max_errors: tolerated
+        while backend.node.sequence_errors != 2:
+            backend.read(Measurement())
+        clock.t += backend.config.sequence_window_s + STEP  # a window passes
+        node.heartbeat_seq_errors = 2 + backend.config.sequence_max_errors
+        err = read_until_fault(backend)
+    assert err.code == "sequence"
+    assert backend.counters.node_sequence_errors == 2 + backend.config.sequence_max_errors
+
+
+def test_a_restarted_nodes_seq_errors_are_no_rise(chan: Chan, node: Node) -> None:
+    clock = ManualClock()
+    node.heartbeat_seq_errors = 200
+    backend = make_backend(chan, clock=clock)
+    with backend:
+        while backend.counters.node_heartbeats < 2:  # the first one is the reference
+            backend.read(Measurement())
+        node.heartbeats = False  # the node restarts: silent, then counting from 0 again
+        time.sleep(5 * HEARTBEAT_S)
+        clock.t += NODE_TIMEOUT_S + STEP
+        node.heartbeat_seq_errors = 0
+        node.reset_counter()
+        node.heartbeats = True
+        while backend.node.sequence_errors != 0:
+            with contextlib.suppress(HalFaultError):  # heartbeat_timeout until it is back
+                backend.service(0.01)
+    assert backend.counters.node_sequence_errors == 0
+
+
+def test_our_own_echoed_frames_are_not_foreign(chan: Chan, node: Node) -> None:
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock, receive_own_messages=True)
+    with backend:
+        for _ in range(3 * backend.config.sequence_max_errors):
+            backend.read(Measurement())
+            backend.write(command(1, 2, 3))
+    assert backend.counters.foreign_frames == 0
+
+
+# -- the node must follow gripperd's commands ------------------------------------------------------
+
+
+def test_an_idle_node_while_gripperd_commands_it_is_a_fault(chan: Chan, node: Node) -> None:
+    """Its commands do not reach the node (stale, refused): it stays IDLE."""
+    node.answer = lambda seq: lvdt_frames(CLASSIC, seq, state=NodeState.IDLE)
+    backend = make_backend(chan, clock=ManualClock())
+    with backend:
+        reads, err = reads_until_fault(backend)
+    assert err.code == "node_idle"
+    assert reads == 1 + IDLE_TICKS  # the first read comes before any command
+
+
+def test_a_node_reporting_command_timeout_while_commanded_is_that_fault(
+    chan: Chan, node: Node
+) -> None:
+    node.heartbeat_state, node.heartbeat_fault = NodeState.IDLE, FaultCode.COMMAND_TIMEOUT
+    node.answer = lambda seq: lvdt_frames(CLASSIC, seq, state=NodeState.IDLE)
+    backend = make_backend(chan, clock=ManualClock())
+    with backend:
+        while backend.counters.node_heartbeats < 1:
+            backend.read(Measurement())
+        _, err = reads_until_fault(backend)
+    assert err.code == "node_command_timeout"
+    assert "COMMAND_TIMEOUT" in err.message
+
+
+def test_no_idle_fault_at_start_or_while_gripperd_is_faulted(chan: Chan, node: Node) -> None:
+    answered = []
+
+    def answer(seq: int) -> list[can.Message]:
+        state = NodeState.ACTIVE if answered else NodeState.IDLE  # IDLE until commanded
+        answered.append(seq)
+        return lvdt_frames(CLASSIC, seq, state=state)
+
+    node.answer = answer
+    backend = make_backend(chan, clock=ManualClock())
+    with backend:
+        for _ in range(10):
+            backend.read(Measurement())
+            backend.write(CoilCommand())
+        backend.report_fault("envelope")  # the node refuses a faulted host's commands
+        node.answer = lambda seq: lvdt_frames(CLASSIC, seq, state=NodeState.IDLE)
+        for _ in range(10):
+            backend.read(Measurement())
+            backend.write(CoilCommand())
+        backend.report_fault(None)  # reset: the node is IDLE until its next command
+        node.answer = answer
+        for _ in range(10):
+            backend.read(Measurement())
+            backend.write(CoilCommand())
+
+
+# -- gripperd's state and its reset edge on the wire (issue 10, defects 8 and 12) -------------
+
+
+def test_the_heartbeat_carries_gripperds_latched_fault_at_once(
+    chan: Chan, listener: can.BusABC
+) -> None:
+    """Defect 8: HEARTBEAT_GRIPPERD said ACTIVE, fault 0 in every latched scenario."""
+    clock = ManualClock()
+    backend = make_backend(chan, heartbeat_period_s=PERIOD, node_timeout_s=10.0, clock=clock)
+    with backend:
+        backend.write(CoilCommand())
+        clock.t += PERIOD
+        backend.write(CoilCommand())
+        assert [(b.state, b.fault) for b in decoded_heartbeats(drain(listener))] == [
+            (NodeState.IDLE, 0),
+            (NodeState.ACTIVE, 0),
+        ]
+        backend.report_fault("measurement_stale")  # the daemon latched: sent now
+        assert [(b.state, b.fault) for b in decoded_heartbeats(drain(listener))] == [
+            (NodeState.FAULT, FaultCode.LVDT_TIMEOUT)
+        ]
+        clock.t += PERIOD
+        backend.write(CoilCommand())  # the loop goes on writing coils off
+        assert backend.clear_estop()  # a reset whose cause still holds
+        clock.t += PERIOD
+        backend.write(CoilCommand())
+        beats = decoded_heartbeats(drain(listener))
+        assert [(b.state, b.fault) for b in beats] == [
+            (NodeState.FAULT, FaultCode.LVDT_TIMEOUT)
+        ] * 2
+        backend.report_fault(None)  # the reset succeeded
+        assert [b.state for b in decoded_heartbeats(drain(listener))] == [NodeState.IDLE]
+        backend.write(CoilCommand())
+        clock.t += PERIOD
+        backend.write(CoilCommand())
+        assert [(b.state, b.fault) for b in decoded_heartbeats(drain(listener))] == [
+            (NodeState.ACTIVE, 0)
+        ]
+        backend.report_fault("estop", estop=True)  # an operator's stop from the socket
+        assert [(b.state, b.fault) for b in decoded_heartbeats(drain(listener))] == [
+            (NodeState.ESTOP, FaultCode.ESTOP_LOCAL)
+        ]
+
+
+def test_a_hal_fault_is_reported_with_the_backends_own_code(chan: Chan, node: Node) -> None:
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock)
+    with backend:
+        backend.read(Measurement())
+        node.heartbeats = False
+        clock.t += 1.0
+        with pytest.raises(HalFaultError):
+            backend.read(Measurement())
+        backend.report_fault("hal")
+        assert (backend.state, backend.fault) == (NodeState.FAULT, FaultCode.HEARTBEAT_TIMEOUT)
+
+
+def test_every_supervisor_fault_has_a_wire_code() -> None:
+    from gripperd.daemon.supervisor import Fault  # noqa: PLC0415 - the daemon's layer, a test
+
+    assert set(SUPERVISOR_FAULT_CODES) == {str(f) for f in Fault} - {"hal", "estop"}
+
+
+def test_clear_echoes_the_nodes_challenge_and_is_repeated_while_it_stays_latched(
+    chan: Chan, node: Node
+) -> None:
+    node.heartbeat_state = NodeState.ESTOP
+    backend = make_backend(chan, clock=ManualClock())
+    with backend:
+        while backend.counters.node_heartbeats < 2:
+            with contextlib.suppress(HalFaultError):  # the node is latched: reads say so
+                backend.read(Measurement())
+        challenge = backend.node.counter
+        backend.clear_estop()
+        while backend.counters.clears_sent < 1 + CLEAR_RETRIES:
+            with contextlib.suppress(HalFaultError):
+                backend.service(0.01)
+        node.heartbeat_state = NodeState.IDLE
+        for _ in range(10):
+            with contextlib.suppress(HalFaultError):
+                backend.service(0.01)
+    clears = [
+        e
+        for e in decoded_estops(node.frames(FrameId.ESTOP_GRIPPERD, at_least=1 + CLEAR_RETRIES))
+        if e.action is EStopAction.CLEAR
+    ]
+    assert len(clears) == 1 + CLEAR_RETRIES  # no more: its retries are spent
+    assert clears[0].challenge == challenge
+    assert [c.challenge for c in clears] == sorted({c.challenge for c in clears})  # new ones
+    assert [c.counter for c in clears] == list(range(1, 2 + CLEAR_RETRIES))
+
+
+def test_a_sync_the_bus_failed_to_send_is_no_tick(chan: Chan, node: Node) -> None:
+    """After a link went down, the node must see the SYNC stream go on (+1), not jump."""
+    made: list[FlakyBus] = []
+    error = can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+    backend = make_backend(chan, bus_factory=flaky_factory(error, made))
+    with backend:
+        backend.read(Measurement())
+        made[0].fail = lambda msg: msg.arbitration_id == FrameId.SYNC
+        for _ in range(300):
+            with pytest.raises(HalFaultError, match="bus_error"):
+                backend.read(Measurement())
+        assert backend.seq == 1
+        made[0].fail = lambda _msg: False
+        backend.read(Measurement())
+    syncs = [m.data[0] for m in node.frames(FrameId.SYNC, at_least=2)]
+    assert syncs == [1, 2]

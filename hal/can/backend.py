@@ -8,25 +8,43 @@ One tick (docs/can-protocol.md, ``gripperd.can.protocol.LayoutSpec``):
   Then ``out.seq = seq`` and ``out.t_s`` is the receive timestamp of the last LVDT frame
   (python-can's ``msg.timestamp``: wall-clock seconds, the kernel's receive time on
   SocketCAN).  No complete answer within the timeout: ``HalTimeoutError``; a SYNC the
-  send buffer had no room for is one too, at once (``tx_dropped``).
+  send buffer had no room for is one too, at once (``tx_dropped``).  A SYNC the bus
+  failed to send (``bus_error``) does not advance ``seq``: no tick happened.
 - ``write(cmd)`` sends COMMAND(seq, cmd) for the tick's seq; a COMMAND the send buffer
   had no room for is dropped and counted, not raised (``hal.can.link``).
 
-Frames that do not belong are counted in ``counters`` (``CanCounters``) and ignored:
-unknown or extended identifiers, wrong lengths, LVDT frames of another tick or a second
-copy.  Faults raise ``HalFaultError``; its ``code`` is one of
+What counts as the tick's answer: a frame of the right length carrying the tick's seq,
+received after the SYNC was sent (its kernel timestamp against the wall clock read just
+before the send, on SocketCAN and ``virtual``, whose timestamps are that clock: a frame
+queued before the SYNC is no answer, however well it guesses the seq), the first for its
+finger.  A frame flagged invalid is taken, its readings NaN (the supervisor latches
+measurement_invalid).  The worst node state over the tick's frames counts.  Other frames
+are counted in ``counters`` (``CanCounters``) and ignored: unknown or extended
+identifiers, wrong lengths, LVDT frames of another tick, identical copies.
+
+Faults raise ``HalFaultError``; its ``code`` is one of
 
 - ``bus_off``: a SocketCAN bus-off error frame (``hal.can.error_frames`` says what the
   other error classes do: they are counted);
 - ``bus_error``: the interface failed to send or receive (e.g. it went down);
-- ``estop``: the node sent ESTOP_NODE STOP (a malformed frame on that id is counted
-  and ignored, see ``hal.can.watch``);
+- ``estop``: the node sent ESTOP_NODE STOP as an e-stop (a malformed frame on that id is
+  counted and ignored, see ``hal.can.watch``);
 - ``heartbeat_timeout``: no acceptable node heartbeat for ``node_timeout_s`` (after
   ``startup_grace_s`` at ``open``); a heartbeat whose counter did not advance does not
   count (``SequenceTracker``);
-- ``node_<fault>``: the node reports FAULT or ESTOP (heartbeat or the LVDT frames' status
-  byte), ``<fault>`` its ``FaultCode`` name in lower case (``node_leak``,
-  ``node_estop_local``), or the state's name until a heartbeat has said why;
+- ``node_<fault>``: the node reports FAULT or ESTOP (heartbeat, the LVDT frames' status
+  byte or its ESTOP_NODE STOP), ``<fault>`` its ``FaultCode`` name in lower case
+  (``node_leak``, ``node_sequence``, ``node_estop_local``), or the state's name until a
+  heartbeat has said why;
+- ``node_idle`` / ``node_command_timeout``: the node's LVDT frames say IDLE (or BOOT) for
+  ``IDLE_TICKS`` ticks in a row while gripperd commands it: its commands do not reach
+  it, or are refused (``node_command_timeout`` when the node's heartbeat says so);
+- ``lvdt_conflict``: two different LVDT frames for one finger and one tick (in the same
+  read, or a late copy in the next one): another sender, never silently resolved;
+- ``sequence``: ``sequence_max_errors`` frames within ``sequence_window_s`` betray
+  another sender: SYNC, COMMAND, heartbeat or e-stop frames on gripperd's identifiers that
+  it did not send, LVDT frames answering SYNCs it did not send (ahead, or received before
+  the SYNC), the rise of the node's SeqErrors; held until a whole window without one;
 - ``bus_open``: ``open`` could not open the interface.
 
 These are conditions, not latches: a read raises as long as the cause holds (the node
@@ -36,16 +54,20 @@ gripperd's heartbeat (HEARTBEAT_GRIPPERD) goes out every ``heartbeat_period_s`` 
 absolute schedule, from ``write`` after the COMMAND (so it never delays a SYNC), from
 ``read`` only when it is half a period overdue (writes have stopped), and from
 ``service``; there is no thread, so a daemon that stops ticking must call ``service`` or
-let the node time it out.  It carries the backend's ``state`` (``set_state`` overrides
-it): IDLE after ``open``, ACTIVE from the first ``write``, FAULT after the backend raised
-``heartbeat_timeout`` or ``bus_off``, ESTOP after ``estop``, IDLE after ``clear_estop``.
+let the node time it out.  It carries gripperd's ``state``: ESTOP while ``estop`` asserts
+a stop or the daemon reported an e-stop, FAULT while the daemon reports a latched fault
+(``report_fault``, sent at once) or after the backend raised ``heartbeat_timeout`` or
+``bus_off``, else IDLE after ``open`` and ACTIVE from the first ``write``.  The node
+drops its coils and refuses commands while it says FAULT or ESTOP.
 
 E-stop semantics.  The node latches FAULT and ESTOP until gripperd sends ESTOP action
-CLEAR; its command timeout only drops the coils.  ``open`` does **not** send CLEAR: a
-restart of gripperd (by systemd, after a crash) must not be the reset edge of a latched
-stop, which may come from a leak or an operator's button.  ``clear_estop`` sends it, for
-an explicit operator request.  ``estop`` sends ESTOP STOP and repeats it every heartbeat
-period until ``clear_estop``.
+CLEAR echoing the node's challenge (the counter of its last heartbeat); its command
+timeout only drops the coils.  ``open`` does **not** send CLEAR: a restart of gripperd
+(by systemd, after a crash) must not be the reset edge of a latched stop, which may come
+from a leak or an operator's button.  ``clear_estop`` sends it, for an explicit operator
+request, and repeats it with each of the next ``CLEAR_RETRIES`` node heartbeats that
+still report FAULT or ESTOP (a new challenge, a lost frame).  ``estop`` sends ESTOP STOP
+and repeats it every heartbeat period until ``clear_estop``.
 """
 
 from __future__ import annotations
@@ -58,9 +80,11 @@ from typing import TYPE_CHECKING, ClassVar, Final, cast
 import can
 
 from gripperd.can.bus import BusOpenError, open_bus
-from gripperd.can.codec import decode_lvdt_all, decode_lvdt_finger, seq_age
+from gripperd.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
 from gripperd.can.config import CanConfig
 from gripperd.can.protocol import (
+    ESTOP_GRIPPERD,
+    HEARTBEAT_GRIPPERD,
     LAYOUTS,
     SEQ_MODULUS,
     STATUS_LVDT_INVALID,
@@ -89,16 +113,66 @@ _STALE_MAX_AGE: Final = SEQ_MODULUS // 2 - 1
 SERVICE_MAX_FRAMES: Final = 1000
 #: How long ``close`` keeps retrying a coils-off COMMAND the send buffer had no room for.
 CLOSE_RETRY_S: Final = 0.05
+#: Consecutive ticks the node may answer IDLE while gripperd commands it (its first
+#: answer after gripperd's first command is ACTIVE: the node takes frames in order).
+IDLE_TICKS: Final = 3
+#: Node heartbeats still reporting FAULT or ESTOP after which ``clear_estop`` repeats.
+CLEAR_RETRIES: Final = 3
+#: Interfaces whose receive timestamps are the wall clock (``time.time``): SocketCAN's
+#: kernel timestamps (CLOCK_REALTIME), python-can's ``virtual`` stamps at send time.
+WALL_CLOCK_TIMESTAMPS: Final = frozenset({"socketcan", "virtual"})
 _HEARTBEAT_NODE: Final = int(FrameId.HEARTBEAT_NODE)
 _ESTOP_NODE: Final = int(FrameId.ESTOP_NODE)
+_ACTIVE: Final = int(NodeState.ACTIVE)
 _FAULT: Final = int(NodeState.FAULT)
-_MAX_STATE: Final = max(NodeState)
+_MAX_STATE: Final = int(max(NodeState))
+
+#: The daemon's supervisor faults (``gripperd.daemon.supervisor.Fault`` values) as wire
+#: codes for gripperd's heartbeat; ``hal`` is the backend's own fault (``_hal_code``).
+SUPERVISOR_FAULT_CODES: Final[dict[str, FaultCode]] = {
+    "measurement_stale": FaultCode.LVDT_TIMEOUT,
+    "measurement_invalid": FaultCode.LVDT_INVALID,
+    "measurement_range": FaultCode.LVDT_IMPLAUSIBLE,
+    "measurement_inconsistent": FaultCode.LVDT_IMPLAUSIBLE,
+    "envelope": FaultCode.ENVELOPE,
+    "coil_duty": FaultCode.COIL_DUTY,
+    "overrun": FaultCode.LOOP_OVERRUN,
+    "external": FaultCode.INTERNAL,
+}
+#: The backend's own fault codes as wire codes (``node_*`` relay the node's code).
+HAL_FAULT_CODES: Final[dict[str, FaultCode]] = {
+    "bus_off": FaultCode.BUS_ERROR,
+    "bus_error": FaultCode.BUS_ERROR,
+    "bus_open": FaultCode.BUS_ERROR,
+    "heartbeat_timeout": FaultCode.HEARTBEAT_TIMEOUT,
+    "sequence": FaultCode.SEQUENCE,
+    "lvdt_conflict": FaultCode.SEQUENCE,
+    "node_idle": FaultCode.COMMAND_TIMEOUT,
+    "node_command_timeout": FaultCode.COMMAND_TIMEOUT,
+    "estop": FaultCode.ESTOP_REMOTE,
+}
 
 
 class CanBackend(Backend):
     """The gripper's node on a CAN bus; see the module's docstring."""
 
     name: ClassVar[str] = "can"
+    _estop_fault: int | None  # the STOP asserted by ``estop``, its reason
+    _reported: int | None  # the daemon's latched fault (``report_fault``), its wire code
+    _own: int | None  # a fault this backend raised for itself (bus-off, heartbeat loss)
+    # The rest of a session's state (``_forget_session``):
+    _seq: int
+    _sync_sent_at: float  # wall clock just before this tick's SYNC was sent
+    _state: NodeState
+    _fault: int
+    _reported_estop: bool
+    _active: bool  # a write happened since the last reset edge
+    _commanding: bool  # the last write went out while ACTIVE
+    _idle_ticks: int
+    _clear_retries: int
+    _estop_counter: int
+    _heartbeat_counter: int
+    _heartbeat_due: float
 
     def __init__(
         self,
@@ -108,13 +182,16 @@ class CanBackend(Backend):
         read_timeout_s: float = 0.01,
         startup_grace_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
         bus_factory: BusFactory = open_bus,
     ) -> None:
         """A backend for the ``hal.can`` section, LVDT counts of ``1/counts_per_m`` m.
 
         ``startup_grace_s`` (default ``node_timeout_s``): how long after ``open`` the
         node's first heartbeat may take.  ``clock``: monotonic seconds, for the heartbeat
-        schedule, the watchdog and the read deadline.  ``bus_factory``: opens the bus.
+        schedule, the watchdogs and the read deadline.  ``wall_clock``: the clock of the
+        frames' receive timestamps, read just before each SYNC is sent (interfaces in
+        ``WALL_CLOCK_TIMESTAMPS`` only).  ``bus_factory``: opens the bus.
         """
         super().__init__(read_timeout_s)
         if not (counts_per_m > 0.0 and math.isfinite(counts_per_m)):
@@ -133,24 +210,40 @@ class CanBackend(Backend):
         self.node: NodeStatus = self._watch.status
         self._m_per_count = 1.0 / counts_per_m
         self._clock = clock
+        self._wall_clock = wall_clock
+        self._check_rx_time = can_config.interface in WALL_CLOCK_TIMESTAMPS
         self._bus_factory = bus_factory
         self._link: CanLink | None = None
         self._finger_of = {spec.frame_id: f for f, spec in enumerate(self.layout.lvdt)}
-        self._all_pending = (1 << len(self.layout.lvdt)) - 1
+        n_lvdt = len(self.layout.lvdt)
+        self._all_pending = (1 << n_lvdt) - 1
         self._lvdt_length = self.layout.lvdt[0].length
         self._seq_offset = self._lvdt_length - 2  # every LVDT frame ends in seq, status
         self._fd = self.layout.fd
+        #: gripperd's own identifiers: received, a frame on one is another sender's.
+        self._own_ids = frozenset(
+            (
+                self.layout.sync.frame_id,
+                self.layout.command.frame_id,
+                HEARTBEAT_GRIPPERD.frame_id,
+                ESTOP_GRIPPERD.frame_id,
+            )
+        )
+        self._evidence = EvidenceWindow(
+            can_config.sequence_max_errors, can_config.sequence_window_s
+        )
         self._heartbeat_period = can_config.heartbeat_period_s
         #: How overdue the heartbeat must be before ``read`` sends it (``write`` would).
         self._read_heartbeat_slack = 0.5 * can_config.heartbeat_period_s
-        # Per session (see _reset_session):
-        self._seq = 0
-        self._state = NodeState.IDLE
-        self._fault = int(FaultCode.NONE)
-        self._estop_fault: int | None = None
-        self._estop_counter = 0
-        self._heartbeat_counter = 0
-        self._heartbeat_due = 0.0
+        # The LVDT frames taken for this tick and the previous one, per finger (a late
+        # copy must equal the frame taken); two lists swapped per tick, no allocation.
+        self._taken: list[can.Message | None] = [None] * n_lvdt
+        self._taken_before: list[can.Message | None] = [None] * n_lvdt
+        self._tick_max = -1  # the worst and the best node state of this tick's frames
+        self._tick_min = _MAX_STATE + 1
+        self._sequence_what = ""
+        self._last_raised = ""
+        self._forget_session()
 
     @classmethod
     def from_config(cls, config: GripperdConfig) -> CanBackend:
@@ -187,32 +280,56 @@ class CanBackend(Backend):
         """Whether ``estop`` asserts a stop (repeated until ``clear_estop``)."""
         return self._estop_fault is not None
 
-    def set_state(self, state: NodeState, fault: int = FaultCode.NONE) -> None:
-        """Set what gripperd's heartbeat reports (e.g. FAULT and why, from the daemon)."""
-        self._state = NodeState(state)
-        self._fault = int(fault)
-
-    def estop(self, fault: int = FaultCode.ESTOP_REMOTE) -> bool:
+    def estop(self, fault: int = FaultCode.ESTOP_LOCAL) -> bool:
         """Send ESTOP_GRIPPERD STOP now and every heartbeat period until ``clear_estop``.
 
-        The node drops every coil and latches ESTOP.  Returns whether the frame went out
-        (False: the send buffer was full; it is repeated with the next heartbeat).
+        The node drops every coil and latches ESTOP; ``fault`` says why (the default: an
+        operator's stop).  Returns whether the frame went out (False: the send buffer was
+        full; it is repeated with the next heartbeat).
         """
         self._require_open()
         self._estop_fault = int(fault)
-        self.set_state(NodeState.ESTOP, fault)
+        self._update_state()
         return self._send_estop(EStopAction.STOP, int(fault))
 
     def clear_estop(self) -> bool:
         """Send ESTOP_GRIPPERD CLEAR: the reset edge of the node's latched FAULT or ESTOP.
 
-        An operator's decision: gripperd never sends it by itself.  Stops repeating a STOP
-        and sets gripperd's own state back to IDLE.  Returns whether the frame went out.
+        An operator's decision: gripperd never sends it by itself.  It echoes the node's
+        challenge (the counter of its last heartbeat) and is repeated with each of the
+        next ``CLEAR_RETRIES`` node heartbeats still reporting FAULT or ESTOP.  Stops
+        repeating a STOP and forgets the faults this backend raised for itself; a fault
+        the daemon reported stays until ``report_fault(None)``.  Returns whether the
+        frame went out.
         """
         self._require_open()
         self._estop_fault = None
-        self.set_state(NodeState.IDLE)
-        return self._send_estop(EStopAction.CLEAR, int(FaultCode.NONE))
+        self._own = None
+        self._active = False
+        self._update_state()
+        self._clear_retries = CLEAR_RETRIES
+        return self._send_clear()
+
+    def report_fault(self, fault: str | None, *, estop: bool = False) -> None:
+        """The daemon latched ``fault`` (a supervisor fault code), or reset (None).
+
+        gripperd's heartbeat then says FAULT (ESTOP for an e-stop) with the wire code of
+        ``fault`` (``SUPERVISOR_FAULT_CODES``; for ``hal`` the code of what this backend
+        raised), and goes out at once, so the node drops its coils within a frame.
+        """
+        if fault is None:
+            self._reported = None
+            self._reported_estop = False
+            self._own = None
+            self._active = False
+        else:
+            self._reported = int(self._wire_code(fault, estop))
+            self._reported_estop = estop
+        self._update_state()
+        if self._link is not None:
+            now = self._clock()
+            self._heartbeat_due = now
+            self._send_heartbeat(now)
 
     def service(self, timeout_s: float = 0.0) -> None:
         """Outside the tick: take in what arrived, send the heartbeat if due, check health.
@@ -223,6 +340,13 @@ class CanBackend(Backend):
         answers here (``lvdt_stale``).  Raises ``HalFaultError`` as ``read`` does.
         """
         link = self._require_open()
+        try:
+            self._service(link, timeout_s)
+        except HalFaultError as exc:
+            self._last_raised = exc.code
+            raise
+
+    def _service(self, link: CanLink, timeout_s: float) -> None:
         clock = self._clock
         deadline = clock() + timeout_s
         recv = link.bus.recv
@@ -259,14 +383,29 @@ class CanBackend(Backend):
             raise
 
     def _read(self, out: Measurement, timeout_s: float) -> bool:
+        try:
+            return self._tick_read(out, timeout_s)
+        except HalFaultError as exc:
+            self._last_raised = exc.code
+            raise
+
+    def _tick_read(self, out: Measurement, timeout_s: float) -> bool:
         link = self._link
         assert link is not None  # the base class checked is_open
         now = self._clock()
         if now >= self._heartbeat_due + self._read_heartbeat_slack:  # writes have stopped
             self._send_heartbeat(now)
         seq = (self._seq + 1) & _SEQ_MASK
+        sent_at = self._wall_clock() if self._check_rx_time else -math.inf
+        sent = link.send_sync(seq)  # a bus error raises: no tick, seq unchanged
         self._seq = seq
-        if not link.send_sync(seq):
+        self._sync_sent_at = sent_at
+        taken = self._taken_before  # this tick's frames go where the oldest were
+        self._taken_before = self._taken
+        self._taken = taken
+        for i in range(len(taken)):
+            taken[i] = None
+        if not sent:
             self.counters.timeouts += 1
             self._check_health(now)
             raise HalTimeoutError("SYNC dropped: the CAN send buffer is full")
@@ -275,17 +414,28 @@ class CanBackend(Backend):
         except can.CanError as exc:
             raise bus_error(exc, "receive") from exc
         self._check_health(now)
+        if done:
+            self._check_node_follows()
         return done
 
     def _write(self, command: CoilCommand) -> None:
+        try:
+            self._tick_write(command)
+        except HalFaultError as exc:
+            self._last_raised = exc.code
+            raise
+
+    def _tick_write(self, command: CoilCommand) -> None:
         link = self._link
         assert link is not None  # the base class checked is_open
         link.send_command(self._seq, command)
         now = self._clock()
         if now >= self._heartbeat_due:
             self._send_heartbeat(now)
-        if self._state is NodeState.IDLE:
-            self._state = NodeState.ACTIVE
+        if not self._active:
+            self._active = True
+            self._update_state()
+        self._commanding = self._state is NodeState.ACTIVE
 
     def _close(self) -> None:
         """After the base class's coils-off ``write``: make sure it went out, release."""
@@ -314,6 +464,8 @@ class CanBackend(Backend):
         pending = self._all_pending
         deadline = now + timeout_s
         remaining = timeout_s
+        self._tick_max = -1
+        self._tick_min = _MAX_STATE + 1
         while remaining > 0.0:
             msg = recv(remaining)
             if msg is not None:
@@ -325,55 +477,83 @@ class CanBackend(Backend):
                     if not pending:
                         out.seq = seq
                         self.counters.ticks += 1
+                        self.node.lvdt_state = self._tick_max
                         return True
             remaining = deadline - clock()
         counters = self.counters
         counters.timeouts += 1
         counters.lvdt_missing += pending.bit_count()
+        if self._tick_max >= 0:  # what did arrive still tells the node's state
+            self.node.lvdt_state = self._tick_max
         return False
 
     def _lvdt(self, msg: can.Message, finger: int, seq: int, pending: int, out: Measurement) -> int:
-        """Take an LVDT frame of ``finger`` if it is this tick's and still pending."""
+        """Take an LVDT frame of ``finger`` if it is this tick's answer and still pending."""
         data = msg.data
         if len(data) != self._lvdt_length:
             self.counters.wrong_length += 1
             return pending
-        bit = 1 << finger
         received = data[self._seq_offset]
-        if received != seq or not pending & bit:  # peeked before decoding: out stays intact
-            self._reject_lvdt(seq, received)
+        if received != seq:  # peeked before decoding: out stays intact
+            self._other_tick(msg, finger, seq, received)
+            return pending
+        if msg.timestamp < self._sync_sent_at:  # queued before the SYNC: no answer to it
+            self.counters.lvdt_early += 1
+            self._suspect("an LVDT frame received before its SYNC was sent")
+            return pending
+        bit = 1 << finger
+        if not pending & bit:  # a second frame for this finger and tick
+            self._second_copy(msg, self._taken[finger], finger, seq)
             return pending
         payload = cast(bytes, data)  # bytearray: struct reads it in place, no copy
         if self._fd:
             status = decode_lvdt_all(payload, out, self._m_per_count)[1]
         else:
             status = decode_lvdt_finger(payload, finger, out, self._m_per_count)[1]
+        self._taken[finger] = msg
         out.t_s = msg.timestamp
         if status & STATUS_LVDT_INVALID:
             self.counters.lvdt_invalid += 1
         state = status >> STATUS_STATE_SHIFT
-        if state != self.node.lvdt_state:
-            self._lvdt_state_changed(state)
-        return pending & ~bit
-
-    def _reject_lvdt(self, seq: int, received: int) -> None:
-        age = seq_age(seq, received)
-        if age == 0:
-            self.counters.lvdt_repeated += 1
-        elif age <= _STALE_MAX_AGE:
-            self.counters.lvdt_stale += 1
-        else:
-            self.counters.lvdt_ahead += 1
-
-    def _lvdt_state_changed(self, state: int) -> None:
         if state > _MAX_STATE:
             self.counters.bad_payload += 1
         else:
-            self.node.lvdt_state = state
+            self._tick_max = max(self._tick_max, state)
+            self._tick_min = min(self._tick_min, state)
+        return pending & ~bit
+
+    def _other_tick(self, msg: can.Message, finger: int, seq: int, received: int) -> None:
+        """An LVDT frame of another tick: a late answer (a copy of the last tick's must
+        equal the frame taken), or one answering a SYNC gripperd has not sent."""
+        age = seq_age(seq, received)
+        if age == 1 and self._taken_before[finger] is not None:
+            self._second_copy(msg, self._taken_before[finger], finger, received)
+            return
+        if age <= _STALE_MAX_AGE:
+            self.counters.lvdt_stale += 1
+        else:
+            self.counters.lvdt_ahead += 1
+            self._suspect("an LVDT frame answering a SYNC gripperd did not send")
+
+    def _second_copy(
+        self, msg: can.Message, taken: can.Message | None, finger: int, seq: int
+    ) -> None:
+        """A second frame for ``finger`` and tick ``seq``: harmless if it equals the one
+        taken, a fault if not (two senders: which one is the node is unknown)."""
+        if taken is None or taken.data == msg.data:
+            self.counters.lvdt_repeated += 1
+            return
+        self.counters.lvdt_conflicts += 1
+        raise HalFaultError(
+            "lvdt_conflict",
+            f"two different {self.layout.lvdt[finger].name} frames for tick {seq}: "
+            f"{bytes(taken.data).hex()} and {bytes(msg.data).hex()}",
+        )
 
     # -- everything else that arrives -------------------------------------------------------------
     def _dispatch(self, msg: can.Message) -> None:
-        """Error frames, the node's heartbeat and e-stop; anything else is unknown."""
+        """Error frames, the node's heartbeat and e-stop, other senders' frames on
+        gripperd's own identifiers; anything else is unknown."""
         if msg.is_error_frame:
             if count_error_frame(msg, self.counters):
                 fault = HalFaultError(
@@ -386,11 +566,45 @@ class CanBackend(Backend):
         if msg.is_extended_id:
             self.counters.unknown_id += 1
         elif frame_id == _HEARTBEAT_NODE:
-            self._watch.heartbeat(msg, self._clock())
+            self._node_heartbeat(msg)
         elif frame_id == _ESTOP_NODE:
             self._watch.estop(msg)
+        elif frame_id in self._own_ids:
+            self._foreign(msg)
         else:
             self.counters.unknown_id += 1
+
+    def _node_heartbeat(self, msg: can.Message) -> None:
+        counters = self.counters
+        accepted = counters.node_heartbeats
+        rise = self._watch.heartbeat(msg, self._clock())
+        if rise:
+            counters.node_sequence_errors += rise
+            self._suspect("the node's SeqErrors rose", rise)
+        if counters.node_heartbeats == accepted or not self._clear_retries:
+            return
+        if self.node.state >= _FAULT:  # still latched: the challenge has moved on
+            self._clear_retries -= 1
+            self._send_clear()
+        else:
+            self._clear_retries = 0
+
+    def _foreign(self, msg: can.Message) -> None:
+        """A frame on one of gripperd's own identifiers: another sender's (or our echo)."""
+        link = self._link
+        own_echo = self.config.receive_own_messages and link is not None
+        if own_echo and link is not None and link.sent_data(msg.arbitration_id) == msg.data:
+            return  # our own frame, echoed
+        self.counters.foreign_frames += 1
+        self._suspect(f"a frame on gripperd's identifier {msg.arbitration_id:#05x}")
+
+    def _suspect(self, what: str, n: int = 1) -> None:
+        """``n`` frames betraying another sender; too many latch ``sequence``."""
+        evidence = self._evidence
+        was = evidence.tripped
+        if evidence.add(self._clock(), n) and not was:
+            self.counters.sequence_faults += 1
+            self._sequence_what = what
 
     # -- health: the watchdog and the node's state ------------------------------------------------
     def _check_health(self, now: float) -> None:
@@ -400,12 +614,77 @@ class CanBackend(Backend):
         node = self.node
         if node.state >= _FAULT or node.lvdt_state >= _FAULT:
             raise watch.node_fault()
+        evidence = self._evidence
+        if evidence.tripped and evidence.active(now):
+            raise HalFaultError(
+                "sequence",
+                f"another sender on the bus: {evidence.max_events} frames within "
+                f"{evidence.window_s:g} s betray it (first: {self._sequence_what})",
+            )
+
+    def _check_node_follows(self) -> None:
+        """After a complete read: the node must be ACTIVE while gripperd commands it."""
+        if not self._commanding or self._tick_min >= _ACTIVE:
+            self._idle_ticks = 0
+            return
+        self._idle_ticks += 1
+        if self._idle_ticks < IDLE_TICKS:
+            return
+        node = self.node
+        said = node.fault_name if node.fault else "no reason yet"
+        code = "node_command_timeout" if node.fault == FaultCode.COMMAND_TIMEOUT else "node_idle"
+        raise HalFaultError(
+            code,
+            f"the node answers {NodeState(self._tick_min).name} for {self._idle_ticks} ticks "
+            f"while gripperd commands it (its heartbeat says {said})",
+        )
 
     def _own_fault(self, fault: HalFaultError, code: FaultCode) -> HalFaultError:
         """``fault``, after making gripperd's heartbeat report FAULT with ``code``."""
-        if self._estop_fault is None:
-            self.set_state(NodeState.FAULT, code)
+        if self._own is None:
+            self._own = int(code)
+            self._update_state()
         return fault
+
+    # -- gripperd's state on the wire -------------------------------------------------------------
+    def _update_state(self) -> None:
+        """What gripperd's heartbeat says, from the stop asserted, the faults, the writes."""
+        if self._estop_fault is not None:
+            state, fault = NodeState.ESTOP, self._estop_fault
+        elif self._reported is not None:
+            state = NodeState.ESTOP if self._reported_estop else NodeState.FAULT
+            fault = self._reported
+        elif self._own is not None:
+            state, fault = NodeState.FAULT, self._own
+        elif self._active:
+            state, fault = NodeState.ACTIVE, int(FaultCode.NONE)
+        else:
+            state, fault = NodeState.IDLE, int(FaultCode.NONE)
+        self._state = state
+        self._fault = fault
+        if state is not NodeState.ACTIVE:
+            self._commanding = False
+            self._idle_ticks = 0
+
+    def _wire_code(self, fault: str, estop: bool) -> FaultCode:
+        """The wire code of the daemon's fault ``fault`` (an e-stop if ``estop``)."""
+        raised = self._last_raised
+        if estop:
+            by_node = raised == "estop" or raised.startswith("node_estop")
+            if by_node and self._estop_fault is None:
+                return FaultCode.ESTOP_REMOTE
+            return FaultCode.ESTOP_LOCAL
+        if fault != "hal":
+            return SUPERVISOR_FAULT_CODES.get(fault, FaultCode.INTERNAL)
+        code = HAL_FAULT_CODES.get(raised)
+        if code is not None:
+            return code
+        if raised.startswith("node_") and self.node.fault:
+            try:
+                return FaultCode(self.node.fault)
+            except ValueError:
+                return FaultCode.INTERNAL
+        return FaultCode.INTERNAL
 
     # -- sending outside the tick ----------------------------------------------------------------
     def _send_heartbeat(self, now: float) -> None:
@@ -423,17 +702,23 @@ class CanBackend(Backend):
         if self._estop_fault is not None:
             self._send_estop(EStopAction.STOP, self._estop_fault)
 
-    def _send_estop(self, action: EStopAction, fault: int) -> bool:
+    def _send_clear(self) -> bool:
+        sent = self._send_estop(EStopAction.CLEAR, int(FaultCode.NONE), self.node.counter)
+        if sent:
+            self.counters.clears_sent += 1
+        return sent
+
+    def _send_estop(self, action: EStopAction, fault: int, challenge: int = 0) -> bool:
         link = self._require_open()
         self._estop_counter = (self._estop_counter + 1) & _SEQ_MASK
-        sent = link.send_estop(action, fault, self._estop_counter)
+        sent = link.send_estop(action, fault, self._estop_counter, challenge)
         if sent:
             self.counters.estops_sent += 1
         return sent
 
     # -- helpers ----------------------------------------------------------------------------------
     def _open_bus(self) -> can.BusABC:
-        ids = (*self.layout.lvdt_ids, _HEARTBEAT_NODE, _ESTOP_NODE)
+        ids = (*self.layout.lvdt_ids, _HEARTBEAT_NODE, _ESTOP_NODE, *sorted(self._own_ids))
         try:
             return self._bus_factory(self.config, ids)
         except BusOpenError as exc:
@@ -446,11 +731,29 @@ class CanBackend(Backend):
 
     def _reset_session(self, now: float) -> None:
         """A fresh link: seq 0, nothing heard, IDLE, the first heartbeat due ``now``."""
+        self._forget_session()
+        self._heartbeat_due = now
+        self._evidence.reset()
+        for i in range(len(self._taken)):
+            self._taken[i] = None
+            self._taken_before[i] = None
+        self._watch.start(now)
+
+    def _forget_session(self) -> None:
+        """Seq 0, no stop asserted, no fault reported, IDLE, counters of our frames at 0."""
         self._seq = 0
-        self._state = NodeState.IDLE
-        self._fault = int(FaultCode.NONE)
+        self._sync_sent_at = -math.inf
         self._estop_fault = None
+        self._reported = None
+        self._reported_estop = False
+        self._own = None
+        self._active = False
+        self._commanding = False
+        self._idle_ticks = 0
+        self._clear_retries = 0
         self._estop_counter = 0
         self._heartbeat_counter = 0
-        self._heartbeat_due = now
-        self._watch.start(now)
+        self._heartbeat_due = 0.0
+        self._state = NodeState.IDLE
+        self._fault = int(FaultCode.NONE)
+        self._update_state()

@@ -25,10 +25,17 @@ class CanCounters:
     protocol does not define: unknown node state, ESTOP action CLEAR from the node).
 
     LVDT frames (per frame): ``lvdt_stale`` (the seq of an earlier tick: a late answer),
-    ``lvdt_repeated`` (this tick's seq again for a finger already received),
+    ``lvdt_repeated`` (an identical copy of a frame already taken for this tick),
     ``lvdt_ahead`` (a seq gripperd has not sent yet: another master on the bus or a
-    confused node), ``lvdt_missing`` (frames still missing when a read timed out),
-    ``lvdt_invalid`` (accepted frames flagging an invalid reading, which became NaN).
+    confused node), ``lvdt_early`` (this tick's seq, received before its SYNC was sent:
+    not an answer), ``lvdt_conflicts`` (a second, different frame for a finger and tick,
+    or a late one differing from the frame taken: a fault), ``lvdt_missing`` (frames still
+    missing when a read timed out), ``lvdt_invalid`` (accepted frames flagged invalid,
+    whose readings became NaN).
+
+    Foreign senders: ``foreign_frames`` (frames on gripperd's own identifiers that it did
+    not send: another master), ``node_sequence_errors`` (the rise of the node's SeqErrors),
+    ``sequence_faults`` (times that evidence latched ``sequence``).
 
     Node heartbeats: ``node_heartbeats`` accepted, ``node_heartbeat_stale`` (repeated or
     older counter: ignored, it does not feed the watchdog), ``node_heartbeat_lost``
@@ -43,11 +50,13 @@ class CanCounters:
     arbitration, transceiver, TX timeout).
 
     Transmission: ``tx_dropped`` frames dropped because the send buffer was full
-    (ENOBUFS), ``heartbeats_sent``, ``estops_sent``.
+    (ENOBUFS), ``heartbeats_sent``, ``estops_sent`` (STOP and CLEAR frames),
+    ``clears_sent``.
     """
 
     __slots__ = (
         "bad_payload",
+        "clears_sent",
         "error_ack",
         "error_bus_off",
         "error_controller",
@@ -58,8 +67,11 @@ class CanCounters:
         "error_protocol",
         "error_restarted",
         "estops_sent",
+        "foreign_frames",
         "heartbeats_sent",
         "lvdt_ahead",
+        "lvdt_conflicts",
+        "lvdt_early",
         "lvdt_invalid",
         "lvdt_missing",
         "lvdt_repeated",
@@ -68,6 +80,8 @@ class CanCounters:
         "node_heartbeat_stale",
         "node_heartbeats",
         "node_restarts",
+        "node_sequence_errors",
+        "sequence_faults",
         "ticks",
         "timeouts",
         "tx_dropped",
@@ -84,8 +98,13 @@ class CanCounters:
         self.lvdt_stale = 0
         self.lvdt_repeated = 0
         self.lvdt_ahead = 0
+        self.lvdt_early = 0
+        self.lvdt_conflicts = 0
         self.lvdt_missing = 0
         self.lvdt_invalid = 0
+        self.foreign_frames = 0
+        self.node_sequence_errors = 0
+        self.sequence_faults = 0
         self.node_heartbeats = 0
         self.node_heartbeat_stale = 0
         self.node_heartbeat_lost = 0
@@ -102,6 +121,7 @@ class CanCounters:
         self.tx_dropped = 0
         self.heartbeats_sent = 0
         self.estops_sent = 0
+        self.clears_sent = 0
 
     def as_dict(self) -> dict[str, int]:
         """Every counter by name (a new dict: for status reports, not per tick)."""
@@ -109,19 +129,28 @@ class CanCounters:
 
     @property
     def sequence_errors(self) -> int:
-        """Per-tick frames found lost, stale, repeated or ahead (gripperd's heartbeat)."""
-        return self.lvdt_stale + self.lvdt_repeated + self.lvdt_ahead + self.lvdt_missing
+        """Frames found out of sequence or foreign (gripperd's heartbeat's SeqErrors): stale,
+        repeated, ahead, early or conflicting LVDT frames, frames on gripperd's own ids."""
+        return (
+            self.lvdt_stale
+            + self.lvdt_repeated
+            + self.lvdt_ahead
+            + self.lvdt_early
+            + self.lvdt_conflicts
+            + self.foreign_frames
+        )
 
 
 class NodeStatus:
     """The node as gripperd last heard it: its heartbeat, and its LVDT frames' status.
 
-    ``state`` is the state of the last accepted heartbeat, ``lvdt_state`` the one of the
-    last accepted LVDT frame (both ``NodeState`` values, ``STATE_UNKNOWN`` before the
-    first); the node is ``faulted`` if either says FAULT or ESTOP, so the LVDT frames
-    report a fault within a tick and neither source can hide what the other says.  A
-    heartbeat also brings ``fault``, ``counter`` and ``sequence_errors`` (the per-tick
-    frames the node found lost, stale or repeated, modulo 256).  ``last_heartbeat_s`` is
+    ``state`` is the state of the last accepted heartbeat, ``lvdt_state`` the worst
+    state of the last tick's accepted LVDT frames (both ``NodeState`` values,
+    ``STATE_UNKNOWN`` before the first; a FAULT in one frame of a tick is not hidden by
+    the next); the node is ``faulted`` if either says FAULT or ESTOP, so the LVDT frames
+    report a fault within a tick and neither source can hide what the other says. A
+    heartbeat also brings ``fault``, ``counter`` and ``sequence_errors`` (the frames
+    the node found out of sequence or foreign, modulo 256). ``last_heartbeat_s`` is
     on the backend's monotonic clock (``nan`` before the first heartbeat).
     """
 

@@ -117,10 +117,18 @@ class CanLink:
         msg.data[:] = encode_heartbeat(state, fault, counter, sequence_errors)
         return self._send(msg)
 
-    def send_estop(self, action: EStopAction, fault: int, counter: int) -> bool:
+    def send_estop(self, action: EStopAction, fault: int, counter: int, challenge: int = 0) -> bool:
         msg = self._estop
-        msg.data[:] = encode_estop(action, fault, counter)
+        msg.data[:] = encode_estop(action, fault, counter, challenge)
         return self._send(msg)
+
+    def sent_data(self, frame_id: int) -> bytearray | None:
+        """The payload last sent on ``frame_id`` (None: not one of gripperd's frames), to
+        tell an echo of our own frame (``receive_own_messages``) from another sender's."""
+        for msg in (self._sync, self._command, self._heartbeat, self._estop):
+            if msg.arbitration_id == frame_id:
+                return msg.data
+        return None
 
     def _send(self, msg: can.Message) -> bool:
         try:
