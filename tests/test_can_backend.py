@@ -1151,7 +1151,7 @@ def test_a_node_reporting_command_timeout_while_commanded_is_that_fault(
 
 
 def test_no_idle_fault_at_start_or_while_gripperd_is_faulted(chan: Chan, node: Node) -> None:
-    answered = []
+    answered: list[int] = []
 
     def answer(seq: int) -> list[can.Message]:
         state = NodeState.ACTIVE if answered else NodeState.IDLE  # IDLE until commanded

@@ -649,12 +649,13 @@ def test_the_nodes_coil_duty_limit_latches_a_coil_held_on() -> None:
         rig.command(1 + k % 2, 0, 0, level=0.2)
         rig.advance(PERIOD_S)
     assert rig.state() == p.NodeState.ACTIVE
-    t_on = None
+    rig.sync()
+    rig.command(3, 0, 0, level=0.2)
+    t_on = rig.now  # coil 3 switched on
     while rig.state() == p.NodeState.ACTIVE:
+        rig.advance(PERIOD_S)
         rig.sync()
         rig.command(3, 0, 0, level=0.2)
-        t_on = rig.now if t_on is None else t_on
-        rig.advance(PERIOD_S)
         assert rig.now - t_on < 0.03, "the duty limit never tripped"
     assert (rig.state(), rig.fault()) == (p.NodeState.FAULT, p.FaultCode.COIL_DUTY)
     assert rig.now - t_on == pytest.approx(0.02, abs=PERIOD_S + 1e-9)
