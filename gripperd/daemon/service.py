@@ -37,6 +37,7 @@ from gripperd.daemon.control_socket import (
 )
 from gripperd.daemon.recorder import Recording, RecordWriter, check_name, default_name
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
+from gripperd.daemon.supervisor import Fault
 from gripperd.model.kinematics import polar_from_tilt, tip_direction_from_tilt
 from hal.base import N_FINGERS, HalError
 
@@ -239,6 +240,7 @@ class Daemon:
         self._tick.command.all_off()  # belt and braces: the supervisor forced them off
         self._log.error("fault", code=str(sup.fault), error=sup.message, coils="off")
         self._set_state(DaemonState.FAULT, code=str(sup.fault))
+        self._backend.report_fault(str(sup.fault), estop=sup.fault is Fault.ESTOP)
 
     def _status_event(self) -> None:
         loop = self.loop
@@ -309,6 +311,7 @@ class Daemon:
             deadline = request["_deadline"] = time.monotonic() + self._reset_timeout_s
         fault, message = str(sup.fault), sup.message
         if sup.reset():
+            self._backend.report_fault(None)
             self._log.info("fault_reset", code=fault, error=message)
             self._set_state(DaemonState.DISABLED, by="reset")
             return {"state": str(self.state)}
