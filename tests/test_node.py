@@ -579,19 +579,19 @@ def test_a_rogue_stale_sync_stream_latches_sequence(rig: Rig) -> None:
 def test_lost_syncs_are_not_evidence_and_one_stray_sync_is_tolerated(rig: Rig) -> None:
     """gripperd's skipped ticks (LOST SYNCs) are its own; one random SYNC is not a stream."""
     rig.host_heartbeat()
-    for _ in range(50):
+    for k in range(50):
         rig.seq += 3  # three deadlines skipped each time
         rig.sync()
-        rig.command(1, 1, 1)
+        rig.rotating_command(k)
         rig.advance(PERIOD_S)
     assert rig.node.sequence_errors == 0
     rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq + 100))  # from a flood
-    for _ in range(20):
+    for k in range(20):
         rig.sync()
-        rig.command(2, 2, 2)
+        rig.rotating_command(k)
         rig.advance(PERIOD_S)
     assert rig.state() == p.NodeState.ACTIVE
-    assert rig.held_coils == (2, 2, 2)
+    assert rig.held_coils == (19 % 3 + 1,) * 3  # the last command, applied
     assert 0 < rig.node.sequence_errors < rig.cfg.hal.can.sequence_max_errors
 
 
@@ -621,23 +621,52 @@ def test_the_nodes_envelope_latches_whoever_commands_and_clear_waits_for_the_fin
     assert rig.fault() == p.FaultCode.ENVELOPE
     assert rig.held_coils == (0, 0, 0)
     p1, p2, _, _ = rig.node.sim.true_state(0)
-    assert 20.0 < math.degrees(math.asin(math.hypot(p1, p2))) < 21.0  # the first tick beyond
+    # it trips before the finger is out: coils off cannot brake a finger, so the node
+    # watches where it would coast to (the bellows' energy against the finger's)
+    assert math.degrees(math.asin(math.hypot(p1, p2))) < 20.0
     assert [e.fault for e in estops_sent(rig)] == [p.FaultCode.ENVELOPE]
     rig.command(1, 0, 0)
     assert rig.held_coils == (0, 0, 0)
     rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR)  # still moving outwards: the cause holds
     assert rig.state() == p.NodeState.FAULT
-    for _ in range(4000):  # coils off: the bellows bring the finger back
+    peak = 0.0
+    for _ in range(4000):  # coils off: the finger coasts out, the bellows bring it back
         rig.sync()
         rig.advance(PERIOD_S)
         p1, p2, _, _ = rig.node.sim.true_state(0)
-        if math.degrees(math.asin(math.hypot(p1, p2))) < 15.0:
+        alpha = math.degrees(math.asin(math.hypot(p1, p2)))
+        peak = max(peak, alpha)
+        if alpha < peak - 10.0:
             break
+    assert 18.0 < peak < 21.0  # where it coasted to: hardly past the node's envelope
     rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR)
     assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.NONE)
     assert rig.node.sim.ticks > 0  # not a plant fault: the physics went on
+
+
+@pytest.mark.parametrize("level", [1.0, 0.5, 0.3])
+def test_the_nodes_envelope_holds_a_runaway_finger_near_its_limit(level: float) -> None:
+    """A sender holding coil 3 on every finger from rest: without a node envelope the
+    fingers left the hemisphere; tripping on the tilt alone (coils off at 40 deg) they
+    coasted to 53-77 deg.  Tripping on where they would coast to keeps them near 40."""
+    rig = Rig(base_config())  # the default envelope, 40 deg
+    limit = rig.cfg.hal.can.node_max_alpha_deg
+    rig.host_heartbeat()
+    peak = 0.0
+    for k in range(3000):
+        rig.sync()
+        rig.command(3, 3, 3, level=level)
+        rig.advance(PERIOD_S)
+        if k % 100 == 0:
+            rig.host_heartbeat()
+        for f in range(3):
+            p1, p2, _, _ = rig.node.sim.true_state(f)
+            peak = max(peak, math.degrees(math.asin(math.hypot(p1, p2))))
+    assert rig.fault() == p.FaultCode.ENVELOPE
+    assert rig.node.counters.plant_faults == 0
+    assert limit - 5.0 < peak < limit + 1.5
 
 
 def test_the_nodes_coil_duty_limit_latches_a_coil_held_on() -> None:

@@ -92,9 +92,11 @@ class CanConfig:
     )
     node_max_alpha_deg: float = param(
         40.0,
-        doc="The node's own envelope: a tilt it measures beyond this latches its FAULT "
-        "(ENVELOPE), whoever commands it; keep it beyond gripperd's (reference.max_alpha_deg "
-        "+ supervisor.envelope_margin_deg) and within the LVDTs' range",
+        doc="The node's own envelope: once the tilt it measures, or the tilt the finger "
+        "would coast to with its coils off (from its rate, inertia and bending stiffness), "
+        "passes this, it latches FAULT (ENVELOPE), whoever commands it; keep it beyond "
+        "gripperd's (reference.max_alpha_deg + supervisor.envelope_margin_deg) and within "
+        "the LVDTs' range",
         unit="deg",
         gt=0,
         le=85,

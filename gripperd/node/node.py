@@ -211,10 +211,16 @@ class GripperNode:
         self.host_state: NodeState | None = None
         self.max_alpha_deg = can_config.node_max_alpha_deg
         self.max_coil_on_s = can_config.node_max_coil_on_s
-        self._max_sin2 = math.sin(math.radians(can_config.node_max_alpha_deg)) ** 2
+        self._max_alpha_rad = math.radians(can_config.node_max_alpha_deg)
         # The LVDTs read area_ratio x the finger bellows: the closed form on that lever arm.
         finger = sim.finger
         self._lvdt_lever_m = finger.lever_arm_m * finger.area_ratio
+        # Coils off, a finger at tilt a moving at w coasts to at most sqrt(a^2 + I w^2 / k)
+        # (the bellows' energy; the oil's damping only helps): I / k [s^2], 0 without k.
+        k = finger.bending_stiffness_nm_per_rad
+        self._coast_s2 = finger.inertia_kgm2 / k if k > 0.0 else 0.0
+        self._sample_dt_s = sim.period_s
+        self._last_tilt = [math.nan] * (2 * N_FINGERS)  # the previous sample's p1, p2
         self._evidence = EvidenceWindow(
             can_config.sequence_max_errors, can_config.sequence_window_s
         )
@@ -306,6 +312,7 @@ class GripperNode:
         self.sim.open()
         self.safety.start(now)
         self._plant_failed = False
+        self._forget_tilt()
         self._release_coils()
         self._running = True
         self._next_heartbeat = now
@@ -435,20 +442,35 @@ class GripperNode:
         return self._measurement.lvdt_m
 
     def _check_envelope(self, lv: list[float]) -> None:
-        """The node's own envelope on the tilt it measures (closed form of its readings)."""
-        lever = self._lvdt_lever_m
+        """The node's own envelope on the tilt it measures (closed form of its readings).
+
+        Coils off is all the node can do, and it cannot brake a finger: a finger is out
+        once the tilt it would coast to, from its tilt and rate (the last two samples, a
+        control period apart), passes ``max_alpha_deg``.
+        """
+        lever, last = self._lvdt_lever_m, self._last_tilt
+        coast = self._coast_s2 / (self._sample_dt_s * self._sample_dt_s)
+        limit2 = self._max_alpha_rad * self._max_alpha_rad
         outside = False
         for f in range(N_FINGERS):
             b = 3 * f
             p1, p2 = tilt_from_bellows(lever, lv[b], lv[b + 1], lv[b + 2])
-            if p1 * p1 + p2 * p2 > self._max_sin2:  # NaN compares False: not outside
+            d1, d2 = p1 - last[2 * f], p2 - last[2 * f + 1]
+            last[2 * f], last[2 * f + 1] = p1, p2
+            r = math.hypot(p1, p2)
+            a = math.asin(1.0 if r > 1.0 else r)  # a NaN reading stays NaN: not outside
+            w2 = d1 * d1 + d2 * d2
+            if not w2 >= 0.0:  # no previous sample (NaN): the tilt alone
+                w2 = 0.0
+            stop2 = a * a + coast * w2
+            if stop2 > limit2:
                 outside = True
                 if self.safety.state != NodeState.FAULT:
-                    alpha = math.degrees(polar_from_tilt(p1, p2)[0])
                     self._latch(
                         FaultCode.ENVELOPE,
                         finger=f,
-                        alpha_deg=round(alpha, 1),
+                        alpha_deg=round(math.degrees(polar_from_tilt(p1, p2)[0]), 1),
+                        coasting_to_deg=round(math.degrees(math.sqrt(stop2)), 1),
                         limit_deg=self.max_alpha_deg,
                     )
         self._outside = outside
@@ -522,6 +544,7 @@ class GripperNode:
         if left == NodeState.FAULT and self._plant_failed:  # a fresh experiment
             self._plant_failed = False
             self.sim.reset()
+            self._forget_tilt()
             self._log.warning("plant_reset", ticks=0)
         self._log.info("estop_cleared", left=str(left.name if left else None))
 
@@ -610,6 +633,12 @@ class GripperNode:
     def _coils_off(self) -> None:
         self.sim.write(self._off)
         self._release_coils()
+
+    def _forget_tilt(self) -> None:
+        """No previous sample (a fresh plant): the next envelope check has no rate."""
+        last = self._last_tilt
+        for i in range(len(last)):
+            last[i] = math.nan
 
     def _release_coils(self) -> None:
         on_coil = self._on_coil
