@@ -712,12 +712,27 @@ def test_only_gripperds_reset_releases_the_nodes_estop(rig: Rig) -> None:
     rig.estop(p.EStopAction.CLEAR)
     assert (rig.state(), rig.fault()) == latched
     rig.host_heartbeat()
-    previous = rig.node.challenge
+    burned = rig.node.challenge  # refused CLEARs burnt it: one guess per heartbeat
     rig.advance(rig.node.next_deadline() - rig.now)  # a new heartbeat: a new challenge
-    assert rig.node.challenge == (previous + 1) & 0xFF
-    rig.estop(p.EStopAction.CLEAR, challenge=previous)  # raced it: the last two count
+    assert rig.node.challenge == (burned + 1) & 0xFF
+    rig.estop(p.EStopAction.CLEAR, challenge=burned)
+    assert (rig.state(), rig.fault()) == latched
+    rig.advance(rig.node.next_deadline() - rig.now)
+    rig.estop(p.EStopAction.CLEAR)  # gripperd's reset edge, echoing the last heartbeat
     assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.NONE)
     assert rig.node.counters.clears == 1
+
+
+def test_a_clear_echoing_the_heartbeat_before_the_last_counts_too(rig: Rig) -> None:
+    """gripperd may have heard only the previous heartbeat when the node sent a new one."""
+    rig.host_heartbeat()
+    rig.node.local_estop()
+    previous = rig.node.challenge
+    rig.advance(rig.node.next_deadline() - rig.now)
+    rig.host_heartbeat()
+    assert rig.node.challenge == (previous + 1) & 0xFF
+    rig.estop(p.EStopAction.CLEAR, challenge=previous)
+    assert rig.state() == p.NodeState.IDLE
 
 
 def test_a_random_flood_on_the_estop_identifier_never_releases_the_estop(rig: Rig) -> None:
@@ -736,6 +751,32 @@ def test_a_random_flood_on_the_estop_identifier_never_releases_the_estop(rig: Ri
     rig.advance(1.0)  # the flood is over: a quiet window, then gripperd's reset
     rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR)
+    assert rig.state() == p.NodeState.IDLE
+
+
+def test_guessing_the_challenge_fast_never_releases_the_estop(rig: Rig) -> None:
+    """A sender trying every challenge, its counter following: a refused CLEAR burns the
+    challenges heard so far (one guess per heartbeat), and after sequence_max_errors
+    refusals the node takes no CLEAR until a whole window has passed without one."""
+    rig.host_heartbeat()
+    rig.node.local_estop()
+    good = rig.node.challenge
+    for k in range(1, 257):  # the right one comes first, last but one and last
+        rig.estop(p.EStopAction.CLEAR, challenge=good + k)
+        rig.now += 1e-5  # 10 us apart
+    assert rig.state() == p.NodeState.ESTOP
+    assert rig.node.counters.clears_refused == 256
+    rig.advance(rig.cfg.hal.can.sequence_window_s + 0.001)  # quiet
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR, challenge=good + 7)  # a wrong one burns the challenge
+    rig.estop(p.EStopAction.CLEAR, challenge=good)  # then the right one is too late
+    assert rig.state() == p.NodeState.ESTOP
+    burned = rig.node.challenge
+    rig.advance(rig.cfg.hal.can.sequence_window_s + 0.001)
+    while rig.node.challenge == burned:  # a new heartbeat: a new challenge
+        rig.advance(rig.node.next_deadline() - rig.now)
+    rig.host_heartbeat()
+    rig.estop(p.EStopAction.CLEAR)  # gripperd's reset edge, echoing it
     assert rig.state() == p.NodeState.IDLE
 
 

@@ -32,8 +32,10 @@ The node's rules, beyond ``gripperd.can.protocol`` (docs/can-protocol.md):
   ``sequence_window_s`` latch FAULT (SEQUENCE).  Each sends ESTOP_NODE STOP with its code.
 - Only gripperd's reset edge leaves FAULT or ESTOP: a well-formed ESTOP_GRIPPERD CLEAR
   with Fault NONE, echoing the counter of one of the node's last two heartbeats (its
-  challenge), with a counter that moves on and the host's heartbeat alive, and only once
-  the cause is gone.  Anything else is refused, counted and taken as evidence.  CLEAR out
+  challenge), with a counter that moves on, the host's heartbeat alive and no foreign
+  sender within the last window, and only once the cause is gone.  Anything else is
+  refused, counted and taken as evidence, and burns the challenges heard so far: the
+  next CLEAR must echo a heartbeat sent after it (one guess per heartbeat).  CLEAR out
   of a plant fault also resets the plant (a diverged simulation cannot go on); otherwise
   the plant is reset only at ``start``, so a second gripperd run against the same node
   continues the physics, as real hardware would.
@@ -240,6 +242,8 @@ class GripperNode:
         self._on_since = [0.0] * N_FINGERS
         self._clear_refusal_logged = False
         self._heartbeat_counter = 0
+        self._beats = 0  # heartbeats sent since start (the challenges, unwrapped)
+        self._burned = 0  # challenges of heartbeats before this one no longer count
         self._estop_counter = 0
         self._summary_interval_s = summary_interval_s
         self._next_heartbeat = math.inf
@@ -523,9 +527,10 @@ class GripperNode:
                 self._clear_refusal_logged = False
                 self._log.warning("estop", remote_fault=codec.fault_name(estop.fault))
             return
-        refusal = self._clear_refusal(estop, verdict)
+        refusal = self._clear_refusal(estop, verdict, now)
         if refusal is not None:
             self.counters.clears_refused += 1
+            self._burned = self._beats  # one guess per challenge: the next heartbeat's
             if self.safety.latched and not self._clear_refusal_logged:
                 self._clear_refusal_logged = True  # once per latch: a flood logs nothing more
                 self._log.warning("clear_refused", reason=refusal, state=self.safety.state.name)
@@ -533,7 +538,7 @@ class GripperNode:
             return
         if not self.safety.latched:
             return
-        cause = self._cause_present(now)
+        cause = self._cause_present()
         if cause is not None:
             self._log.warning("clear_refused", reason=cause, state=self.safety.state.name)
             return
@@ -548,7 +553,7 @@ class GripperNode:
             self._log.warning("plant_reset", ticks=0)
         self._log.info("estop_cleared", left=str(left.name if left else None))
 
-    def _clear_refusal(self, clear: codec.EStop, verdict: SeqStatus) -> str | None:
+    def _clear_refusal(self, clear: codec.EStop, verdict: SeqStatus, now: float) -> str | None:
         """Why a CLEAR is not gripperd's reset edge, or None (docs/can-protocol.md)."""
         if clear.fault != FaultCode.NONE:
             return f"fault code {codec.fault_name(clear.fault)} in a CLEAR"
@@ -557,19 +562,19 @@ class GripperNode:
         if self.host_state is None or self.safety.host_lost:
             return "no live host heartbeat"
         last = self.challenge
-        if clear.challenge != last and clear.challenge != (last - 1) & _SEQ_MASK:
-            return f"challenge {clear.challenge} is not the heartbeat counter {last}"
+        echoed = self._beats - 1 if clear.challenge == last else self._beats - 2
+        if echoed < self._burned or clear.challenge != echoed & _SEQ_MASK:
+            return f"challenge {clear.challenge} is not a live heartbeat counter ({last})"
+        if self._evidence.active(now):  # another sender, e.g. CLEARs guessing fast
+            return "another sender within the last sequence window"
         return None
 
-    def _cause_present(self, now: float) -> str | None:
+    def _cause_present(self) -> str | None:
         """What still holds a latched FAULT of the node's own (a CLEAR leaves it only then)."""
         if self.safety.state != NodeState.FAULT:
             return None
-        fault = self.safety.fault
-        if fault == FaultCode.ENVELOPE and self._outside:
+        if self.safety.fault == FaultCode.ENVELOPE and self._outside:
             return "a finger is still beyond the node's envelope"
-        if fault == FaultCode.SEQUENCE and self._evidence.active(now):
-            return "the foreign frames go on"
         return None
 
     def _on_host_heartbeat(self, data: bytes, now: float) -> None:
@@ -647,7 +652,7 @@ class GripperNode:
     def _suspect(self, now: float, what: str) -> None:
         """One piece of evidence of a foreign sender; too many latch FAULT (SEQUENCE)."""
         w = self._evidence
-        if w.add(now) and self.safety.state != NodeState.FAULT:
+        if w.add(now) and not self.safety.latched:  # a latched stop keeps its reason
             self._latch(
                 FaultCode.SEQUENCE,
                 last=what,
@@ -691,6 +696,7 @@ class GripperNode:
         )
         self._send(HEARTBEAT_NODE.frame_id, payload)
         self._heartbeat_counter = (self._heartbeat_counter + 1) & _SEQ_MASK
+        self._beats += 1
         if s.state == NodeState.FAULT:  # a local cause: repeated while it is latched
             self._send_estop_node()
         self._next_heartbeat += self.heartbeat_period_s
