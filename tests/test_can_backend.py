@@ -1284,3 +1284,20 @@ def test_a_sync_the_bus_failed_to_send_is_no_tick(chan: Chan, node: Node) -> Non
         backend.read(Measurement())
     syncs = [m.data[0] for m in node.frames(FrameId.SYNC, at_least=2)]
     assert syncs == [1, 2]
+
+
+def test_report_fault_never_raises_on_a_bus_that_is_down(chan: Chan, node: Node) -> None:
+    """A link down made the daemon's fault hook raise bus_error and end the loop."""
+    made: list[FlakyBus] = []
+    error = can.CanOperationError("Failed to transmit: Network is down", errno.ENETDOWN)
+    backend = make_backend(chan, bus_factory=flaky_factory(error, made))
+    with backend:
+        backend.read(Measurement())
+        backend.write(CoilCommand())
+        made[0].fail = lambda _msg: True
+        backend.report_fault("hal")  # no exception
+        assert backend.state is NodeState.FAULT
+        made[0].fail = lambda _msg: False
+        backend.read(Measurement())  # overdue: the heartbeat goes out with the next tick
+    beats = decoded_heartbeats(node.frames(FrameId.HEARTBEAT_GRIPPERD, at_least=3))
+    assert beats[-1].state is NodeState.FAULT

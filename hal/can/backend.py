@@ -315,7 +315,8 @@ class CanBackend(Backend):
 
         gripperd's heartbeat then says FAULT (ESTOP for an e-stop) with the wire code of
         ``fault`` (``SUPERVISOR_FAULT_CODES``; for ``hal`` the code of what this backend
-        raised), and goes out at once, so the node drops its coils within a frame.
+        raised), and goes out at once, so the node drops its coils within a frame.  Never
+        raises: a bus too broken to send it is the tick's to report.
         """
         if fault is None:
             self._reported = None
@@ -329,7 +330,10 @@ class CanBackend(Backend):
         if self._link is not None:
             now = self._clock()
             self._heartbeat_due = now
-            self._send_heartbeat(now)
+            try:
+                self._send_heartbeat(now)
+            except HalFaultError:  # the bus is down: the tick raises it, the schedule retries
+                self._heartbeat_due = now
 
     def service(self, timeout_s: float = 0.0) -> None:
         """Outside the tick: take in what arrived, send the heartbeat if due, check health.
