@@ -953,6 +953,33 @@ def test_send_errors_are_counted_not_raised() -> None:
     assert node.counters.syncs == 1
 
 
+def test_bus_outages_are_logged_once_each() -> None:
+    """Only the first receive or send failure of the node's life was ever logged: a
+    second link-down left no trace in its log."""
+    failing = [True]
+
+    def send(_msg: can.Message) -> None:
+        if failing[0]:
+            raise can.CanOperationError("Failed to transmit: Network is down")
+
+    with structlog.testing.capture_logs() as logs:
+        node = GripperNode.from_config(base_config(), send)
+        node.start(0.0)
+        for outage in range(2):
+            failing[0] = True
+            for k in range(5):
+                node.bus_error(can.CanOperationError("Error receiving: Network is down"))
+                node.poll(outage + 0.1 * k)
+            failing[0] = False
+            node.handle(
+                can.Message(arbitration_id=p.SYNC.frame_id, data=b"\x00", is_extended_id=False),
+                outage + 0.5,
+            )
+    events = [e["event"] for e in logs]
+    assert events.count("bus_error") == events.count("bus_resumed") == 2
+    assert events.count("send_failed") == events.count("send_resumed") == 2
+
+
 # -- end to end on the virtual bus ------------------------------------------------------------
 
 

@@ -241,6 +241,8 @@ class GripperNode:
         self._on_coil = [0] * N_FINGERS  # the coil held on per finger (0: none)
         self._on_since = [0.0] * N_FINGERS
         self._clear_refusal_logged = False
+        self._receive_failing = False  # an outage being logged (once each)
+        self._send_failing = False
         self._heartbeat_counter = 0
         self._beats = 0  # heartbeats sent since start (the challenges, unwrapped)
         self._burned = 0  # challenges of heartbeats before this one no longer count
@@ -344,6 +346,9 @@ class GripperNode:
         """One received frame at time ``now`` [s]."""
         c = self.counters
         c.received += 1
+        if self._receive_failing:
+            self._receive_failing = False
+            self._log.info("bus_resumed", failed=c.bus_errors)
         if not self._running:
             c.unstarted += 1
             return
@@ -400,9 +405,11 @@ class GripperNode:
         self._note_state("internal")
 
     def bus_error(self, exc: BaseException) -> None:
-        """Receiving failed (bus down, ...); the watchdogs still run."""
+        """Receiving failed (bus down, ...); the watchdogs still run.  Logged once per
+        outage: the next frame received ends it."""
         self.counters.bus_errors += 1
-        if self.counters.bus_errors == 1:
+        if not self._receive_failing:
+            self._receive_failing = True
             self._log.error("bus_error", error=str(exc))
 
     # -- frames ----------------------------------------------------------------------------------
@@ -721,10 +728,14 @@ class GripperNode:
             self._send_frame(msg)
         except (can.CanError, OSError) as exc:
             self.counters.send_errors += 1
-            if self.counters.send_errors == 1:
+            if not self._send_failing:  # once per outage: the next frame sent ends it
+                self._send_failing = True
                 self._log.error("send_failed", frame_id=hex(frame_id), error=str(exc))
             return
         self.counters.sent += 1
+        if self._send_failing:
+            self._send_failing = False
+            self._log.info("send_resumed", failed=self.counters.send_errors)
 
     # -- logging ---------------------------------------------------------------------------------
     def _note_state(self, cause: str) -> None:
