@@ -3,6 +3,12 @@
 #   sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0
 #   gripperd node --config config/vcan.yaml &  gripperd run --config config/vcan.yaml
 # Every key is documented in config/README.md.
+#
+# The bench this is for: a Linux machine with SocketCAN and two free cores, one for
+# gripperd (sleep_spin busy-waits the last 500 us of each 1 ms tick) and one for the node.
+# Not the User-Mode-Linux VM of ../shared/vcan (one slow CPU, ~20 us system calls): there
+# a tick's round trip to the node takes 1.3-1.9 ms (p99 ~10 ms), so this file latches an
+# overrun fault within a second.  Use config/vcan-vm.yaml there (the HIL suite does).
 
 control:
   rate_hz: 1000            # classic CAN at 1 Mbit/s fits up to 1214 Hz at 70 % load

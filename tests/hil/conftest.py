@@ -28,7 +28,8 @@ from tests.daemon_harness import Client, connect_when_ready
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
-HIL_RATE_HZ = float(os.environ.get("GRIPPERD_HIL_RATE_HZ", "1000"))
+_RATE = os.environ.get("GRIPPERD_HIL_RATE_HZ")
+HIL_RATE_HZ = float(_RATE) if _RATE else None
 
 
 def _vcan_available() -> str | None:
@@ -112,19 +113,11 @@ class Proc:
 
 @pytest.fixture
 def hil_config(tmp_path: Path) -> Path:
-    """config/vcan.yaml for the bench: plain sleep (the VM has one CPU), JSON logs."""
-    data = yaml.safe_load((ROOT / "config" / "vcan.yaml").read_text())
-    data.setdefault("loop", {})["sleep"] = "sleep"
-    # The VM has one CPU and ~20 us system calls: a tick's round trip to the node takes
-    # about 1.3 ms there, so the 1 kHz loop runs late and skips deadlines.  The node's
-    # plant and the controller advance one period per executed tick, so behaviour is
-    # unchanged; the timeouts are widened so that lateness is not taken for a fault.
-    # Timing figures come from bench/, not from this suite.
-    data["control"]["rate_hz"] = HIL_RATE_HZ
-    # For the same reason the overrun budget is off here (it is tested on sim).
-    data["supervisor"] = {"max_overruns": 1_000_000}
-    data.setdefault("hal", {})["read_timeout_s"] = 0.1
-    data["hal"]["can"]["command_timeout_s"] = 0.1
+    """config/vcan-vm.yaml as shipped (the VM's profile), with this test's socket and
+    recording paths, the channel and JSON logs; ``GRIPPERD_HIL_RATE_HZ`` sets the rate."""
+    data = yaml.safe_load((ROOT / "config" / "vcan-vm.yaml").read_text())
+    if HIL_RATE_HZ is not None:
+        data["control"]["rate_hz"] = HIL_RATE_HZ
     data.setdefault("log", {})["format"] = "json"
     data["hal"]["can"]["channel"] = CHANNEL
     data["control_socket"] = {"path": str(tmp_path / "ctl.sock"), "group": None, "mode": 0o600}

@@ -27,7 +27,6 @@ from gripperd.sim.plot import read_trace
 from tests.daemon_harness import wait_status
 from tests.hil.conftest import (
     CHANNEL,
-    HIL_RATE_HZ,
     ROOT,
     connect_socket,
     read_candump,
@@ -130,7 +129,8 @@ def test_step_over_can_settles_as_in_sim(
     command_id = FrameId.COMMAND_FD if layout == "fd" else FrameId.COMMAND
     sync_id = FrameId.SYNC_FD if layout == "fd" else FrameId.SYNC
     commands = [_decode(i, d) for _, i, d in frames if i == command_id]
-    assert len(commands) > 0.9 * 1.2 * HIL_RATE_HZ  # one per executed tick
+    rate_hz = load_config(hil_config).control.rate_hz
+    assert len(commands) > 0.9 * 1.2 * rate_hz  # one per executed tick
     for c in commands:
         for f in range(3):
             assert int(c[f"F{f}_Coil"]) in (0, 1, 2, 3)  # one coil or none per finger

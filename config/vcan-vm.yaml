@@ -1,0 +1,48 @@
+# config/vcan.yaml for the User-Mode-Linux VM of ../shared/vcan/run-in-vcan-vm, the bench
+# of this project's development and CI machines (their kernel has no CAN): the HIL suite
+# (tests/hil) runs gripperd and the node on this file, changing only the socket and
+# recording paths, the channel and the log format.  Every key is in config/README.md.
+#
+# The VM has one slow CPU shared by gripperd and the node, and ~20 us system calls: a
+# tick's round trip through the node takes 1.3-1.9 ms at the median and ~10 ms at p99
+# (measured, 250-1000 Hz, under the other work of a shared 2-core host), so no loop rate
+# keeps its deadlines there; 1 kHz latched an overrun fault within a second, and 200 Hz
+# within 30 s.  This profile is for protocol and behaviour, not timing: the node's plant
+# and the controller advance one control period per SYNC, so control behaves as at 1 kHz
+# on the bench (config/vcan.yaml), only slower in wall time.  Timing figures: bench/.
+
+control:
+  rate_hz: 1000            # the bench's rate: the same control, tick for tick
+
+loop:
+  sleep: sleep             # never spin: the node needs the VM's only CPU
+
+hal:
+  backend: can
+  read_timeout_s: 0.1      # a round trip can take 10-50 ms when the host is busy
+  can:
+    interface: socketcan
+    channel: vcan0
+    layout: classic
+    bitrate: 1000000
+    command_timeout_s: 0.1 # the node would take a late tick for a lost gripperd
+  sim:                     # the node's plant: the same non-idealities as config/sim.yaml
+    seed: 1
+    coil_gain_error_max: 0.3
+    actuator_lag_s: 0.001
+    dead_time_ticks: 1
+    lvdt_noise_m: 2.0e-6
+    initial_pose_deg: [[10, 0], [10, 120], [10, 240]]
+
+supervisor:
+  # Every tick is late here, so the overrun budget cannot mean anything: each overrun
+  # skips a deadline, so at most 500 fit in a second at 1 kHz and 600 never trips.
+  max_overruns: 600
+
+control_socket:
+  path: /tmp/gripperd-vcan-vm.sock
+  group: null
+  mode: 0600
+
+record:
+  directory: out/records
