@@ -1,0 +1,586 @@
+"""Safety and truth under abuse over CAN (issue 10, defects 8-12), with real processes.
+
+``gripperd run`` on the ``can`` backend against ``gripperd node`` on vcan0, commanded
+through its control socket; a third party on the bus is a python-can SocketCAN socket in
+this process (``Injector``) or can-utils' ``cansend``; what went over the wire is read
+with ``candump`` and decoded with cantools from ``config/gripper.dbc``, independently of
+the project's codec.  Finger tilts come from the node's LVDT frames by the closed form
+``p = 2/(3 d r) B z`` (``d`` the lever arm, ``r`` the area ratio).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import pytest
+import yaml
+
+from gripperd.can.protocol import FaultCode, FrameId, NodeState
+from gripperd.config.schema import load_config
+from tests.daemon_harness import Client, wait_status
+from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
+
+pytestmark = [pytest.mark.hil, pytest.mark.timeout(240)]
+
+_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
+assert isinstance(_loaded, cantools.database.can.Database)
+DBC = _loaded
+LVDT_IDS = (FrameId.LVDT_F0, FrameId.LVDT_F1, FrameId.LVDT_F2)
+
+Frame = tuple[float, int, bytes]
+
+
+def decode(ident: int, data: bytes) -> dict[str, float]:
+    decoded = DBC.decode_message(ident, data, decode_choices=False)
+    assert isinstance(decoded, dict)
+    return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
+
+
+def command_frame(seq: int, coil: int = 3, level: int = 255) -> can.Message:
+    values: dict[str, int] = {"Seq": seq & 0xFF}
+    for f in range(3):
+        values[f"F{f}_Coil"] = coil
+        values[f"F{f}_Force"] = level
+    data = DBC.encode_message(FrameId.COMMAND, values, scaling=False)
+    return can.Message(arbitration_id=FrameId.COMMAND, data=data, is_extended_id=False)
+
+
+def lvdt_frame(
+    finger: int, seq: int, counts: list[int], state: NodeState, flag: int = 0
+) -> can.Message:
+    values: dict[str, int] = {f"F{finger}_Lvdt{i}": counts[i] for i in range(3)}
+    values |= {"Seq": seq & 0xFF, "LvdtInvalid": flag, "NodeState": int(state)}
+    data = DBC.encode_message(LVDT_IDS[finger], values, scaling=False)
+    return can.Message(arbitration_id=LVDT_IDS[finger], data=data, is_extended_id=False)
+
+
+class Injector:
+    """A third party on the bus: ``react(msg)`` answers every frame it sees (the frames
+    gripperd and the node send), with the frames it returns; ``sent`` counts them."""
+
+    def __init__(self, react: Callable[[can.Message], list[can.Message]]) -> None:
+        self.react = react
+        self.sent = 0
+        self.first_sent_at = math.inf
+        self._stop = threading.Event()
+        self._bus = can.Bus(interface="socketcan", channel=CHANNEL)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._bus.recv(0.01)
+            if msg is None:
+                continue
+            for out in self.react(msg):
+                try:
+                    self._bus.send(out)
+                except can.CanError:
+                    continue
+                if not self.sent:
+                    self.first_sent_at = time.time()
+                self.sent += 1
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._bus.shutdown()
+
+
+@pytest.fixture
+def inject() -> Iterator[Callable[[Callable[[can.Message], list[can.Message]]], Injector]]:
+    started: list[Injector] = []
+
+    def _start(react: Callable[[can.Message], list[can.Message]]) -> Injector:
+        started.append(Injector(react))
+        return started[-1]
+
+    yield _start
+    for i in started:
+        i.stop()
+
+
+def configure(hil_config: Path, **sections: dict[str, Any]) -> dict[str, Any]:
+    data: dict[str, Any] = yaml.safe_load(hil_config.read_text())
+    for name, values in sections.items():
+        data[name] = {**data.get(name, {}), **values}
+    hil_config.write_text(yaml.safe_dump(data))
+    return data
+
+
+def start_pair(spawn: Any, hil_config: Path) -> tuple[Any, Any, Client]:
+    data = yaml.safe_load(hil_config.read_text())
+    node = spawn("node", "node", "--config", str(hil_config))
+    node.wait_event("node_started", timeout=60)
+    run = spawn("gripperd", "run", "--config", str(hil_config))
+    return node, run, connect_socket(Path(data["control_socket"]["path"]), run)
+
+
+def enable_and_move(client: Client, alpha_deg: float = 20.0) -> None:
+    assert client("enable")["state"] == "enabled"
+    assert client("jog", finger=0, alpha_deg=alpha_deg, phi_deg=60.0)["ok"]
+    wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)
+
+
+def reset_and_move(client: Client, timeout_s: float = 30.0) -> None:
+    """The operator's reset (repeated while its cause holds), then control works again."""
+    deadline = time.monotonic() + timeout_s
+    while not (reply := client("reset"))["ok"]:
+        assert time.monotonic() < deadline, reply
+        time.sleep(0.2)
+    assert reply == {"ok": True, "state": "disabled"}
+    enable_and_move(client)
+
+
+def stop(run: Any, node: Any) -> None:
+    run.popen.send_signal(signal.SIGTERM)
+    assert run.finish(timeout=30) == 0, "\n".join(run.raw[-20:])
+    node.popen.send_signal(signal.SIGTERM)
+    assert node.finish(timeout=30) == 0, "\n".join(node.raw[-20:])
+
+
+def tilts_deg(frames: list[Frame], hil_config: Path, t0: float, t1: float) -> list[float]:
+    """Every finger's tilt [deg] from the node's LVDT frames received in ``(t0, t1)``
+    (frames flagged invalid carry none)."""
+    finger = load_config(hil_config).finger
+    g = 2.0 / (3.0 * finger.lever_arm_m * finger.area_ratio)
+    out = []
+    for ts, ident, data in frames:
+        if ident not in LVDT_IDS or not t0 < ts < t1:
+            continue
+        f = LVDT_IDS.index(FrameId(ident))
+        d = decode(ident, data)
+        if d["LvdtInvalid"]:  # no measurement in it
+            continue
+        z = [d[f"F{f}_Lvdt{i}"] for i in range(3)]
+        p1 = g * (z[0] - 0.5 * (z[1] + z[2]))
+        p2 = g * math.sqrt(3.0) / 2.0 * (z[1] - z[2])
+        out.append(math.degrees(math.asin(min(1.0, math.hypot(p1, p2)))))
+    return out
+
+
+def of(
+    frames: list[Frame], ident: int, t0: float = -math.inf, t1: float = math.inf
+) -> list[dict[str, float]]:
+    return [decode(i, d) for ts, i, d in frames if i == ident and t0 < ts < t1]
+
+
+# -- defect 8: the host's state on the wire; a faulted host's node obeys nobody --------------------
+
+
+def test_the_heartbeat_carries_gripperds_fault_and_nobody_moves_a_finger_meanwhile(
+    hil_config: Path, spawn: Any, candump: Any, inject: Any
+) -> None:
+    """gripperd latched measurement_invalid (the node's plant reads NaN for 50 ms): its
+    heartbeat said ACTIVE, fault 0, and a second sender's coil-on COMMANDs drove the
+    fingers out of the hemisphere.  Now the heartbeat says FAULT (LVDT_INVALID) and the
+    node, seeing it, refuses every command whoever sends it."""
+    configure(hil_config, hal={"sim": {
+        **yaml.safe_load(hil_config.read_text())["hal"]["sim"],
+        "faults": [{"kind": "nan", "finger": 1, "start_s": 5.0, "duration_s": 0.05}],
+    }})  # fmt: skip
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)  # disabled: the fingers come to rest
+    s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
+    assert s["fault"]["code"] == "measurement_invalid"
+    time.sleep(0.5)  # the node has heard gripperd's fault
+    t_attack = time.time()
+
+    def attack(msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id in (FrameId.SYNC, FrameId.COMMAND):  # race ahead, and after
+            return [command_frame(msg.data[0])]
+        return []
+
+    attacker = inject(attack)
+    time.sleep(1.5)
+    attacker.stop()
+    t_end = time.time()
+    assert attacker.sent > 100
+    time.sleep(0.3)
+    reset_and_move(client)  # gripperd's reset releases what the attack latched on the node
+    t_reset = time.time()
+    time.sleep(0.3)
+    client.close()
+    stop(run, node)
+    frames = read_candump(dump)
+    beats = of(frames, FrameId.HEARTBEAT_GRIPPERD, t_attack - 0.4, t_end)
+    assert beats
+    assert {(b["State"], b["Fault"]) for b in beats} == {(NodeState.FAULT, FaultCode.LVDT_INVALID)}
+    node_beats = of(frames, FrameId.HEARTBEAT_NODE, t_attack - 0.4, t_attack)
+    assert {(b["State"], b["Fault"]) for b in node_beats} == {
+        (NodeState.IDLE, FaultCode.HOST_FAULT)
+    }
+    before = max(tilts_deg(frames, hil_config, t_attack - 0.4, t_attack))
+    during = tilts_deg(frames, hil_config, t_attack, t_end)
+    assert before < 1.0  # at rest
+    assert len(during) > 300
+    assert max(during) < 1.0, "a finger moved while gripperd was in fault"
+    after = of(frames, FrameId.HEARTBEAT_GRIPPERD, t_reset + 0.15, math.inf)
+    assert after
+    assert all(b["Fault"] == FaultCode.NONE and b["State"] in (1, 2) for b in after)
+
+
+def test_a_second_sender_cannot_drive_a_finger_while_gripperd_controls_it(
+    hil_config: Path, spawn: Any, candump: Any, inject: Any
+) -> None:
+    """With gripperd healthy the same attack took a finger to 36 deg before gripperd's
+    envelope tripped.  The node now drops its coils for a tick with two different
+    COMMANDs and latches SEQUENCE within a few ticks; gripperd latches it too."""
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    time.sleep(1.0)  # holding 20 deg
+
+    def attack(msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id in (FrameId.SYNC, FrameId.COMMAND):
+            return [command_frame(msg.data[0])]
+        return []
+
+    attacker = inject(attack)
+    s = wait_status(client, lambda s: s["state"] == "fault")
+    time.sleep(1.0)
+    attacker.stop()
+    t_end = time.time()
+    assert "sequence" in s["fault"]["message"], s["fault"]
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+    frames = read_candump(dump)
+    t_attack = attacker.first_sent_at
+    faulted = [
+        ts
+        for ts, i, d in frames
+        if i in LVDT_IDS and ts > t_attack and decode(i, d)["NodeState"] == NodeState.FAULT
+    ]
+    assert faulted, "the node never latched"
+    # each tick gives one piece of evidence at least: its frame, or gripperd's command
+    # after its own (then its second frame is a harmless copy of its first)
+    its = [
+        ts
+        for ts, i, d in frames
+        if i == FrameId.COMMAND
+        and t_attack <= ts <= faulted[0]
+        and all(int(decode(i, d)[f"F{f}_Coil"]) == 3 for f in range(3))
+    ]
+    assert len(its) <= 2 * load_config(hil_config).hal.can.sequence_max_errors + 2
+    node_beats = of(frames, FrameId.HEARTBEAT_NODE, faulted[0], t_end)
+    assert node_beats
+    assert all(b["Fault"] == FaultCode.SEQUENCE for b in node_beats)
+    assert max(tilts_deg(frames, hil_config, t_attack, t_end)) < 23.0  # held 20, barely moved
+
+
+def test_the_nodes_own_envelope_stops_a_rogue_master(
+    hil_config: Path, spawn: Any, candump: Any
+) -> None:
+    """No gripperd at all: a rogue master (heartbeats, SYNCs, coil 3 on every finger) owns
+    the node.  Before, the fingers left the hemisphere; the node's envelope now latches
+    before they pass it (it trips on where they would coast to with the coils off)."""
+    cfg = load_config(hil_config)
+    dump = candump()
+    node = spawn("node", "node", "--config", str(hil_config))
+    node.wait_event("node_started", timeout=60)
+    with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
+        t_end = time.monotonic() + 3.0
+        seq, counter, next_beat = 0, 0, 0.0
+        while time.monotonic() < t_end:
+            now = time.monotonic()
+            if now >= next_beat:
+                counter = (counter + 1) & 0xFF
+                hb = DBC.encode_message(
+                    FrameId.HEARTBEAT_GRIPPERD,
+                    {"State": 2, "Fault": 0, "Counter": counter, "SeqErrors": 0},
+                )
+                bus.send(
+                    can.Message(
+                        arbitration_id=FrameId.HEARTBEAT_GRIPPERD, data=hb, is_extended_id=False
+                    )
+                )
+                next_beat = now + 0.05
+            seq = (seq + 1) & 0xFF
+            bus.send(
+                can.Message(arbitration_id=FrameId.SYNC, data=bytes([seq]), is_extended_id=False)
+            )
+            time.sleep(0.001)
+            bus.send(command_frame(seq))
+            time.sleep(0.001)
+    time.sleep(0.3)
+    node.popen.send_signal(signal.SIGTERM)
+    assert node.finish(timeout=30) == 0
+    frames = read_candump(dump)
+    tilts = tilts_deg(frames, hil_config, -math.inf, math.inf)
+    assert max(tilts) > 30.0  # it drove them far ...
+    assert max(tilts) < cfg.hal.can.node_max_alpha_deg + 1.5  # ... and no further
+    stops = of(frames, FrameId.ESTOP_NODE)
+    assert stops
+    assert {s["Fault"] for s in stops} == {FaultCode.ENVELOPE}
+    fault = node.wait_event("node_fault", timeout=5)
+    assert fault["fault"] == "ENVELOPE"
+
+
+# -- defect 9: the link goes down and up ----------------------------------------------------------
+
+
+def _link(state: str) -> None:
+    subprocess.run(["ip", "link", "set", CHANNEL, state], check=True, timeout=10)
+
+
+@pytest.mark.parametrize("down_s", [1.0, 5.0])
+def test_a_link_down_latches_a_fault_gripperd_lives_and_reset_works(
+    hil_config: Path, spawn: Any, down_s: float
+) -> None:
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    try:
+        _link("down")
+        time.sleep(down_s)
+    finally:
+        _link("up")
+    s = wait_status(client, lambda s: s["state"] == "fault")
+    assert s["fault"]["code"] == "hal"
+    assert s["fault"]["message"].startswith(("bus_error", "heartbeat_timeout")), s["fault"]
+    assert run.popen.poll() is None, "gripperd died with the link"
+    assert node.popen.poll() is None, "the node died with the link"
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+    assert "Traceback" not in "\n".join(run.raw + node.raw)
+
+
+def test_ten_short_link_downs_in_a_row(hil_config: Path, spawn: Any) -> None:
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    for cycle in range(10):
+        try:
+            _link("down")
+            time.sleep(0.3)
+        finally:
+            _link("up")
+        time.sleep(0.3)
+        assert run.popen.poll() is None, f"gripperd died at cycle {cycle + 1}"
+        assert node.popen.poll() is None, f"the node died at cycle {cycle + 1}"
+        assert client("status")["state"] == "fault"  # latched
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+
+
+# -- defects 10 and 11: what is a measurement -----------------------------------------------------
+
+
+def test_frames_received_before_their_sync_are_never_a_measurement(
+    hil_config: Path, spawn: Any, inject: Any
+) -> None:
+    """A sender that answers SYNC s with finger 0 at 40 deg for tick s + 1: its frame is
+    queued before gripperd's next SYNC.  Taken, it would latch envelope (35 deg); it is
+    no answer, and the stream latches a fault (a 60 s cangen flood had two such frames
+    taken as measurements)."""
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    cfg = load_config(hil_config)
+    z_m = 1.5 * 0.015 * math.sin(math.radians(40.0))  # finger 0 at (40, 0) deg
+    counts = [round(z * cfg.finger.lvdt_counts_per_m) for z in (z_m, -z_m / 2, -z_m / 2)]
+
+    def forge(msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id == FrameId.SYNC:
+            return [lvdt_frame(0, msg.data[0] + 1, counts, NodeState.ACTIVE)]
+        return []
+
+    attacker = inject(forge)
+    s = wait_status(client, lambda s: s["state"] == "fault")
+    attacker.stop()
+    assert s["fault"]["code"] == "hal", s["fault"]  # never envelope: no forged measurement
+    # queued before its SYNC: early, a sequence fault; sent late, after the SYNC: it meets
+    # the node's own F0 (sent first) before the tick is complete, a conflict
+    assert s["fault"]["message"].startswith(("sequence", "node_sequence", "lvdt_conflict"))
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+
+
+def test_a_forged_frame_flagged_invalid_ahead_of_the_nodes_latches_a_fault(
+    hil_config: Path, spawn: Any, candump: Any, inject: Any
+) -> None:
+    """It latched nothing, and 1411 coil-on COMMANDs followed over 5 s."""
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    last: dict[int, bytes] = {}
+
+    def forge(msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id == FrameId.LVDT_F0:
+            last[0] = bytes(msg.data)
+        if msg.arbitration_id == FrameId.SYNC and 0 in last:
+            data = bytearray(last[0])
+            data[6] = msg.data[0]  # this tick's seq
+            data[7] |= 0x01  # LvdtInvalid, readings that look fine
+            return [can.Message(arbitration_id=FrameId.LVDT_F0, data=data, is_extended_id=False)]
+        return []
+
+    attacker = inject(forge)
+    s = wait_status(client, lambda s: s["state"] == "fault")
+    t_fault = time.time()
+    time.sleep(1.0)
+    attacker.stop()
+    assert s["fault"]["code"] in ("measurement_invalid", "hal"), s["fault"]
+    if s["fault"]["code"] == "hal":
+        assert s["fault"]["message"].startswith(("lvdt_conflict", "sequence", "node_sequence"))
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+    frames = read_candump(dump)
+    t_attack = attacker.first_sent_at
+    syncs = [ts for ts, i, _ in frames if i == FrameId.SYNC and t_attack <= ts <= t_fault]
+    assert len(syncs) < 200  # status polls every 20 ms: a few ticks, seen late
+    on = [c for c in of(frames, FrameId.COMMAND, t_fault + 0.05, t_fault + 1.0)
+          if any(int(c[f"F{f}_Coil"]) for f in range(3))]  # fmt: skip
+    assert not on, f"{len(on)} coil-on COMMANDs after the fault"
+
+
+# -- defect 12: foreign streams, the node's e-stop -------------------------------------------------
+
+
+def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
+    hil_config: Path, spawn: Any, candump: Any, inject: Any
+) -> None:
+    """An old SYNC after each of gripperd's made its COMMANDs stale at the node: a finger
+    sagged 9 deg with gripperd 'enabled' and no fault."""
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+
+    def rogue(msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id == FrameId.SYNC:
+            old = (msg.data[0] - 10) & 0xFF
+            return [
+                can.Message(arbitration_id=FrameId.SYNC, data=bytes([old]), is_extended_id=False)
+            ]
+        return []
+
+    attacker = inject(rogue)
+    s = wait_status(client, lambda s: s["state"] == "fault")
+    time.sleep(0.5)
+    attacker.stop()
+    assert "sequence" in s["fault"]["message"], s["fault"]
+    reset_and_move(client)
+    client.close()
+    stop(run, node)
+    frames = read_candump(dump)
+    t0 = attacker.first_sent_at
+    faulted = next(
+        ts for ts, i, d in frames
+        if i in LVDT_IDS and ts > t0 and decode(i, d)["NodeState"] == NodeState.FAULT
+    )  # fmt: skip
+    ours = [ts for ts, i, d in frames if i == FrameId.SYNC and t0 <= ts <= faulted]
+    assert len(ours) <= 2 * load_config(hil_config).hal.can.sequence_max_errors  # ours and its
+    node_fault = node.wait_event("node_fault", timeout=5)
+    assert node_fault["fault"] == "SEQUENCE"
+
+
+def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
+    tmp_path: Path, hil_config: Path, spawn: Any
+) -> None:
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    second_cfg = tmp_path / "second.yaml"
+    data = yaml.safe_load(hil_config.read_text())
+    data["control_socket"]["path"] = str(tmp_path / "second.sock")
+    second_cfg.write_text(yaml.safe_dump(data))
+    second = spawn("gripperd-2", "run", "--config", str(second_cfg))
+    s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
+    assert "sequence" in s["fault"]["message"], s["fault"]
+    fault = node.wait_event("node_fault", timeout=30)
+    assert fault["fault"] == "SEQUENCE"
+    second.popen.send_signal(signal.SIGTERM)
+    second.finish(timeout=30)
+    assert "Traceback" not in "\n".join(second.raw)
+    time.sleep(0.3)
+    reset_and_move(client)  # the second one is gone: the first one resets and runs
+    client.close()
+    stop(run, node)
+
+
+def test_only_gripperds_reset_releases_the_nodes_estop(
+    hil_config: Path, spawn: Any, candump: Any
+) -> None:
+    """A well-formed CLEAR from anyone released the node's own e-stop button."""
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    node.popen.send_signal(signal.SIGUSR1)  # the node's e-stop button
+    wait_status(client, lambda s: s["state"] == "fault")
+    for payload in ("00000001", "000001", "00000102", "00000203"):  # v2 and v1 CLEARs
+        subprocess.run(["cansend", CHANNEL, f"001#{payload}"], check=True, timeout=10)
+        time.sleep(0.05)
+    time.sleep(0.3)
+    s = client("status")
+    assert s["state"] == "fault"
+    assert s["fault"]["cause_active"], "someone else's CLEAR released the node's e-stop"
+    t_reset = time.time()
+    assert client("reset") == {"ok": True, "state": "disabled"}  # gripperd's reset edge
+    enable_and_move(client)
+    client.close()
+    stop(run, node)
+    frames = read_candump(dump)
+    clears = [c for c in of(frames, FrameId.ESTOP_GRIPPERD, t_reset - 0.01) if c["Action"] == 0]
+    assert clears  # gripperd's CLEAR, echoing the node's heartbeat counter
+    beats = [b["Counter"] for b in of(frames, FrameId.HEARTBEAT_NODE, t_reset - 0.5, t_reset + 0.1)]
+    assert clears[0]["Challenge"] in beats
+
+
+def test_a_random_flood_latches_nothing_and_moves_no_finger(
+    hil_config: Path, spawn: Any, candump: Any
+) -> None:
+    """The foreign-sender evidence is no false alarm: a flood hits gripperd's and the
+    node's identifiers by chance (4 and 8 of 2048), one frame at a time."""
+    dump = candump()
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    time.sleep(1.0)
+    t0 = time.time()
+    gen = subprocess.run(
+        ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", "2000"],
+        timeout=120,
+        check=False,
+        capture_output=True,
+    )
+    t1 = time.time()
+    assert gen.returncode == 0, gen.stderr
+    s = client("status")
+    assert s["state"] == "enabled", s["fault"]
+    client.close()
+    stop(run, node)
+    answers, last_sync = [], -1  # the node's: the flood's LVDT_F0 frames rarely match
+    for ts, ident, data in read_candump(dump):
+        if ident == FrameId.SYNC and len(data) == 1:
+            last_sync = data[0]
+        elif ident == FrameId.LVDT_F0 and len(data) == 8 and data[6] == last_sync:
+            answers.append((ts, ident, data))
+    finger0 = tilts_deg(answers, hil_config, t0, t1)
+    assert len(finger0) > 500
+    assert min(finger0) > 18.0
+    assert max(finger0) < 22.0  # held at 20 deg within the chatter
+
+
+# -- defect 13: the VM's profile runs in the VM -------------------------------------------------
+
+
+def test_the_shipped_vm_profile_holds_a_pose_without_a_fault(hil_config: Path, spawn: Any) -> None:
+    """config/vcan-vm.yaml as shipped (paths aside): 10 s enabled, holding, no fault.
+    config/vcan.yaml latched an overrun fault within 6 s here."""
+    node, run, client = start_pair(spawn, hil_config)
+    enable_and_move(client)
+    time.sleep(10.0)
+    s = client("status")
+    assert s["state"] == "enabled", s["fault"]
+    assert s["loop"]["ticks"] > 1000  # it ran (slowly: the VM shares a busy host)
+    client.close()
+    stop(run, node)
