@@ -25,7 +25,12 @@ class BusOpenError(GripperdError):
 
 
 def bus_kwargs(cfg: CanConfig, receive_ids: Iterable[int]) -> dict[str, Any]:
-    """The keyword arguments of ``can.Bus`` for ``cfg``, filtering on ``receive_ids``."""
+    """The keyword arguments of ``can.Bus`` for ``cfg``, filtering on ``receive_ids``.
+
+    The filters keep the order of ``receive_ids`` (the busiest first): python-can's
+    software filtering (``virtual``, interfaces without kernel filters) tries them in
+    turn for every frame.
+    """
     kwargs: dict[str, Any] = {
         "interface": cfg.interface,
         "channel": cfg.channel,
@@ -33,7 +38,7 @@ def bus_kwargs(cfg: CanConfig, receive_ids: Iterable[int]) -> dict[str, Any]:
         "receive_own_messages": cfg.receive_own_messages,
         "can_filters": [
             {"can_id": int(i), "can_mask": 0x7FF, "extended": False}
-            for i in sorted(set(receive_ids))
+            for i in dict.fromkeys(receive_ids)  # in the caller's order, once each
         ],
     }
     if cfg.interface not in _OS_CONFIGURED:

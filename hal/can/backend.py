@@ -123,7 +123,8 @@ CLEAR_RETRIES: Final = 3
 WALL_CLOCK_TIMESTAMPS: Final = frozenset({"socketcan", "virtual"})
 _HEARTBEAT_NODE: Final = int(FrameId.HEARTBEAT_NODE)
 _ESTOP_NODE: Final = int(FrameId.ESTOP_NODE)
-_ACTIVE: Final = int(NodeState.ACTIVE)
+#: The states below ACTIVE (BOOT, IDLE) as bits of a tick's state set.
+_BELOW_ACTIVE: Final = (1 << int(NodeState.ACTIVE)) - 1
 _FAULT: Final = int(NodeState.FAULT)
 _MAX_STATE: Final = int(max(NodeState))
 
@@ -239,8 +240,8 @@ class CanBackend(Backend):
         # copy must equal the frame taken); two lists swapped per tick, no allocation.
         self._taken: list[can.Message | None] = [None] * n_lvdt
         self._taken_before: list[can.Message | None] = [None] * n_lvdt
-        self._tick_max = -1  # the worst and the best node state of this tick's frames
-        self._tick_min = _MAX_STATE + 1
+        self._nothing_taken: tuple[None, ...] = (None,) * n_lvdt
+        self._tick_states = 0  # bit s set: a frame of this tick said NodeState s
         self._sequence_what = ""
         self._last_raised = ""
         self._forget_session()
@@ -407,8 +408,7 @@ class CanBackend(Backend):
         taken = self._taken_before  # this tick's frames go where the oldest were
         self._taken_before = self._taken
         self._taken = taken
-        for i in range(len(taken)):
-            taken[i] = None
+        taken[:] = self._nothing_taken  # in place, no allocation
         if not sent:
             self.counters.timeouts += 1
             self._check_health(now)
@@ -419,7 +419,10 @@ class CanBackend(Backend):
             raise bus_error(exc, "receive") from exc
         self._check_health(now)
         if done:
-            self._check_node_follows()
+            if self._commanding and self._tick_states & _BELOW_ACTIVE:
+                self._node_not_following()
+            else:
+                self._idle_ticks = 0
         return done
 
     def _write(self, command: CoilCommand) -> None:
@@ -468,8 +471,7 @@ class CanBackend(Backend):
         pending = self._all_pending
         deadline = now + timeout_s
         remaining = timeout_s
-        self._tick_max = -1
-        self._tick_min = _MAX_STATE + 1
+        self._tick_states = 0
         while remaining > 0.0:
             msg = recv(remaining)
             if msg is not None:
@@ -481,14 +483,14 @@ class CanBackend(Backend):
                     if not pending:
                         out.seq = seq
                         self.counters.ticks += 1
-                        self.node.lvdt_state = self._tick_max
+                        self.node.lvdt_state = self._tick_states.bit_length() - 1  # worst
                         return True
             remaining = deadline - clock()
         counters = self.counters
         counters.timeouts += 1
         counters.lvdt_missing += pending.bit_count()
-        if self._tick_max >= 0:  # what did arrive still tells the node's state
-            self.node.lvdt_state = self._tick_max
+        if self._tick_states:  # what did arrive still tells the node's state
+            self.node.lvdt_state = self._tick_states.bit_length() - 1
         return False
 
     def _lvdt(self, msg: can.Message, finger: int, seq: int, pending: int, out: Measurement) -> int:
@@ -522,8 +524,7 @@ class CanBackend(Backend):
         if state > _MAX_STATE:
             self.counters.bad_payload += 1
         else:
-            self._tick_max = max(self._tick_max, state)
-            self._tick_min = min(self._tick_min, state)
+            self._tick_states |= 1 << state
         return pending & ~bit
 
     def _other_tick(self, msg: can.Message, finger: int, seq: int, received: int) -> None:
@@ -626,11 +627,10 @@ class CanBackend(Backend):
                 f"{evidence.window_s:g} s betray it (first: {self._sequence_what})",
             )
 
-    def _check_node_follows(self) -> None:
-        """After a complete read: the node must be ACTIVE while gripperd commands it."""
-        if not self._commanding or self._tick_min >= _ACTIVE:
-            self._idle_ticks = 0
-            return
+    def _node_not_following(self) -> None:
+        """A complete read said IDLE or BOOT while gripperd commands the node: a fault
+        after ``IDLE_TICKS`` of them in a row (the node must be ACTIVE)."""
+        states = self._tick_states
         self._idle_ticks += 1
         if self._idle_ticks < IDLE_TICKS:
             return
@@ -639,7 +639,8 @@ class CanBackend(Backend):
         code = "node_command_timeout" if node.fault == FaultCode.COMMAND_TIMEOUT else "node_idle"
         raise HalFaultError(
             code,
-            f"the node answers {NodeState(self._tick_min).name} for {self._idle_ticks} ticks "
+            f"the node answers {NodeState((states & -states).bit_length() - 1).name} for "
+            f"{self._idle_ticks} ticks "
             f"while gripperd commands it (its heartbeat says {said})",
         )
 
@@ -722,6 +723,7 @@ class CanBackend(Backend):
 
     # -- helpers ----------------------------------------------------------------------------------
     def _open_bus(self) -> can.BusABC:
+        # The LVDT ids first: buses that filter in software (virtual) try them in order.
         ids = (*self.layout.lvdt_ids, _HEARTBEAT_NODE, _ESTOP_NODE, *sorted(self._own_ids))
         try:
             return self._bus_factory(self.config, ids)
@@ -738,9 +740,8 @@ class CanBackend(Backend):
         self._forget_session()
         self._heartbeat_due = now
         self._evidence.reset()
-        for i in range(len(self._taken)):
-            self._taken[i] = None
-            self._taken_before[i] = None
+        self._taken[:] = self._nothing_taken
+        self._taken_before[:] = self._nothing_taken
         self._watch.start(now)
 
     def _forget_session(self) -> None:
