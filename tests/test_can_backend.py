@@ -1301,3 +1301,29 @@ def test_report_fault_never_raises_on_a_bus_that_is_down(chan: Chan, node: Node)
         backend.read(Measurement())  # overdue: the heartbeat goes out with the next tick
     beats = decoded_heartbeats(node.frames(FrameId.HEARTBEAT_GRIPPERD, at_least=3))
     assert beats[-1].state is NodeState.FAULT
+
+
+def test_a_state_change_heartbeat_the_buffer_dropped_goes_with_the_next_write(
+    chan: Chan, listener: can.BusABC
+) -> None:
+    """After a reset the node must hear IDLE before gripperd's commands, not 100 ms later."""
+    made: list[FlakyBus] = []
+    error = can.CanOperationError("Failed to transmit: No buffer space available", errno.ENOBUFS)
+    clock = ManualClock()
+    backend = make_backend(
+        chan,
+        heartbeat_period_s=PERIOD,
+        node_timeout_s=10.0,
+        clock=clock,
+        bus_factory=flaky_factory(error, made),
+    )
+    with backend:
+        backend.report_fault("envelope")
+        drain(listener)
+        made[0].fail = lambda msg: msg.arbitration_id == FrameId.HEARTBEAT_GRIPPERD
+        backend.report_fault(None)  # dropped: the send buffer was full
+        made[0].fail = lambda _msg: False
+        clock.t += STEP
+        backend.write(CoilCommand())
+        beats = decoded_heartbeats(drain(listener))
+    assert [b.state for b in beats] == [NodeState.IDLE]

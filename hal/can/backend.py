@@ -72,6 +72,7 @@ and repeats it every heartbeat period until ``clear_estop``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -331,9 +332,10 @@ class CanBackend(Backend):
         if self._link is not None:
             now = self._clock()
             self._heartbeat_due = now
-            try:
+            sent = self.counters.heartbeats_sent
+            with contextlib.suppress(HalFaultError):  # the bus is down: the tick says so
                 self._send_heartbeat(now)
-            except HalFaultError:  # the bus is down: the tick raises it, the schedule retries
+            if self.counters.heartbeats_sent == sent:  # failed or dropped: the next write
                 self._heartbeat_due = now
 
     def service(self, timeout_s: float = 0.0) -> None:
