@@ -486,8 +486,14 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
 
 
 def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
-    tmp_path: Path, hil_config: Path, spawn: Any
+    tmp_path: Path, hil_config: Path, spawn: Any, candump: Any
 ) -> None:
+    """A second `gripperd run` on the same bus made the first one's COMMANDs stale at the
+    node, and nobody noticed.  Now the first latches `sequence`; the second latches it
+    too, or refuses to start (its first read sees the first one's frames: exit 1, the
+    fault logged); the node latches SEQUENCE while both stream, and holds its coils off
+    for the first one's FAULT heartbeat in any case."""
+    dump = candump()
     node, run, client = start_pair(spawn, hil_config)
     enable_and_move(client)
     second_cfg = tmp_path / "second.yaml"
@@ -495,17 +501,30 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     data["control_socket"]["path"] = str(tmp_path / "second.sock")
     second_cfg.write_text(yaml.safe_dump(data))
     second = spawn("gripperd-2", "run", "--config", str(second_cfg))
+    # the SEQUENCE class: foreign frames, or two different answers for one seq
+    kinds = ("sequence", "node_sequence", "lvdt_conflict")
     s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
-    assert "sequence" in s["fault"]["message"], s["fault"]
-    fault = node.wait_event("node_fault", timeout=30)
-    assert fault["fault"] == "SEQUENCE"
-    second.popen.send_signal(signal.SIGTERM)
+    assert s["fault"]["message"].startswith(kinds), s["fault"]
+    fault = second.wait_event("fault", timeout=60)
+    assert any(k in str(fault.get("error", "")) for k in kinds), fault
+    time.sleep(1.5)
+    kept_running = second.popen.poll() is None
+    if kept_running:
+        second.popen.send_signal(signal.SIGTERM)
     second.finish(timeout=30)
+    assert second.popen.returncode in (0, 1)
     assert "Traceback" not in "\n".join(second.raw)
+    t1 = time.time()
+    if kept_running:  # both streamed: the node saw it too
+        assert node.wait_event("node_fault", timeout=5)["fault"] == "SEQUENCE"
     time.sleep(0.3)
     reset_and_move(client)  # the second one is gone: the first one resets and runs
     client.close()
     stop(run, node)
+    beats = of(read_candump(dump), FrameId.HEARTBEAT_NODE, t1 - 0.5, t1)
+    assert beats
+    coils_off = {(NodeState.FAULT, FaultCode.SEQUENCE), (NodeState.IDLE, FaultCode.HOST_FAULT)}
+    assert {(b["State"], b["Fault"]) for b in beats} <= coils_off
 
 
 def test_only_gripperds_reset_releases_the_nodes_estop(
