@@ -1061,9 +1061,10 @@ def test_a_rogue_sync_stream_latches_sequence_within_a_few_ticks(chan: Chan, nod
         assert backend.counters.foreign_frames == n
         assert backend.counters.sequence_faults == 1
         node.answer = lambda seq: lvdt_frames(CLASSIC, seq)  # the rogue stops
-        with pytest.raises(HalFaultError, match="sequence"):
-            backend.read(Measurement())  # held: not a whole window without one yet
-        clock.t += backend.config.sequence_window_s + STEP
+        window = backend.config.sequence_window_ticks
+        for _ in range(window - 1):  # held until a whole window (ticks) without one
+            with pytest.raises(HalFaultError, match="sequence"):
+                backend.read(Measurement())
         backend.read(Measurement())  # the cause is gone
 
 
@@ -1087,7 +1088,8 @@ def test_the_nodes_rising_seq_errors_latch_sequence(chan: Chan, node: Node) -> N
         node.heartbeat_seq_errors = 2  # below sequence_max_errors: tolerated
         while backend.node.sequence_errors != 2:
             backend.read(Measurement())
-        clock.t += backend.config.sequence_window_s + STEP  # a window passes
+        for _ in range(backend.config.sequence_window_ticks):  # a window passes
+            backend.read(Measurement())
         node.heartbeat_seq_errors = 2 + backend.config.sequence_max_errors
         err = read_until_fault(backend)
     assert err.code == "sequence"

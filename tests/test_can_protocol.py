@@ -503,35 +503,35 @@ def test_seq_age() -> None:
 
 
 def test_evidence_window_trips_on_max_events_within_the_window() -> None:
-    w = EvidenceWindow(max_events=3, window_s=0.125)  # binary fractions: exact sums
-    assert not w.add(10.0)
-    assert not w.add(10.0625)
-    assert not w.add(10.25)  # the first is 0.25 s old: only two within the window
-    assert not w.add(10.3125)
-    assert w.add(10.375)  # 10.25, 10.3125, 10.375
-    assert w.active(10.4375)
-    assert w.add(10.4375)
-    assert w.active(10.5625)  # a window after the last event: still held
-    assert not w.active(10.5626)  # a whole window without one: the cause is gone
+    w = EvidenceWindow(max_events=3, window=10)  # ticks
+    assert not w.add(100)
+    assert not w.add(101)
+    assert not w.add(120)  # the first is 20 ticks old: only two within the window
+    assert not w.add(125)
+    assert w.add(129)  # 120, 125, 129
+    assert w.active(130)
+    assert w.add(130)
+    assert w.active(139)  # 9 ticks after the last event: still held
+    assert not w.active(140)  # a whole window without one: the cause is gone
     assert not w.tripped
     assert w.total == 6
 
 
 def test_evidence_window_counts_several_events_at_once_and_resets() -> None:
-    w = EvidenceWindow(max_events=5, window_s=0.05)
-    assert not w.add(1.0, 4)
-    assert w.add(1.0, 1)
+    w = EvidenceWindow(max_events=5, window=50)
+    assert not w.add(1, 4)
+    assert w.add(1, 1)
     w.reset()
-    assert not w.active(1.0)
-    assert not w.add(1.0, 0)  # nothing happened
-    assert w.add(2.0, 200)  # more than the ring holds at once
+    assert not w.active(1)
+    assert not w.add(1, 0)  # nothing happened
+    assert w.add(2, 200)  # more than the ring holds at once
     assert w.total == 205
 
 
 def test_evidence_window_of_one_event_trips_on_the_first() -> None:
-    w = EvidenceWindow(max_events=1, window_s=1.0)
-    assert w.add(0.0)
+    w = EvidenceWindow(max_events=1, window=1)
+    assert w.add(0)
     with pytest.raises(ValueError, match="max_events"):
-        EvidenceWindow(0, 1.0)
-    with pytest.raises(ValueError, match="window_s"):
-        EvidenceWindow(1, 0.0)
+        EvidenceWindow(0, 1)
+    with pytest.raises(ValueError, match="window"):
+        EvidenceWindow(1, 0)

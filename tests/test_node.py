@@ -483,6 +483,14 @@ def test_safety_watchdogs_are_not_armed_before_start_or_while_idle() -> None:
 # -- defence in depth: the host's state, the node's own limits, foreign senders ----------------
 
 
+def quiet(rig: Rig) -> None:
+    """A whole sequence window of ticks (gripperd's SYNCs and COMMANDs) without evidence."""
+    for _ in range(rig.cfg.hal.can.sequence_window_ticks):
+        rig.sync()
+        rig.command(0, 0, 0)
+        rig.advance(PERIOD_S)
+
+
 def estops_sent(rig: Rig, since: int = 0) -> list[codec.EStop]:
     return [
         codec.decode_estop(bytes(m.data))
@@ -717,7 +725,11 @@ def test_only_gripperds_reset_releases_the_nodes_estop(rig: Rig) -> None:
     assert rig.node.challenge == (burned + 1) & 0xFF
     rig.estop(p.EStopAction.CLEAR, challenge=burned)
     assert (rig.state(), rig.fault()) == latched
-    rig.advance(rig.node.next_deadline() - rig.now)
+    quiet(rig)  # five refusals: a whole window of ticks without one first
+    burned = rig.node.challenge
+    while rig.node.challenge == burned:  # and a heartbeat sent after the last refusal
+        rig.advance(rig.node.next_deadline() - rig.now)
+    rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR)  # gripperd's reset edge, echoing the last heartbeat
     assert (rig.state(), rig.fault()) == (p.NodeState.IDLE, p.FaultCode.NONE)
     assert rig.node.counters.clears == 1
@@ -748,7 +760,7 @@ def test_a_random_flood_on_the_estop_identifier_never_releases_the_estop(rig: Ri
             rig.host_heartbeat()
             rig.advance(0.01)
     assert rig.state() in (p.NodeState.ESTOP, p.NodeState.FAULT)
-    rig.advance(1.0)  # the flood is over: a quiet window, then gripperd's reset
+    quiet(rig)  # the flood is over: a quiet window, then gripperd's reset
     rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR)
     assert rig.state() == p.NodeState.IDLE
@@ -766,13 +778,13 @@ def test_guessing_the_challenge_fast_never_releases_the_estop(rig: Rig) -> None:
         rig.now += 1e-5  # 10 us apart
     assert rig.state() == p.NodeState.ESTOP
     assert rig.node.counters.clears_refused == 256
-    rig.advance(rig.cfg.hal.can.sequence_window_s + 0.001)  # quiet
+    quiet(rig)
     rig.host_heartbeat()
     rig.estop(p.EStopAction.CLEAR, challenge=good + 7)  # a wrong one burns the challenge
     rig.estop(p.EStopAction.CLEAR, challenge=good)  # then the right one is too late
     assert rig.state() == p.NodeState.ESTOP
     burned = rig.node.challenge
-    rig.advance(rig.cfg.hal.can.sequence_window_s + 0.001)
+    quiet(rig)
     while rig.node.challenge == burned:  # a new heartbeat: a new challenge
         rig.advance(rig.node.next_deadline() - rig.now)
     rig.host_heartbeat()

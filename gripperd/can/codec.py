@@ -397,27 +397,27 @@ class SequenceTracker:
 
 
 class EvidenceWindow:
-    """Out-of-sequence or foreign frames: ``max_events`` within ``window_s`` trip it.
+    """Out-of-sequence or foreign frames: ``max_events`` within ``window`` trip it.
 
     Both sides feed it the frames that betray another sender (docs/can-protocol.md,
-    Foreign senders): ``add(now, n)`` records ``n`` events at ``now`` [s] and returns
-    whether the window is tripped.  The last ``max_events`` event times sit in a ring, so
-    an event allocates nothing.  ``active(now)``: tripped, and the last event less than
-    ``window_s`` ago (the cause still holds); a whole window without events ends it.
+    Foreign senders), on a clock of their own ticks (SYNCs sent by gripperd, received by
+    the node), so a loop that runs late or stalls counts the same as one on time:
+    ``add(now, n)`` records ``n`` events at ``now`` and returns whether the window is
+    tripped.  The last ``max_events`` event times sit in a ring, so an event allocates
+    nothing.  ``active(now)``: tripped, and the last event less than ``window`` ago (the
+    cause still holds); a whole window without events ends it.
     """
 
-    __slots__ = ("_i", "_ring", "last_s", "max_events", "total", "tripped", "window_s")
+    __slots__ = ("_i", "_ring", "last", "max_events", "total", "tripped", "window")
 
-    def __init__(self, max_events: int, window_s: float) -> None:
-        if max_events < 1 or not window_s > 0.0:
-            raise ValueError(
-                f"max_events must be >= 1 and window_s > 0, got {max_events}, {window_s}"
-            )
+    def __init__(self, max_events: int, window: float) -> None:
+        if max_events < 1 or not window > 0:
+            raise ValueError(f"max_events must be >= 1 and window > 0, got {max_events}, {window}")
         self.max_events = max_events
-        self.window_s = window_s
+        self.window = window
         self._ring = [-math.inf] * max_events
         self._i = 0
-        self.last_s = -math.inf
+        self.last = -math.inf
         self.total = 0
         self.tripped = False
 
@@ -426,11 +426,11 @@ class EvidenceWindow:
         ring = self._ring
         for k in range(len(ring)):
             ring[k] = -math.inf
-        self.last_s = -math.inf
+        self.last = -math.inf
         self.tripped = False
 
     def add(self, now: float, n: int = 1) -> bool:
-        """``n`` events at ``now``; True if ``max_events`` fell within ``window_s``."""
+        """``n`` events at ``now``; True if ``max_events`` fell within ``window``."""
         if n <= 0:
             return self.tripped
         ring = self._ring
@@ -441,13 +441,13 @@ class EvidenceWindow:
             i = (i + 1) % size
         self._i = i
         self.total += n
-        self.last_s = now
-        if now - ring[i] <= self.window_s:  # ring[i]: the max_events-th most recent
+        self.last = now
+        if now - ring[i] < self.window:  # ring[i]: the max_events-th most recent
             self.tripped = True
         return self.tripped
 
     def active(self, now: float) -> bool:
         """Whether the window is tripped and its cause still holds at ``now``."""
-        if self.tripped and now - self.last_s > self.window_s:
+        if self.tripped and now - self.last >= self.window:
             self.tripped = False
         return self.tripped

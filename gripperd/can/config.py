@@ -79,16 +79,17 @@ class CanConfig:
         5,
         doc="Frames betraying another sender (a second master, a rogue SYNC stream, two "
         "different LVDT frames or COMMANDs for one tick, the node's rising SeqErrors) within "
-        "sequence_window_s that latch SEQUENCE, on gripperd's side and on the node's",
+        "sequence_window_ticks that latch SEQUENCE, on gripperd's side and on the node's",
         ge=1,
         le=1000,
     )
-    sequence_window_s: float = param(
-        0.05,
-        doc="Window of sequence_max_errors; the cause is gone after a whole window without one",
-        unit="s",
-        gt=0,
-        le=10,
+    sequence_window_ticks: int = param(
+        50,
+        doc="Window of sequence_max_errors, in ticks (SYNCs: a late or stalled loop counts "
+        "as one on time); the cause is gone after a whole window without one",
+        unit="ticks",
+        ge=1,
+        le=100_000,
     )
     node_max_alpha_deg: float = param(
         40.0,
@@ -127,6 +128,15 @@ class CanConfig:
                     " s): one late heartbeat would be a fault",
                 )
             )
+        if self.sequence_window_ticks < self.sequence_max_errors:
+            problems.append(
+                (
+                    "sequence_window_ticks",
+                    f"{self.sequence_window_ticks} ticks hold fewer than sequence_max_errors "
+                    f"({self.sequence_max_errors}): a foreign stream of one frame per tick "
+                    "would never latch SEQUENCE",
+                )
+            )
         if self.layout == "fd" and self.data_bitrate < self.bitrate:
             problems.append(
                 (
@@ -155,25 +165,13 @@ def budget_problems(
 ) -> list[tuple[str, str]]:
     """The rules of ``can`` that need the loop rate ``rate_hz`` [Hz] (``control.rate_hz``).
 
-    The worst-case bus load must stay within ``max_bus_load``, the sequence window must
-    span ``sequence_max_errors`` control periods, and the node's command timeout at least
-    two.  Keys are prefixed with ``section``.
+    The worst-case bus load must stay within ``max_bus_load``, and the node's command
+    timeout must span at least two control periods.  Keys are prefixed with ``section``.
     """
     problems: list[tuple[str, str]] = []
     b = can_budget(can, rate_hz)
     if not b.within_limit:
         problems.append((section, _over_budget(can, b)))
-    min_window_s = can.sequence_max_errors / rate_hz
-    if can.sequence_window_s < min_window_s:
-        problems.append(
-            (
-                f"{section}.sequence_window_s",
-                f"{can.sequence_window_s * 1e3:g} ms is shorter than sequence_max_errors "
-                f"({can.sequence_max_errors}) control periods at {rate_hz:g} Hz "
-                f"({min_window_s * 1e3:g} ms): a foreign stream of one frame per tick "
-                "would never latch SEQUENCE",
-            )
-        )
     min_timeout_s = MIN_TIMEOUT_TICKS / rate_hz
     if can.command_timeout_s < min_timeout_s:
         problems.append(

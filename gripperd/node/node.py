@@ -29,7 +29,7 @@ The node's rules, beyond ``gripperd.can.protocol`` (docs/can-protocol.md):
 - Its own limits, whoever commands it: a measured tilt beyond ``node_max_alpha_deg``
   (ENVELOPE) or a coil held on for ``node_max_coil_on_s`` (COIL_DUTY) latches FAULT;
   ``sequence_max_errors`` pieces of evidence of a foreign sender within
-  ``sequence_window_s`` latch FAULT (SEQUENCE).  Each sends ESTOP_NODE STOP with its code.
+  ``sequence_window_ticks`` SYNCs latch FAULT (SEQUENCE).  Each sends ESTOP_NODE STOP with its code.
 - Only gripperd's reset edge leaves FAULT or ESTOP: a well-formed ESTOP_GRIPPERD CLEAR
   with Fault NONE, echoing the counter of one of the node's last two heartbeats (its
   challenge), with a counter that moves on, the host's heartbeat alive and no foreign
@@ -224,7 +224,7 @@ class GripperNode:
         self._sample_dt_s = sim.period_s
         self._last_tilt = [math.nan] * (2 * N_FINGERS)  # the previous sample's p1, p2
         self._evidence = EvidenceWindow(
-            can_config.sequence_max_errors, can_config.sequence_window_s
+            can_config.sequence_max_errors, can_config.sequence_window_ticks
         )
         self._send_frame = send
         self._counts_per_m = finger.lvdt_counts_per_m
@@ -413,7 +413,7 @@ class GripperNode:
             self._log.error("bus_error", error=str(exc))
 
     # -- frames ----------------------------------------------------------------------------------
-    def _on_sync(self, data: bytes, now: float) -> None:
+    def _on_sync(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
         try:
             seq = codec.decode_sync(data)
         except FrameError:
@@ -427,7 +427,7 @@ class GripperNode:
         self._check_envelope(readings)
         if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
             self.counters.syncs_stale += 1
-            self._suspect(now, "SYNC out of sequence")
+            self._suspect("SYNC out of sequence")
         state = self.safety.state
         cpm = self._counts_per_m
         if self.layout.fd:
@@ -500,7 +500,7 @@ class GripperNode:
             c.commands_stale += 1
             if all_off:  # coils off is always safe, whatever the sequence
                 self._coils_off()
-            self._suspect(now, "COMMAND for another SYNC")
+            self._suspect("COMMAND for another SYNC")
             return
         first = self._tick_command
         if first is not None:  # a second COMMAND for this SYNC
@@ -510,7 +510,7 @@ class GripperNode:
             # Two senders: which one is gripperd is unknown, so neither drives the coils.
             c.commands_conflicting += 1
             self._coils_off()
-            self._suspect(now, "two different COMMANDs for one SYNC")
+            self._suspect("two different COMMANDs for one SYNC")
             return
         self._tick_command = data
         if not self.safety.accepts_commands:
@@ -520,7 +520,7 @@ class GripperNode:
         self.safety.command_applied(now)
         c.commands_applied += 1
 
-    def _on_estop(self, data: bytes, now: float) -> None:
+    def _on_estop(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
         try:
             estop = codec.decode_estop(data)
         except FrameError:  # like every malformed frame: counted, ignored; only STOP stops
@@ -534,14 +534,14 @@ class GripperNode:
                 self._clear_refusal_logged = False
                 self._log.warning("estop", remote_fault=codec.fault_name(estop.fault))
             return
-        refusal = self._clear_refusal(estop, verdict, now)
+        refusal = self._clear_refusal(estop, verdict)
         if refusal is not None:
             self.counters.clears_refused += 1
             self._burned = self._beats  # one guess per challenge: the next heartbeat's
             if self.safety.latched and not self._clear_refusal_logged:
                 self._clear_refusal_logged = True  # once per latch: a flood logs nothing more
                 self._log.warning("clear_refused", reason=refusal, state=self.safety.state.name)
-            self._suspect(now, "CLEAR not from gripperd's reset")
+            self._suspect("CLEAR not from gripperd's reset")
             return
         if not self.safety.latched:
             return
@@ -560,7 +560,7 @@ class GripperNode:
             self._log.warning("plant_reset", ticks=0)
         self._log.info("estop_cleared", left=str(left.name if left else None))
 
-    def _clear_refusal(self, clear: codec.EStop, verdict: SeqStatus, now: float) -> str | None:
+    def _clear_refusal(self, clear: codec.EStop, verdict: SeqStatus) -> str | None:
         """Why a CLEAR is not gripperd's reset edge, or None (docs/can-protocol.md)."""
         if clear.fault != FaultCode.NONE:
             return f"fault code {codec.fault_name(clear.fault)} in a CLEAR"
@@ -572,7 +572,7 @@ class GripperNode:
         echoed = self._beats - 1 if clear.challenge == last else self._beats - 2
         if echoed < self._burned or clear.challenge != echoed & _SEQ_MASK:
             return f"challenge {clear.challenge} is not a live heartbeat counter ({last})"
-        if self._evidence.active(now):  # another sender, e.g. CLEARs guessing fast
+        if self._evidence.active(self.counters.syncs):  # another sender, e.g. guessing fast
             return "another sender within the last sequence window"
         return None
 
@@ -598,7 +598,7 @@ class GripperNode:
         if status in (SeqStatus.STALE, SeqStatus.REPEATED):
             self.counters.host_heartbeats_stale += 1
             if not self.safety.host_lost:
-                self._suspect(now, "host heartbeat out of sequence")
+                self._suspect("host heartbeat out of sequence")
             return
         self.counters.host_heartbeats += 1
         if self.safety.host_heartbeat(now):
@@ -612,7 +612,7 @@ class GripperNode:
 
     def _on_foreign(self, data: bytes, now: float) -> None:  # noqa: ARG002 - handler signature
         self.counters.foreign_frames += 1
-        self._suspect(now, "a frame on the node's own identifier")
+        self._suspect("a frame on the node's own identifier")
 
     # -- safety actions --------------------------------------------------------------------------
     def _drive(self, cmd: CoilCommand, now: float) -> None:
@@ -656,15 +656,15 @@ class GripperNode:
         on_coil = self._on_coil
         on_coil[0] = on_coil[1] = on_coil[2] = 0
 
-    def _suspect(self, now: float, what: str) -> None:
+    def _suspect(self, what: str) -> None:
         """One piece of evidence of a foreign sender; too many latch FAULT (SEQUENCE)."""
         w = self._evidence
-        if w.add(now) and not self.safety.latched:  # a latched stop keeps its reason
+        if w.add(self.counters.syncs) and not self.safety.latched:  # a latch keeps its reason
             self._latch(
                 FaultCode.SEQUENCE,
                 last=what,
                 events=w.max_events,
-                window_s=w.window_s,
+                window_ticks=w.window,
             )
 
     def _latch(self, fault: FaultCode, **why: Any) -> None:

@@ -41,7 +41,7 @@ Faults raise ``HalFaultError``; its ``code`` is one of
   it, or are refused (``node_command_timeout`` when the node's heartbeat says so);
 - ``lvdt_conflict``: two different LVDT frames for one finger and one tick (in the same
   read, or a late copy in the next one): another sender, never silently resolved;
-- ``sequence``: ``sequence_max_errors`` frames within ``sequence_window_s`` betray
+- ``sequence``: ``sequence_max_errors`` frames within ``sequence_window_ticks`` betray
   another sender: SYNC, COMMAND, heartbeat or e-stop frames on gripperd's identifiers that
   it did not send, LVDT frames answering SYNCs it did not send (ahead, or received before
   the SYNC), the rise of the node's SeqErrors; held until a whole window without one;
@@ -164,6 +164,7 @@ class CanBackend(Backend):
     _own: int | None  # a fault this backend raised for itself (bus-off, heartbeat loss)
     # The rest of a session's state (``_forget_session``):
     _seq: int
+    _syncs: int  # SYNCs sent (or dropped) this session: the evidence window's clock
     _sync_sent_at: float  # wall clock just before this tick's SYNC was sent
     _state: NodeState
     _fault: int
@@ -232,7 +233,7 @@ class CanBackend(Backend):
             )
         )
         self._evidence = EvidenceWindow(
-            can_config.sequence_max_errors, can_config.sequence_window_s
+            can_config.sequence_max_errors, can_config.sequence_window_ticks
         )
         self._heartbeat_period = can_config.heartbeat_period_s
         #: How overdue the heartbeat must be before ``read`` sends it (``write`` would).
@@ -406,6 +407,7 @@ class CanBackend(Backend):
         sent_at = self._wall_clock() if self._check_rx_time else -math.inf
         sent = link.send_sync(seq)  # a bus error raises: no tick, seq unchanged
         self._seq = seq
+        self._syncs += 1  # the clock of the foreign-sender evidence
         self._sync_sent_at = sent_at
         taken = self._taken_before  # this tick's frames go where the oldest were
         self._taken_before = self._taken
@@ -609,7 +611,7 @@ class CanBackend(Backend):
         """``n`` frames betraying another sender; too many latch ``sequence``."""
         evidence = self._evidence
         was = evidence.tripped
-        if evidence.add(self._clock(), n) and not was:
+        if evidence.add(self._syncs, n) and not was:
             self.counters.sequence_faults += 1
             self._sequence_what = what
 
@@ -622,11 +624,11 @@ class CanBackend(Backend):
         if node.state >= _FAULT or node.lvdt_state >= _FAULT:
             raise watch.node_fault()
         evidence = self._evidence
-        if evidence.tripped and evidence.active(now):
+        if evidence.tripped and evidence.active(self._syncs):
             raise HalFaultError(
                 "sequence",
                 f"another sender on the bus: {evidence.max_events} frames within "
-                f"{evidence.window_s:g} s betray it (first: {self._sequence_what})",
+                f"{evidence.window:g} ticks betray it (first: {self._sequence_what})",
             )
 
     def _node_not_following(self) -> None:
@@ -749,6 +751,7 @@ class CanBackend(Backend):
     def _forget_session(self) -> None:
         """Seq 0, no stop asserted, no fault reported, IDLE, counters of our frames at 0."""
         self._seq = 0
+        self._syncs = 0
         self._sync_sent_at = -math.inf
         self._estop_fault = None
         self._reported = None
