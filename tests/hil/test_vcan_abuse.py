@@ -45,7 +45,12 @@ def decode(ident: int, data: bytes) -> dict[str, float]:
     return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
 
 
-def command_frame(seq: int, coil: int = 3, level: int = 255) -> can.Message:
+#: The force level of the injected COMMANDs: one short of full, so they are told apart
+#: from gripperd's own (which fire at 255) in the capture.
+ATTACK_LEVEL = 254
+
+
+def command_frame(seq: int, coil: int = 3, level: int = ATTACK_LEVEL) -> can.Message:
     values: dict[str, int] = {"Seq": seq & 0xFF}
     for f in range(3):
         values[f"F{f}_Coil"] = coil
@@ -234,7 +239,8 @@ def test_a_second_sender_cannot_drive_a_finger_while_gripperd_controls_it(
 ) -> None:
     """With gripperd healthy the same attack took a finger to 36 deg before gripperd's
     envelope tripped.  The node now drops its coils for a tick with two different
-    COMMANDs and latches SEQUENCE within a few ticks; gripperd latches it too."""
+    COMMANDs and latches SEQUENCE within a second (gripperd, which sees COMMANDs on its
+    own identifier, latches `sequence` as well); the finger does not move."""
     dump = candump()
     node, run, client = start_pair(spawn, hil_config)
     enable_and_move(client)
@@ -262,16 +268,13 @@ def test_a_second_sender_cannot_drive_a_finger_while_gripperd_controls_it(
         if i in LVDT_IDS and ts > t_attack and decode(i, d)["NodeState"] == NodeState.FAULT
     ]
     assert faulted, "the node never latched"
-    # each tick gives one piece of evidence at least: its frame, or gripperd's command
-    # after its own (then its second frame is a harmless copy of its first)
-    its = [
-        ts
-        for ts, i, d in frames
-        if i == FrameId.COMMAND
-        and t_attack <= ts <= faulted[0]
-        and all(int(decode(i, d)[f"F{f}_Coil"]) == 3 for f in range(3))
-    ]
-    assert len(its) <= 2 * load_config(hil_config).hal.can.sequence_max_errors + 2
+    # Its frames come in bursts (a Python thread in the VM's one CPU): a stale one is
+    # evidence, its first of a tick drives the coils until gripperd's arrives (then that
+    # one is), its copies are harmless, and once gripperd is in fault its first of a tick
+    # is refused: the count of its frames says little, the time does.
+    its = [ts for ts, i, d in frames if i == FrameId.COMMAND and d[2] == ATTACK_LEVEL]
+    assert its
+    assert faulted[0] - its[0] < 1.0
     node_beats = of(frames, FrameId.HEARTBEAT_NODE, faulted[0], t_end)
     assert node_beats
     assert all(b["Fault"] == FaultCode.SEQUENCE for b in node_beats)
@@ -479,8 +482,20 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
         ts for ts, i, d in frames
         if i in LVDT_IDS and ts > t0 and decode(i, d)["NodeState"] == NodeState.FAULT
     )  # fmt: skip
-    ours = [ts for ts, i, d in frames if i == FrameId.SYNC and t0 <= ts <= faulted]
-    assert len(ours) <= 2 * load_config(hil_config).hal.can.sequence_max_errors  # ours and its
+    syncs = [(ts, d[0]) for ts, i, d in frames if i == FrameId.SYNC]
+    last = next(seq for ts, seq in reversed(syncs) if ts < t0 - 0.05)  # before the attack
+    its = []  # gripperd's SYNCs count up by one; the rogue's are 10 behind
+    for ts, seq in syncs:
+        if ts < t0 - 0.05 or ts > faulted:
+            continue
+        if seq == (last + 1) & 0xFF:
+            last = seq
+        else:
+            its.append(ts)
+    # each of its SYNCs is one piece of evidence (two when it beats our COMMAND); the
+    # FAULT shows in the node's answer to the next SYNC (the rogue's own thread lags, so
+    # our SYNCs in between say nothing)
+    assert len(its) <= load_config(hil_config).hal.can.sequence_max_errors + 2
     node_fault = node.wait_event("node_fault", timeout=5)
     assert node_fault["fault"] == "SEQUENCE"
 
