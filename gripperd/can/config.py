@@ -78,6 +78,41 @@ class CanConfig:
     receive_own_messages: bool = param(
         False, doc="python-can: also receive the frames this bus sends (for tests)"
     )
+    sequence_max_errors: int = param(
+        5,
+        doc="Frames betraying another sender (a second master, a rogue SYNC stream, two "
+        "different LVDT frames or COMMANDs for one tick, the node's rising SeqErrors) within "
+        "sequence_window_ticks that latch SEQUENCE, on gripperd's side and on the node's",
+        ge=1,
+        le=1000,
+    )
+    sequence_window_ticks: int = param(
+        50,
+        doc="Window of sequence_max_errors, in ticks (SYNCs: a late or stalled loop counts "
+        "as one on time); the cause is gone after a whole window without one",
+        unit="ticks",
+        ge=1,
+        le=100_000,
+    )
+    node_max_alpha_deg: float = param(
+        40.0,
+        doc="The node's own envelope: once the tilt it measures, or the tilt the finger "
+        "would coast to with its coils off (from its rate, inertia and bending stiffness), "
+        "passes this, it latches FAULT (ENVELOPE), whoever commands it; keep it beyond "
+        "gripperd's (reference.max_alpha_deg + supervisor.envelope_margin_deg) and within "
+        "the LVDTs' range",
+        unit="deg",
+        gt=0,
+        le=85,
+    )
+    node_max_coil_on_s: float = param(
+        1.0,
+        doc="The node's own coil duty limit: a coil it holds on longer than this without a "
+        "break latches its FAULT (COIL_DUTY); keep it above supervisor.max_coil_on_s",
+        unit="s",
+        gt=0,
+        le=60,
+    )
 
     @property
     def fd(self) -> bool:
@@ -94,6 +129,15 @@ class CanConfig:
                     f"{self.node_timeout_s:g} s is shorter than {MIN_TIMEOUT_HEARTBEATS} "
                     f"heartbeat periods ({MIN_TIMEOUT_HEARTBEATS * self.heartbeat_period_s:g}"
                     " s): one late heartbeat would be a fault",
+                )
+            )
+        if self.sequence_window_ticks < self.sequence_max_errors:
+            problems.append(
+                (
+                    "sequence_window_ticks",
+                    f"{self.sequence_window_ticks} ticks hold fewer than sequence_max_errors "
+                    f"({self.sequence_max_errors}): a foreign stream of one frame per tick "
+                    "would never latch SEQUENCE",
                 )
             )
         if self.layout == "fd" and self.data_bitrate < self.bitrate:
