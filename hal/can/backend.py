@@ -136,9 +136,11 @@ SUPERVISOR_FAULT_CODES: Final[dict[str, FaultCode]] = {
     "measurement_invalid": FaultCode.LVDT_INVALID,
     "measurement_range": FaultCode.LVDT_IMPLAUSIBLE,
     "measurement_inconsistent": FaultCode.LVDT_IMPLAUSIBLE,
+    "measurement_jump": FaultCode.LVDT_IMPLAUSIBLE,
     "envelope": FaultCode.ENVELOPE,
     "coil_duty": FaultCode.COIL_DUTY,
     "overrun": FaultCode.LOOP_OVERRUN,
+    "stall": FaultCode.LOOP_OVERRUN,
     "external": FaultCode.INTERNAL,
 }
 #: The backend's own fault codes as wire codes (``node_*`` relay the node's code).

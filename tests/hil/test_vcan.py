@@ -234,14 +234,10 @@ def test_garbage_flood_crashes_nothing_and_moves_no_finger(
     trace = read_trace(tmp_path / "t.csv")
     for f in range(3):
         sel = trace["finger"] == f
-        a, phi = np.radians(trace["alpha_deg"][sel]), np.radians(trace["phi_deg"][sel])
-        at, ft = (
-            np.radians(trace["alpha_target_deg"][sel]),
-            np.radians(trace["phi_target_deg"][sel]),
-        )
-        p = np.stack([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi)], axis=-1)
-        q = np.stack([np.sin(at) * np.cos(ft), np.sin(at) * np.sin(ft)], axis=-1)
-        off = np.degrees(np.linalg.norm(p - q, axis=-1))[len(a) // 8 :]
+        # In the tilt plane [deg]: defined at the straight finger, where phi is not.
+        dx = trace["x_deg"][sel] - trace["x_target_deg"][sel]
+        dy = trace["y_deg"][sel] - trace["y_target_deg"][sel]
+        off = np.hypot(dx, dy)[len(dx) // 8 :]
         # the hold band at 1 kHz is about 0.7 deg (bench_step); a garbage command that got
         # through would throw the finger several degrees
         assert off.max() < 1.5, f"finger {f} moved {off.max():.2f} deg during the flood"

@@ -557,7 +557,8 @@ def test_only_gripperds_reset_releases_the_nodes_estop(
     time.sleep(0.3)
     s = client("status")
     assert s["state"] == "fault"
-    assert s["fault"]["cause_active"], "someone else's CLEAR released the node's e-stop"
+    # The node's e-stop still holds (a reset would release it: that is the point).
+    assert "hal" in s["fault"]["causes"], "someone else's CLEAR released the node's e-stop"
     t_reset = time.time()
     assert client("reset") == {"ok": True, "state": "disabled"}  # gripperd's reset edge
     enable_and_move(client)

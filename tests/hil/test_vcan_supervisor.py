@@ -75,7 +75,9 @@ def test_the_nodes_estop_button_trips_latches_and_resets(
     t_stop = time.time()
     s = wait_status(client, lambda s: s["state"] == "fault")
     assert s["fault"]["code"] == "estop"
-    assert s["fault"]["cause_active"]  # the node reports ESTOP until it is cleared
+    # The node reports ESTOP until it is cleared: a cause the reset itself releases.
+    assert "hal" in s["fault"]["causes"]
+    assert s["fault"]["cause_active"] is False
     time.sleep(0.5)
     assert client("status")["state"] == "fault"  # latched
     assert not client("enable")["ok"]
