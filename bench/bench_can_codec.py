@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from bench.common import ROOT, machine_line, table
-from gripperd.can.budget import bus_budget
-from gripperd.can.codec import (
+from hal.can.budget import bus_budget
+from hal.can.codec import (
     decode_lvdt_all,
     decode_lvdt_finger,
     encode_command,
@@ -31,9 +31,9 @@ from gripperd.can.codec import (
     encode_lvdt_finger,
     encode_sync,
 )
-from gripperd.can.protocol import CLASSIC, FD, NodeState
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand, Measurement
+from hal.can.protocol import CLASSIC, FD, NodeState
+from hal.model.params import FingerParams
+from hal.types import CoilCommand, Measurement
 
 DBC = ROOT / "config" / "gripper.dbc"
 
@@ -122,9 +122,7 @@ def main() -> None:
     ours = struct_ticks(samples, counts_per_m)
     rows: list[tuple[object, ...]] = []
     for layout in ("classic", "fd"):
-        rows.append(
-            (layout, "struct (gripperd.can.codec)", *time_tick(ours[layout][0], args.ticks))
-        )
+        rows.append((layout, "struct (hal.can.codec)", *time_tick(ours[layout][0], args.ticks)))
     try:
         theirs = cantools_ticks(DBC, ours)
     except ImportError:

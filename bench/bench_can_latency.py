@@ -5,7 +5,7 @@
 
 ``CanBackend`` runs ``read`` then ``write`` on the fixed-rate loop (``gripperd.loop``,
 strategy ``sleep`` unless ``--spin``) against a minimal responder: a node that answers
-each SYNC with the layout's LVDT frames (encoded by ``gripperd.can.codec``) and sends its
+each SYNC with the layout's LVDT frames (encoded by ``hal.can.codec``) and sends its
 heartbeat, in a thread (``virtual``: the bus lives in one process) or a process
 (``socketcan`` default).  With ``--node`` no responder is started: a running ``gripperd
 node`` on the same channel answers.  Per tick it records:
@@ -26,7 +26,7 @@ LVDT frames are stamped when SYNC is sent, so ``lvdt->cmd`` spans the whole tick
 
 It prints a markdown table with p50/p99 [us].  vcan and ``virtual`` have no bit timing:
 on a real bus add the frames' time on the wire (the ``bus`` column: SYNC + LVDT at the
-configured bitrate, worst case, from ``gripperd.can.budget``).  Run on vcan0 inside the
+configured bitrate, worst case, from ``hal.can.budget``).  Run on vcan0 inside the
 SocketCAN VM (UML: slow system calls, one CPU; behaviour, not timing figures):
 
     ../shared/vcan/run-in-vcan-vm .venv/bin/python -m bench.bench_can_latency \\
@@ -51,10 +51,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bench.common import machine_line, table
-from gripperd.can import codec
-from gripperd.can.bus import bus_kwargs
-from gripperd.can.config import CanConfig, can_budget
-from gripperd.can.protocol import (
+from gripperd.loop import FixedRateLoop
+from gripperd.loop.config import SleepStrategy
+from hal.can import codec
+from hal.can.backend import CanBackend
+from hal.can.bus import bus_kwargs
+from hal.can.config import CanConfig, can_budget
+from hal.can.link import make_message
+from hal.can.protocol import (
     HEARTBEAT_GRIPPERD,
     HEARTBEAT_NODE,
     LAYOUTS,
@@ -62,12 +66,9 @@ from gripperd.can.protocol import (
     LayoutSpec,
     NodeState,
 )
-from gripperd.loop import FixedRateLoop
-from gripperd.loop.config import SleepStrategy
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand, HalFaultError, HalTimeoutError, Measurement
-from hal.can.backend import CanBackend
-from hal.can.link import make_message
+from hal.errors import HalFaultError, HalTimeoutError
+from hal.model.params import FingerParams
+from hal.types import CoilCommand, Measurement
 
 COUNTS_PER_M = FingerParams().lvdt_counts_per_m
 READINGS_M = [(i - 4) * 1e-3 for i in range(9)]

@@ -29,12 +29,12 @@ import numpy as np
 
 from bench import bench_can_codec, bench_controller, bench_sim
 from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
-from gripperd.cli.latency_test import record_lvdt
+from gripperd.commands.latency_test import record_lvdt
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
-from gripperd.daemon.supervisor import Supervisor
-from gripperd.model.params import FingerParams
-from gripperd.tick import ControlTick
+from gripperd.loop.tick import ControlTick
+from gripperd.safety.supervisor import Supervisor
+from hal.model.params import FingerParams
 from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
 

@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 from bench.common import base_config, machine_line, table, variant
-from gripperd.cli.latency_test import record_lvdt
+from gripperd.commands.latency_test import record_lvdt
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
-from hal.base import CoilCommand, Measurement
+from hal.types import CoilCommand, Measurement
 
 
 def time_controller(cfg: GripperdConfig, samples: list[list[float]]) -> tuple[float, float]:

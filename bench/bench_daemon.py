@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from bench.common import ROOT, base_config, machine_line, table
-from gripperd.cli.run import _daemon
+from gripperd.commands.run import _daemon
 from gripperd.daemon.sdnotify import Notifier
 from gripperd.daemon.shared import SharedRegion
 from tests.daemon_harness import Client, connect_when_ready
@@ -99,7 +99,7 @@ def round_trips(seconds: float) -> list[list[object]]:
     config = tmp / "sim.yaml"
     config.write_text(yaml.safe_dump(data))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gripperd.cli.main", "run", "--config", str(config)],
+        [sys.executable, "-m", "gripperd.commands.main", "run", "--config", str(config)],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

@@ -27,8 +27,8 @@ import numpy as np
 
 from bench.common import base_config, machine_line, table
 from gripperd.control.gripper import GripperController
-from hal.base import CoilCommand, Measurement
 from hal.sim.backend import SimBackend
+from hal.types import CoilCommand, Measurement
 
 
 @dataclass

@@ -37,9 +37,9 @@ from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime
 from gripperd.daemon.rt_config import RealtimeConfig
-from gripperd.daemon.supervisor import Supervisor
 from gripperd.loop import SleepStrategy
-from gripperd.tick import ControlTick
+from gripperd.loop.tick import ControlTick
+from gripperd.safety.supervisor import Supervisor
 from hal.sim.backend import SimBackend
 
 FIFO_PRIORITY = 80

@@ -2,7 +2,7 @@
 
     python -m bench.bench_quality [--quick] [--workers 2] [--seeds 3] [--out DIR]
 
-Every combination runs ``gripperd.sim.batch.run_scenario`` (the daemon's tick on the
+Every combination runs ``gripperd.batch.simulation.run_scenario`` (the daemon's tick on the
 simulated gripper, as fast as the machine allows) on ``config/sim.yaml``'s plant (coil
 lag 1 ms, one tick of dead time, LVDT quantisation) with:
 
@@ -18,7 +18,7 @@ lag 1 ms, one tick of dead time, LVDT quantisation) with:
   integral term off or on (``integral_gain_per_s2`` 400).
 
 Random conditions run with several seeds (``hal.sim.seed`` draws the gains and the
-noise); ``ideal`` is deterministic and runs once.  Figures per run (``gripperd.sim.metrics``):
+noise); ``ideal`` is deterministic and runs once.  Figures per run (``gripperd.batch.metrics``):
 settling to 1 deg after the last target change (the slowest finger; a run with a finger
 that never settles is "not settled"); RMS error after settling (mean over the fingers)
 and max error (worst finger), from 3/c after the settling instant; tracking RMS to the
@@ -58,10 +58,10 @@ from bench.common import (
     table,
     variant,
 )
+from gripperd.batch.metrics import summarize_finger
+from gripperd.batch.scenario import Scenario, load_scenario
+from gripperd.batch.simulation import run_scenario
 from gripperd.config.schema import GripperdConfig
-from gripperd.sim.batch import run_scenario
-from gripperd.sim.metrics import summarize_finger
-from gripperd.sim.scenario import Scenario, load_scenario
 
 #: name -> (file, duration override [s] or None)
 SCENARIOS: dict[str, tuple[Path, float | None]] = {

@@ -24,15 +24,15 @@ import time
 from collections.abc import Sequence
 
 from bench.common import ROOT, Section, Stopwatch, base_config, machine_line, table, variant
-from gripperd.model.geometry import TORQUE_DIRECTIONS
-from gripperd.model.kinematics import tilt_from_polar, torque_plane_map
-from gripperd.model.params import FingerParams
-from gripperd.sim.batch import run_scenario
-from gripperd.sim.scenario import load_scenario
-from hal.base import N_FINGERS, CoilCommand, Measurement
+from gripperd.batch.scenario import load_scenario
+from gripperd.batch.simulation import run_scenario
+from hal.model.geometry import TORQUE_DIRECTIONS
+from hal.model.kinematics import tilt_from_polar, torque_plane_map
+from hal.model.params import FingerParams
 from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
 from hal.sim.plant import FingerPlant
+from hal.types import N_FINGERS, CoilCommand, Measurement
 
 PARAMS = FingerParams()
 C_PER_S = 60.0

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import ROOT, base_config, machine_line, table, variant
+from gripperd.batch.metrics import summarize_finger
+from gripperd.batch.scenario import load_scenario
+from gripperd.batch.simulation import run_scenario
 from gripperd.config.schema import GripperdConfig
-from gripperd.sim.batch import run_scenario
-from gripperd.sim.metrics import summarize_finger
-from gripperd.sim.scenario import load_scenario
 
 INTEGRAL_GAIN = 400.0
 

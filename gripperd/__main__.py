@@ -1,7 +1,7 @@
-"""``python -m gripperd``: the ``gripperd`` command (``gripperd.cli.main``)."""
+"""``python -m gripperd``: the ``gripperd`` command (``gripperd.commands.main``)."""
 
 import sys
 
-from gripperd.cli.main import main
+from gripperd.commands.main import main
 
 sys.exit(main())

@@ -10,16 +10,14 @@ from __future__ import annotations
 
 from typing import Final
 
+from hal.errors import GripperdError
+
+__all__ = ["EXIT_CONFIG", "EXIT_USAGE", "ConfigError", "ConfigProblem", "GripperdError"]
+
 #: A usage error: a bad option or argument on the command line (argparse's status).
 EXIT_USAGE: Final = 2
 #: A configuration (or scenario) file that cannot run: sysexits.h's EX_CONFIG.
 EXIT_CONFIG: Final = 78
-
-
-class GripperdError(Exception):
-    """Base of every error gripperd reports to a user without a traceback."""
-
-    exit_code: int = EXIT_USAGE
 
 
 class ConfigError(GripperdError):

@@ -2,7 +2,7 @@
 
 Configured once at start-up by the CLI; modules take ``structlog.get_logger(NAME)`` and
 every line carries that name as ``component`` (``gripperd.daemon``, ``gripperd.control``,
-``gripperd.node``, ...).  Events are state changes, faults, overruns and commands, never
+``hal.node``, ...).  Events are state changes, faults, overruns and commands, never
 one per tick.
 
 Under systemd, stderr is a stream to the journal (``$JOURNAL_STREAM`` names it); each

@@ -1,8 +1,7 @@
-"""Hardware abstraction layer: backends that read LVDT positions and write coil commands.
+"""Hardware abstraction layer: everything about the gripper's hardware, below gripperd.
 
-Backends are chosen by name (``hal.backend`` in the YAML); see ``hal.registry``.
+The types that cross the seam (``hal.types``), the finger's model (``hal.model``), the
+backends (``hal.backend``, ``hal.registry``; ``hal.sim``, ``hal.can``), the CAN protocol
+and the software node (``hal.can``, ``hal.node``).  Nothing here imports gripperd
+(docs/architecture.md).
 """
-
-from hal.base import Backend, CoilCommand, HalError, HalFaultError, HalTimeoutError, Measurement
-
-__all__ = ["Backend", "CoilCommand", "HalError", "HalFaultError", "HalTimeoutError", "Measurement"]

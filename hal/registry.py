@@ -10,7 +10,8 @@ import importlib
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Final
 
-from hal.base import Backend, HalError
+from hal.backend import Backend
+from hal.errors import HalError
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig

@@ -18,7 +18,7 @@ from typing import IO, Any
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-GRIPPERD = [sys.executable, "-m", "gripperd.cli.main"]
+GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
 
 
 def e2e_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:

@@ -4,7 +4,7 @@ Every test runs on the ``virtual`` bus (a channel of its own) and again on Socke
 ``vcan0`` where there is one (python-can's habit; here, inside the VM:
 ``../shared/vcan/run-in-vcan-vm .venv/bin/python -m pytest tests/test_can_backend.py``).
 The node is a second bus, in a thread (``Node``): it answers each SYNC with the frames
-``Node.answer(seq)`` builds with the node-side encoders of ``gripperd.can.codec``, sends
+``Node.answer(seq)`` builds with the node-side encoders of ``hal.can.codec``, sends
 heartbeats, and records every frame gripperd sends.  Timing figures are in
 ``bench/bench_can_latency.py``, not here.
 
@@ -35,11 +35,14 @@ import can
 import pytest
 from can.interfaces import virtual
 
-from gripperd.can import codec
-from gripperd.can import protocol as p
-from gripperd.can.bus import open_bus
-from gripperd.can.config import CanConfig
-from gripperd.can.protocol import (
+from gripperd.config.schema import GripperdConfig
+from hal.can import codec
+from hal.can import protocol as p
+from hal.can.backend import CLEAR_RETRIES, IDLE_TICKS, SUPERVISOR_FAULT_CODES, CanBackend
+from hal.can.bus import open_bus
+from hal.can.config import CanConfig
+from hal.can.error_frames import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
+from hal.can.protocol import (
     CLASSIC,
     FD,
     LAYOUTS,
@@ -51,12 +54,10 @@ from gripperd.can.protocol import (
     LayoutSpec,
     NodeState,
 )
-from gripperd.config.schema import GripperdConfig
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand, HalError, HalFaultError, HalTimeoutError, Measurement
-from hal.can.backend import CLEAR_RETRIES, IDLE_TICKS, SUPERVISOR_FAULT_CODES, CanBackend
-from hal.can.error_frames import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
+from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.model.params import FingerParams
 from hal.registry import backend_class
+from hal.types import CoilCommand, Measurement
 
 COUNTS_PER_M = FingerParams().lvdt_counts_per_m
 M_PER_COUNT = 1.0 / COUNTS_PER_M
@@ -1236,7 +1237,7 @@ def test_a_hal_fault_is_reported_with_the_backends_own_code(chan: Chan, node: No
 
 
 def test_every_supervisor_fault_has_a_wire_code() -> None:
-    from gripperd.daemon.supervisor import Fault  # noqa: PLC0415 - the daemon's layer, a test
+    from gripperd.safety.supervisor import Fault  # noqa: PLC0415 - the daemon's layer, a test
 
     assert set(SUPERVISOR_FAULT_CODES) == {str(f) for f in Fault} - {"hal", "estop"}
 

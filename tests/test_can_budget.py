@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gripperd.can import budget as b
-from gripperd.can import protocol as p
-from gripperd.can.config import CanConfig, budget_problems, describe_budget
 from gripperd.config.loader import load_text
 from gripperd.errors import ConfigError
+from hal.can import budget as b
+from hal.can import protocol as p
+from hal.can.config import CanConfig, budget_problems, describe_budget
 
 # -- an independent reference: the bits of real frames, stuffed bit by bit ------------------
 

@@ -1,4 +1,4 @@
-"""The wire protocol: the DBC (read by cantools) and gripperd.can agree, both ways.
+"""The wire protocol: the DBC (read by cantools) and hal.can agree, both ways.
 
 cantools is the independent reference: whatever the precompiled ``struct`` codec packs,
 cantools must decode to the same values from ``config/gripper.dbc``, and whatever
@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gripperd.can import protocol as p
-from gripperd.can.codec import (
+from hal.can import protocol as p
+from hal.can.codec import (
     EvidenceWindow,
     FrameError,
     SeqStatus,
@@ -42,8 +42,8 @@ from gripperd.can.codec import (
     status_state,
     to_counts,
 )
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand, Measurement
+from hal.model.params import FingerParams
+from hal.types import CoilCommand, Measurement
 
 DBC = Path(__file__).resolve().parent.parent / "config" / "gripper.dbc"
 COUNTS_PER_M = FingerParams().lvdt_counts_per_m

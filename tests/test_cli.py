@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-GRIPPERD = [sys.executable, "-m", "gripperd.cli.main"]
+GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -269,7 +269,7 @@ def test_run_speaks_the_systemd_notify_protocol(tmp_path: Path) -> None:
 
 def test_simulate_without_matplotlib_skips_only_the_plot(tmp_path: Path) -> None:
     code = (
-        "import sys; sys.modules['matplotlib'] = None; from gripperd.cli.main import main; "
+        "import sys; sys.modules['matplotlib'] = None; from gripperd.commands.main import main; "
         f"sys.exit(main(['simulate', '--config', 'config/sim.yaml', '--scenario', "
         f"'config/scenarios/step.yaml', '--out', {str(tmp_path)!r}]))"
     )

@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
+from gripperd.batch.metrics import summarize_finger, tip_angle_deg
+from gripperd.batch.scenario import Scenario, ScenarioEvent
+from gripperd.batch.simulation import SimResult, run_scenario
 from gripperd.config.overrides import with_keys
 from gripperd.config.schema import GripperdConfig
-from gripperd.sim.batch import SimResult, run_scenario
-from gripperd.sim.metrics import summarize_finger, tip_angle_deg
-from gripperd.sim.scenario import Scenario, ScenarioEvent
 
 
 def _step(duration: float = 0.6) -> Scenario:

@@ -128,7 +128,7 @@ def test_every_key_is_documented() -> None:
 
 def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "gripperd.cli.main", *args],
+        [sys.executable, "-m", "gripperd.commands.main", *args],
         capture_output=True,
         text=True,
         cwd=ROOT,

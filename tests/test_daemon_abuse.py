@@ -27,9 +27,9 @@ from typing import Any
 import pytest
 import yaml
 
-from gripperd.ctl.client import ControlClient
-from gripperd.ctl.errors import CtlError
 from gripperd.daemon.control_process import CONTROL_NICENESS
+from gripperd.gripperctl.client import ControlClient
+from gripperd.gripperctl.errors import CtlError
 from tests.daemon_harness import GRIPPERD, ROOT, Client, Daemon, e2e_config, running
 
 
@@ -139,7 +139,7 @@ def test_gripperctl_estop_gets_through_sixteen_hostile_clients(tmp_path: Path) -
                 s.sendall(b"{")
             hostile.append(s)
         out = subprocess.run(
-            [sys.executable, "-m", "gripperd.ctl.main", "--socket", str(d.socket), "estop"],
+            [sys.executable, "-m", "gripperd.gripperctl.main", "--socket", str(d.socket), "estop"],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -214,8 +214,8 @@ def test_ctrl_z_latches_an_estop_and_stops_the_loop_only_after_the_coils(
 _SLOW_OPEN = textwrap.dedent(
     """
     import sys, time
-    from gripperd.cli import run as run_module
-    from gripperd.cli.main import main
+    from gripperd.commands import run as run_module
+    from gripperd.commands.main import main
     from hal.sim.backend import SimBackend
 
     class SlowNode(SimBackend):

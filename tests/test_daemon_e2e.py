@@ -24,8 +24,8 @@ from typing import Any
 
 import pytest
 
-from gripperd.model.lvdt import bellows_from_tilt_exact
-from gripperd.model.params import FingerParams
+from hal.model.lvdt import bellows_from_tilt_exact
+from hal.model.params import FingerParams
 from tests.daemon_harness import Client, Daemon, e2e_config, run_as, running
 
 pytestmark = pytest.mark.timeout(120)

@@ -1,4 +1,4 @@
-"""The finger dynamics (``gripperd.model.dynamics``) against independent models.
+"""The finger dynamics (``hal.model.dynamics``) against independent models.
 
 References, each written here from first principles and integrated with scipy (DOP853):
 
@@ -22,13 +22,13 @@ import pytest
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from gripperd.model.dynamics import (
+from hal.model.dynamics import (
     DynamicsCoefficients,
     alpha_over_sin,
     mechanical_energy,
     tilt_acceleration,
 )
-from gripperd.model.params import FingerParams
+from hal.model.params import FingerParams
 
 Array = NDArray[np.float64]
 Rhs = Callable[[float, Array], Array]

@@ -26,10 +26,10 @@ from typing import Any
 
 import pytest
 
-from gripperd.ctl import errors
-from gripperd.ctl.client import ControlClient
-from gripperd.ctl.main import build_parser, main
-from gripperd.ctl.paths import DEFAULT_SOCKET, resolve_socket
+from gripperd.gripperctl import errors
+from gripperd.gripperctl.client import ControlClient
+from gripperd.gripperctl.main import build_parser, main
+from gripperd.gripperctl.paths import DEFAULT_SOCKET, resolve_socket
 from tests.test_gripperctl_support import (
     CLOSE,
     FakeGripperd,
@@ -933,8 +933,8 @@ def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, le
     import matplotlib.pyplot as plt  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
-    from gripperd.sim.plot import figure  # noqa: PLC0415
+    from gripperd.batch.plot import figure  # noqa: PLC0415
+    from gripperd.gripperctl.plotting import read_recording  # noqa: PLC0415
 
     csv = tmp_path / "centre.csv"
     csv.write_text(_held_near_the_centre(legacy))
@@ -957,7 +957,7 @@ def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, le
 
 def test_plot_reads_columns_by_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Columns in another order, one more than today, empty fields: read by name."""
-    from gripperd.ctl.plotting import read_recording  # noqa: PLC0415
+    from gripperd.gripperctl.plotting import read_recording  # noqa: PLC0415
 
     text = recording_csv().splitlines()
     header = text[0].split(",")

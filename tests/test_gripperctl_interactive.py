@@ -23,10 +23,10 @@ from typing import Any
 import pexpect  # type: ignore[import-untyped]
 import pytest
 
-from gripperd.ctl.client import ControlClient
-from gripperd.ctl.interactive import JogSession, hold_in_place, leave
-from gripperd.ctl.main import main
-from gripperd.ctl.terminal import decode_keys
+from gripperd.gripperctl.client import ControlClient
+from gripperd.gripperctl.interactive import JogSession, hold_in_place, leave
+from gripperd.gripperctl.main import main
+from gripperd.gripperctl.terminal import decode_keys
 from tests.test_gripperctl_support import (
     CLOSE,
     FakeGripperd,

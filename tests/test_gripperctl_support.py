@@ -410,7 +410,7 @@ def gripperctl_argv() -> list[str]:
     """The installed ``gripperctl`` entry point (else the module, in the same interpreter)."""
     if GRIPPERCTL_SCRIPT.exists():
         return [str(GRIPPERCTL_SCRIPT)]
-    return [sys.executable, "-m", "gripperd.ctl.main"]
+    return [sys.executable, "-m", "gripperd.gripperctl.main"]
 
 
 def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
@@ -454,7 +454,7 @@ class RealDaemon:
                 [
                     sys.executable,
                     "-m",
-                    "gripperd.cli.main",
+                    "gripperd.commands.main",
                     "run",
                     "--config",
                     str(self.config_path),
@@ -535,7 +535,7 @@ def gripperctl_as_nobody(argv: list[str]) -> tuple[int, str]:
     import os  # noqa: PLC0415
     import pwd  # noqa: PLC0415
 
-    from gripperd.ctl.main import main  # noqa: PLC0415 - loaded before the fork
+    from gripperd.gripperctl.main import main  # noqa: PLC0415 - loaded before the fork
 
     nobody = pwd.getpwnam("nobody")
     r, w = os.pipe()

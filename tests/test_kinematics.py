@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from gripperd.model import geometry, kinematics
+from hal.model import geometry, kinematics
 
 Matrix = NDArray[np.float64]
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-GRIPPERD = [sys.executable, "-m", "gripperd.cli.main"]
+GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
 
 #: The rule, written down independently of gripperd.loop.latency: the highest of these
 #: rates whose period is at least twice (max lateness + p99 controller compute).

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gripperd.model import lvdt
-from gripperd.model.geometry import BELLOWS_ANGLES_RAD
-from gripperd.model.kinematics import angle_between_tips, tilt_from_polar
+from hal.model import lvdt
+from hal.model.geometry import BELLOWS_ANGLES_RAD
+from hal.model.kinematics import angle_between_tips, tilt_from_polar
 from hal.sim.sensor import bellows_from_tilt
 
 D, H = 0.015, 0.050  # DESIGN-NOTES' figures: d = 15 mm, joint 50 mm below the plate

@@ -7,8 +7,8 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gripperd.model.kinematics import angle_between_tips, tilt_from_polar
-from gripperd.model.lvdt import (
+from hal.model.kinematics import angle_between_tips, tilt_from_polar
+from hal.model.lvdt import (
     ExactInverse,
     bellows_from_tilt_geometric,
     tilt_from_bellows_exact,

@@ -33,21 +33,21 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gripperd.can import codec
-from gripperd.can import protocol as p
-from gripperd.cli import node as node_cli
+from gripperd.commands import node as node_cli
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
-from gripperd.node.node import (
+from hal.can import codec
+from hal.can import protocol as p
+from hal.node.node import (
     GripperNode,
     NodeConfigError,
     node_config_warnings,
     node_receive_ids,
     serve,
 )
-from gripperd.node.safety import NodeSafety
-from hal.base import CoilCommand, Measurement
+from hal.node.safety import NodeSafety
 from hal.sim.backend import SimBackend
+from hal.types import CoilCommand, Measurement
 
 ROOT = Path(__file__).resolve().parent.parent
 PERIOD_S = 0.0005  # config/sim.yaml runs at 2 kHz
@@ -1186,7 +1186,7 @@ def test_cli_node_refuses_a_link_that_cannot_carry_the_loop(tmp_path: Path) -> N
 
 _RUN_NODE = (
     "import argparse, sys\n"
-    "from gripperd.cli import node\n"
+    "from gripperd.commands import node\n"
     "parser = argparse.ArgumentParser()\n"
     "node.add_parser(parser.add_subparsers())\n"
     "args = parser.parse_args(sys.argv[1:])\n"

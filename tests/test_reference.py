@@ -11,7 +11,7 @@ import pytest
 from gripperd.control.config import ReferenceConfig
 from gripperd.control.polar import PolarLift, wrap_pi
 from gripperd.control.reference import TiltReference
-from gripperd.model.kinematics import tilt_from_polar
+from hal.model.kinematics import tilt_from_polar
 
 DT = 5e-4
 

@@ -22,8 +22,8 @@ from tests.daemon_harness import ROOT, e2e_config
 _DRIVER = textwrap.dedent(
     """
     import json, sys
-    from gripperd.cli import run as run_module
-    from gripperd.cli.main import main
+    from gripperd.commands import run as run_module
+    from gripperd.commands.main import main
     from hal.sim.backend import SimBackend
 
     class BrokenBackend(SimBackend):

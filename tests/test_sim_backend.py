@@ -1,4 +1,4 @@
-"""The ``sim`` backend through the HAL seam (``hal.base.Backend``)."""
+"""The ``sim`` backend through the HAL seam (``hal.backend.Backend``)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,15 @@ import warnings
 import numpy as np
 import pytest
 
-from gripperd.model.kinematics import tilt_from_polar
-from gripperd.model.lvdt import bellows_from_tilt_exact
-from gripperd.model.params import FingerParams
-from hal.base import Backend, CoilCommand, HalError, HalFaultError, Measurement
+from hal.backend import Backend
+from hal.errors import HalError, HalFaultError
+from hal.model.kinematics import tilt_from_polar
+from hal.model.lvdt import bellows_from_tilt_exact
+from hal.model.params import FingerParams
 from hal.registry import backend_class
 from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
+from hal.types import CoilCommand, Measurement
 
 PARAMS = FingerParams()
 RATE_HZ = 2000.0

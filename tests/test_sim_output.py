@@ -1,6 +1,6 @@
 """How a simulation shows poses: phi only where it is defined, the tilt plane everywhere.
 
-``gripperd.sim.metrics.polar_deg``/``plane_deg`` are the numpy twins of
+``gripperd.batch.metrics.polar_deg``/``plane_deg`` are the numpy twins of
 ``gripperd.display``; the trace of ``config/scenarios/centre.yaml`` (fingers driven through
 the centre) and its figure are checked against that rule (issue 10: the plot wandered to
 -800 deg of phi there).
@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 from gripperd import display
+from gripperd.batch.metrics import plane_deg, polar_deg
+from gripperd.batch.output import TRACE_COLUMNS, trace_columns, trace_csv
+from gripperd.batch.plot import defined_phi_deg, figure, unwrap_segments_deg
+from gripperd.batch.scenario import load_scenario
+from gripperd.batch.simulation import run_scenario
 from gripperd.config.schema import load_config
-from gripperd.sim.batch import run_scenario
-from gripperd.sim.metrics import plane_deg, polar_deg
-from gripperd.sim.output import TRACE_COLUMNS, trace_columns, trace_csv
-from gripperd.sim.plot import defined_phi_deg, figure, unwrap_segments_deg
-from gripperd.sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 

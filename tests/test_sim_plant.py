@@ -10,14 +10,14 @@ import pytest
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from gripperd.model.dynamics import DynamicsCoefficients, mechanical_energy, tilt_acceleration
-from gripperd.model.kinematics import tilt_angle, tilt_from_polar
-from gripperd.model.lvdt import bellows_from_tilt_exact, tilt_from_bellows
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand
+from hal.model.dynamics import DynamicsCoefficients, mechanical_energy, tilt_acceleration
+from hal.model.kinematics import tilt_angle, tilt_from_polar
+from hal.model.lvdt import bellows_from_tilt_exact, tilt_from_bellows
+from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, draw_gain_factors, lag_decay
 from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
+from hal.types import CoilCommand
 
 Array = NDArray[np.float64]
 

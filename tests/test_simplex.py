@@ -10,13 +10,13 @@ from hypothesis import strategies as st
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
 from gripperd.control.simplex import region_of, select_coil
-from gripperd.model.geometry import (
+from hal.model.geometry import (
     BELLOWS_ANGLES_RAD,
     TORQUE_DIRECTIONS,
     actuator_torque,
     torque_direction_of_bellows,
 )
-from hal.base import CoilCommand, Measurement
+from hal.types import CoilCommand, Measurement
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 gains = st.floats(min_value=0.7, max_value=1.3)

@@ -9,8 +9,8 @@ import numpy as np
 
 from gripperd.control.config import ReferenceConfig
 from gripperd.control.reference import TiltReference
-from gripperd.model.kinematics import jacobian_star, tilt_from_polar
-from gripperd.model.lvdt import bellows_from_tilt_exact, tilt_from_bellows
+from hal.model.kinematics import jacobian_star, tilt_from_polar
+from hal.model.lvdt import bellows_from_tilt_exact, tilt_from_bellows
 
 D, H = 0.015, 0.050
 

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gripperd.daemon.supervisor import Fault, Supervisor, SupervisorConfig
-from gripperd.model.kinematics import tilt_from_polar
-from gripperd.model.lvdt import bellows_from_tilt_exact
-from gripperd.model.params import FingerParams
-from hal.base import CoilCommand, Measurement
+from gripperd.safety.supervisor import Fault, Supervisor, SupervisorConfig
+from hal.model.kinematics import tilt_from_polar
+from hal.model.lvdt import bellows_from_tilt_exact
+from hal.model.params import FingerParams
+from hal.types import CoilCommand, Measurement
 
 DT = 5e-4
 FINGER = FingerParams()
@@ -272,7 +272,7 @@ class _Finger:
 
 def _sensed(sup: Supervisor, m: Measurement, fingers: list[_Finger], k: int) -> None:
     """One tick as the loop runs it: the schedule, the inverse, the sensor checks."""
-    from gripperd.model.lvdt import ExactInverse  # noqa: PLC0415
+    from hal.model.lvdt import ExactInverse  # noqa: PLC0415
 
     inverse = ExactInverse(FINGER.lever_arm_m, FINGER.joint_offset_m, 2)
     sup.check_schedule(k, 0.0)

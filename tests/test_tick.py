@@ -7,14 +7,15 @@ from pathlib import Path
 
 import pytest
 
+from gripperd.batch.driver import ScenarioDriver
+from gripperd.batch.scenario import load_scenario
 from gripperd.config.schema import GripperdConfig
 from gripperd.control.gripper import GripperController
-from gripperd.daemon.supervisor import Fault, Supervisor
-from gripperd.sim.driver import ScenarioDriver
-from gripperd.sim.scenario import load_scenario
-from gripperd.tick import ControlTick
-from hal.base import CoilCommand, HalFaultError, HalTimeoutError, Measurement
+from gripperd.loop.tick import ControlTick
+from gripperd.safety.supervisor import Fault, Supervisor
+from hal.errors import HalFaultError, HalTimeoutError
 from hal.sim.backend import SimBackend
+from hal.types import CoilCommand, Measurement
 
 ROOT = Path(__file__).resolve().parents[1]
 

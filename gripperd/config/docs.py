@@ -165,7 +165,7 @@ def render(root: Any, header: str = _HEADER) -> str:
 
 def render_scenario() -> str:
     """The scenario format: the root keys, then the keys of one event."""
-    from gripperd.sim.scenario import Scenario, ScenarioEvent  # noqa: PLC0415
+    from gripperd.batch.scenario import Scenario, ScenarioEvent  # noqa: PLC0415
 
     top: list[str] = []
     _section_rows(Scenario, "", top, [])

@@ -12,18 +12,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from gripperd.can.config import CanConfig, budget_problems
-from gripperd.config.fields import param, section
 from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
 from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
 from gripperd.daemon.rt_config import RealtimeConfig
 from gripperd.daemon.service_config import MAX_RECORD_BYTES, DaemonConfig, RecordConfig
 from gripperd.daemon.socket_config import ControlSocketConfig
-from gripperd.daemon.supervisor import SupervisorConfig
 from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.loop.config import LoopConfig
-from gripperd.model.params import FingerParams
+from gripperd.safety.supervisor import SupervisorConfig
+from hal.can.config import CanConfig, budget_problems
+from hal.keys import param, section
+from hal.model.params import FingerParams
 from hal.sim.config import SimConfig
 
 #: Longest time a lost measurement may go without a fault [s], read timeouts included.

@@ -23,8 +23,8 @@ from gripperd.control.simplex import select_coil
 from gripperd.estimation.config import scaled_for_phi
 from gripperd.estimation.differentiators import make_differentiator
 from gripperd.estimation.input_filter import LowPass
-from gripperd.model.kinematics import tilt_rate_from_polar
-from gripperd.model.lvdt import ExactInverse, tilt_from_bellows
+from hal.model.kinematics import tilt_rate_from_polar
+from hal.model.lvdt import ExactInverse, tilt_from_bellows
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig

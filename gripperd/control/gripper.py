@@ -6,8 +6,8 @@ import math
 from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
-from gripperd.model.kinematics import tilt_from_polar
-from hal.base import N_FINGERS, CoilCommand, Measurement
+from hal.model.kinematics import tilt_from_polar
+from hal.types import N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig

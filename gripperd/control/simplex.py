@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-from gripperd.model.geometry import TORQUE_DIRECTIONS
+from hal.model.geometry import TORQUE_DIRECTIONS
 
 _S32: Final = math.sqrt(3.0) / 2.0
 assert TORQUE_DIRECTIONS == ((1.0, 0.0), (-0.5, _S32), (-0.5, -_S32))

@@ -58,7 +58,7 @@ from gripperd.daemon.signals import (
 from gripperd.daemon.status import StatusBuilder
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
-from hal.base import N_FINGERS
+from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from gripperd.control.finger import FingerController
 from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK, RECORD_COLUMNS
 from gripperd.display import PHI_MIN_ALPHA_DEG
-from hal.base import COILS_PER_FINGER, N_FINGERS
+from hal.types import COILS_PER_FINGER, N_FINGERS
 
 VALUES_PER_TICK: Final = RECORD_BYTES_PER_TICK // 8
 _TICK: Final = 3  # deadline [s], lateness [s], state (1 enabled)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gripperd.config.fields import param
+from hal.keys import param
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,16 +32,17 @@ from gripperd.daemon.channel import ChannelEnd, Message
 from gripperd.daemon.commands import CommandError, Reply, error_reply
 from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
-from gripperd.daemon.supervisor import CAUSE_NAMES, Fault
 from gripperd.display import plane_deg, polar_deg
-from hal.base import N_FINGERS, HalError
+from gripperd.safety.supervisor import CAUSE_NAMES, Fault
+from hal.errors import HalError
+from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
+    from gripperd.batch.driver import ScenarioDriver
     from gripperd.config.schema import GripperdConfig
     from gripperd.control.finger import FingerController
     from gripperd.loop.fixed_rate import FixedRateLoop
-    from gripperd.sim.driver import ScenarioDriver
-    from gripperd.tick import ControlTick
+    from gripperd.loop.tick import ControlTick
 
 
 class DaemonState(StrEnum):

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gripperd.config.fields import param
 from gripperd.config.modes import file_mode_problems
 from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
+from hal.keys import param
 
 #: Largest recording buffer [bytes] (1 GiB: about 25 minutes at 2 kHz).
 MAX_RECORD_BYTES = 1 << 30

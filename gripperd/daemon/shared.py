@@ -28,7 +28,7 @@ import multiprocessing
 from typing import Final
 
 from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
-from hal.base import N_FINGERS
+from hal.types import N_FINGERS
 
 # -- ints ---------------------------------------------------------------------------------
 ESTOP_REQUESTS: Final = 0  # control process: one more per e-stop request

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gripperd.config.fields import param
 from gripperd.config.modes import socket_mode_problems
+from hal.keys import param
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,8 +17,8 @@ from gripperd.daemon import shared as sh
 from gripperd.daemon.service import FAULTS, STATES, DaemonState, cause_names
 from gripperd.display import plane_deg, polar_deg
 from gripperd.loop.stats import shared_summary
-from gripperd.model.kinematics import tip_direction_from_tilt
-from hal.base import N_FINGERS
+from hal.model.kinematics import tip_direction_from_tilt
+from hal.types import N_FINGERS
 
 FIGURES_MAX_AGE_S: Final = 0.25
 """How old the percentiles in a reply may be [s] (counters are always fresh)."""

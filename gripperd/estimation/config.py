@@ -20,7 +20,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
-from gripperd.config.fields import param, section
+from hal.keys import param, section
 
 EstimatorKind = Literal["sosm", "levant", "filtered_difference"]
 

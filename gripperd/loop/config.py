@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from gripperd.config.fields import param
+from hal.keys import param
 
 SleepStrategy = Literal["sleep", "sleep_spin"]
 """How the loop waits for a deadline: ``"sleep"`` sleeps to it; ``"sleep_spin"`` sleeps to

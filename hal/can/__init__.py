@@ -1,12 +1,8 @@
-"""The ``can`` backend: LVDT positions and coil commands over a python-can bus.
+"""The CAN link to the gripper's electronics (docs/can-protocol.md).
 
-``backend`` runs the tick protocol of ``gripperd.can.protocol`` (SYNC, the LVDT answer,
-COMMAND) and sends gripperd's heartbeat; ``watch`` follows the node (heartbeats, e-stops,
-the watchdog); ``link`` owns the bus and the frames gripperd sends; ``counters`` holds
-what the daemon reads; ``error_frames`` classifies SocketCAN error frames.
+``protocol`` (identifiers, layouts, enumerations; ``config/gripper.dbc`` for CAN tools),
+``codec`` (payloads, sequence counters), ``budget`` (worst-case bus load), ``config``
+(the ``hal.can`` section), ``bus`` (opening it); the backend: ``backend`` (the tick
+protocol, gripperd's heartbeat), ``watch`` (the node), ``link`` (the frames gripperd
+sends), ``counters``, ``error_frames``.
 """
-
-from hal.can.backend import CanBackend
-from hal.can.counters import CanCounters, NodeStatus
-
-__all__ = ["CanBackend", "CanCounters", "NodeStatus"]

@@ -1,6 +1,6 @@
 """The ``can`` backend: the gripper's electronics (the node) behind a python-can bus.
 
-One tick (docs/can-protocol.md, ``gripperd.can.protocol.LayoutSpec``):
+One tick (docs/can-protocol.md, ``hal.can.protocol.LayoutSpec``):
 
 - ``read(out, timeout)`` increments the 8-bit ``seq``, sends SYNC(seq) and receives
   until every LVDT frame of the layout carrying that seq has arrived (classic: LVDT_F0,
@@ -80,10 +80,14 @@ from typing import TYPE_CHECKING, ClassVar, Final, cast
 
 import can
 
-from gripperd.can.bus import BusOpenError, open_bus
-from gripperd.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
-from gripperd.can.config import CanConfig
-from gripperd.can.protocol import (
+from hal.backend import Backend
+from hal.can.bus import BusOpenError, open_bus
+from hal.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
+from hal.can.config import CanConfig
+from hal.can.counters import CanCounters, NodeStatus
+from hal.can.error_frames import count_error_frame
+from hal.can.link import CanLink, bus_error
+from hal.can.protocol import (
     ESTOP_GRIPPERD,
     HEARTBEAT_GRIPPERD,
     LAYOUTS,
@@ -95,11 +99,9 @@ from gripperd.can.protocol import (
     FrameId,
     NodeState,
 )
-from hal.base import Backend, CoilCommand, HalError, HalFaultError, HalTimeoutError, Measurement
-from hal.can.counters import CanCounters, NodeStatus
-from hal.can.error_frames import count_error_frame
-from hal.can.link import CanLink, bus_error
 from hal.can.watch import NodeWatch
+from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.types import CoilCommand, Measurement
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig
@@ -129,7 +131,7 @@ _BELOW_ACTIVE: Final = (1 << int(NodeState.ACTIVE)) - 1
 _FAULT: Final = int(NodeState.FAULT)
 _MAX_STATE: Final = int(max(NodeState))
 
-#: The daemon's supervisor faults (``gripperd.daemon.supervisor.Fault`` values) as wire
+#: The daemon's supervisor faults (``gripperd.safety.supervisor.Fault`` values) as wire
 #: codes for gripperd's heartbeat; ``hal`` is the backend's own fault (``_hal_code``).
 SUPERVISOR_FAULT_CODES: Final[dict[str, FaultCode]] = {
     "measurement_stale": FaultCode.LVDT_TIMEOUT,

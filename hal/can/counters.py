@@ -7,8 +7,8 @@ cumulative over the backend's life, across ``close``/``open``.
 
 from __future__ import annotations
 
-from gripperd.can.codec import fault_name
-from gripperd.can.protocol import FaultCode, NodeState
+from hal.can.codec import fault_name
+from hal.can.protocol import FaultCode, NodeState
 
 #: ``NodeStatus.state`` before the node has been heard.
 STATE_UNKNOWN = -1

@@ -26,8 +26,9 @@ from typing import Final
 
 import can
 
-from gripperd.can.codec import encode_command, encode_estop, encode_heartbeat, encode_sync
-from gripperd.can.protocol import (
+from hal.can.codec import encode_command, encode_estop, encode_heartbeat, encode_sync
+from hal.can.counters import CanCounters
+from hal.can.protocol import (
     ESTOP_GRIPPERD,
     HEARTBEAT_GRIPPERD,
     EStopAction,
@@ -35,8 +36,8 @@ from gripperd.can.protocol import (
     LayoutSpec,
     NodeState,
 )
-from hal.base import CoilCommand, HalFaultError
-from hal.can.counters import CanCounters
+from hal.errors import HalFaultError
+from hal.types import CoilCommand
 
 #: errno values of a send that found no room: dropped, not fatal.
 TX_FULL_ERRNOS: Final = frozenset({errno.ENOBUFS, errno.EAGAIN})

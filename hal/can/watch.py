@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from gripperd.can.codec import (
+from hal.can.codec import (
     FrameError,
     SeqStatus,
     SequenceTracker,
@@ -22,15 +22,15 @@ from gripperd.can.codec import (
     decode_heartbeat,
     fault_name,
 )
-from gripperd.can.protocol import (
+from hal.can.counters import CanCounters, NodeStatus
+from hal.can.protocol import (
     ESTOP_LENGTH,
     HEARTBEAT_LENGTH,
     SEQ_MODULUS,
     EStopAction,
     FaultCode,
 )
-from hal.base import HalFaultError
-from hal.can.counters import CanCounters, NodeStatus
+from hal.errors import HalFaultError
 
 if TYPE_CHECKING:
     import can

@@ -18,7 +18,7 @@ from typing import Final
 
 import numpy as np
 
-from hal.base import COILS_PER_FINGER, N_FINGERS, CoilCommand
+from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand
 
 GainTable = tuple[tuple[float, float, float], ...]
 

@@ -15,14 +15,16 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, ClassVar
 
-from gripperd.model.kinematics import tilt_from_polar
-from gripperd.model.params import FingerParams
-from hal.base import N_FINGERS, Backend, CoilCommand, HalFaultError, Measurement
+from hal.backend import Backend
+from hal.errors import HalFaultError
+from hal.model.kinematics import tilt_from_polar
+from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, check_gain_table, draw_gain_factors
 from hal.sim.config import SimConfig
 from hal.sim.faults import FaultSchedule
 from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
+from hal.types import N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
     from gripperd.config.schema import GripperdConfig

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gripperd.config.fields import param
+from hal.keys import param
 from hal.sim.faults import SimFault
 
 #: The straight finger, three times: ``[alpha_deg, phi_deg]`` per finger.

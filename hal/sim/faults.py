@@ -13,8 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from gripperd.config.fields import param
-from hal.base import COILS_PER_FINGER, N_FINGERS, HalFaultError, Measurement
+from hal.errors import HalFaultError
+from hal.keys import param
+from hal.types import COILS_PER_FINGER, N_FINGERS, Measurement
 
 
 @dataclass(frozen=True, slots=True)

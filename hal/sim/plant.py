@@ -1,11 +1,11 @@
-"""One simulated finger: the rigid-body model of ``gripperd.model.dynamics`` plus coil lags.
+"""One simulated finger: the rigid-body model of ``hal.model.dynamics`` plus coil lags.
 
 State: the tilt vector ``p`` [-], its rate ``v = pdot`` [1/s] and the three lagged coil
 forces ``f_i`` [N].  Over one control period the command is constant, so each force
 relaxes exponentially towards its target (``df/dt = (f_target - f) / lag``); that lag is
 integrated exactly, and the mechanics by the classical fourth-order Runge-Kutta method
 with the exact lagged force at each stage time (``t``, ``t + h/2``, ``t + h``).  The body
-torque of the forces is Eq. 13 with the bellows of ``gripperd.model.geometry``.
+torque of the forces is Eq. 13 with the bellows of ``hal.model.geometry``.
 
 Accuracy (tests/test_sim_plant.py, against scipy's DOP853 at rtol 1e-12 on the same ODE
 with the lag as three more states): at 2 kHz with one step per tick (h = 0.5 ms, lag
@@ -17,7 +17,7 @@ For scale, one LVDT count (0.5 um at the control bellow) is 2.2e-5 in ``p``.
 Cost: 3.5-5 us per finger and step on the 2-core development VM, depending on its load
 (``python -m bench.bench_sim``); a bare RK4 of this ODE in Python costs 3.9 us.
 The acceleration is therefore written out inside ``step`` instead of calling
-``gripperd.model.dynamics.tilt_acceleration`` four times (1.5 us a call); the test
+``hal.model.dynamics.tilt_acceleration`` four times (1.5 us a call); the test
 ``test_inlined_rk4_step_equals_rk4_of_the_model`` checks that the inlined copy is the
 model, to rounding.  ``step`` builds no containers (only the floats Python must).
 """
@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import math
 
-from gripperd.model.geometry import N_COILS, TORQUE_DIRECTIONS
-from gripperd.model.params import FingerParams
+from hal.model.geometry import N_COILS, TORQUE_DIRECTIONS
+from hal.model.params import FingerParams
 from hal.sim.actuator import lag_decay
 
 #: Magnitude below which a force [N], tilt [-] or rate [1/s] is flushed to zero: the

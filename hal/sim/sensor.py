@@ -2,7 +2,7 @@
 
 Each linear motor's LVDT reads the control bellow's displacement, ``area_ratio`` times the
 finger bellow's (closed constant-volume circuit).  The finger bellow's displacement is the
-exact geometry of ``gripperd.model.lvdt.bellows_from_tilt_exact``, written here in a
+exact geometry of ``hal.model.lvdt.bellows_from_tilt_exact``, written here in a
 closed form and inlined in ``LvdtArray.measure`` (about 3 us per tick for the nine
 channels, against 4.5 us through three calls of the model's function); tests/test_lvdt.py
 and tests/test_sim_plant.py check that they agree to 1e-15 m:
@@ -27,11 +27,11 @@ import math
 from collections.abc import Sequence
 from typing import Final
 
-from gripperd.model.geometry import BELLOWS_ANGLES_RAD, N_COILS
-from gripperd.model.params import FingerParams
-from hal.base import N_FINGERS
+from hal.model.geometry import BELLOWS_ANGLES_RAD, N_COILS
+from hal.model.params import FingerParams
 from hal.sim.actuator import seeded_rng
 from hal.sim.plant import FingerPlant
+from hal.types import N_FINGERS
 
 #: Stream numbers of the seeded generators (``hal.sim.actuator.seeded_rng``).
 DISTURBANCE_STREAM: Final = 1

@@ -133,7 +133,7 @@ def spawn() -> Iterator[Any]:
 
     def _spawn(name: str, *args: str) -> Proc:
         popen = subprocess.Popen(
-            [sys.executable, "-m", "gripperd.cli.main", *args],
+            [sys.executable, "-m", "gripperd.commands.main", *args],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 import yaml
 
-from gripperd.can.budget import frame_time_s
-from gripperd.can.config import can_budget
-from gripperd.can.protocol import FRAMES, FaultCode, FrameId
+from gripperd.batch.plot import read_trace
 from gripperd.config.schema import load_config
-from gripperd.sim.plot import read_trace
+from hal.can.budget import frame_time_s
+from hal.can.config import can_budget
+from hal.can.protocol import FRAMES, FaultCode, FrameId
 from tests.daemon_harness import wait_status
 from tests.hil.conftest import (
     CHANNEL,

@@ -24,8 +24,8 @@ import cantools
 import pytest
 import yaml
 
-from gripperd.can.protocol import FaultCode, FrameId, NodeState
 from gripperd.config.schema import load_config
+from hal.can.protocol import FaultCode, FrameId, NodeState
 from tests.daemon_harness import Client, wait_status
 from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
 

@@ -16,8 +16,8 @@ import cantools
 import pytest
 import yaml
 
-from gripperd.can.protocol import FrameId
 from hal.can.error_frames import CAN_ERR_BUSOFF
+from hal.can.protocol import FrameId
 from tests.daemon_harness import Client, wait_status
 from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
 

@@ -1,0 +1,516 @@
+"""``gripperd latency-test``: how promptly this machine wakes the loop, and the rate it allows.
+
+After LinuxCNC's latency-test: run it on the gripper computer, under its normal load,
+before choosing ``control.rate_hz``.  It applies the configured real-time set-up
+(``realtime.*``: SCHED_FIFO, CPU affinity, mlockall, gc freeze), runs the fixed-rate loop
+with the configured wait strategy (``loop.sleep``, ``loop.spin_s``) at each ``--rate`` for
+``--seconds``, and prints the wake-up lateness (p50/p99/p99.9/max), overruns and the
+tick's compute time.  The tick is the three-finger controller of the configuration on
+replayed LVDT samples (``--tick controller``, the default) or nothing (``--tick empty``:
+then the controller's compute is timed in a separate unpaced run).  No backend is
+opened: nothing is sent to the gripper.
+
+It then states the highest loop rate it considers safe and why (the rule of
+``gripperd.loop.latency``): the highest of 100, 200, 500, 1000, 2000, 5000, 10000 Hz whose
+period is at least twice the max lateness plus the controller's p99 compute time.  With
+the ``can`` backend the bus budget (``hal.can.max_bus_load``, as in ``check-config``)
+caps it too.  The longer the run, the more of the machine's rare late wake-ups it sees:
+10 s is a smoke test, minutes under load are a measurement.
+
+While it measures, progress goes to stderr (``gripperd.progress``: a line updated in place
+on a terminal, a plain line now and then in a log).  A thread started before the
+real-time set-up (so under the normal scheduler) reads the loop's tick count once a
+second; ``--quiet`` leaves the loop alone entirely.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import structlog
+
+from gripperd.config.overrides import with_keys
+from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.control.gripper import GripperController
+from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime, warn_refusals
+from gripperd.errors import GripperdError
+from gripperd.logs import configure_logging
+from gripperd.loop.fixed_rate import FixedRateLoop, Tick
+from gripperd.loop.latency import (
+    STANDARD_RATES_HZ,
+    LatenessRun,
+    Recommendation,
+    machine_info,
+    machine_line,
+    measure,
+    recommend,
+)
+from gripperd.progress import Progress
+from hal.can.config import can_budget
+from hal.sim.backend import SimBackend
+from hal.types import CoilCommand, Measurement
+
+DEFAULT_SECONDS = 10.0
+MAX_RATE_HZ = 100_000.0
+#: LVDT samples recorded for the controller tick (replayed in a cycle).
+RECORDED_TICKS = 4000
+#: Unpaced controller steps timed for the compute figure of ``--tick empty``.
+CALIBRATION_STEPS = 5000
+TICK_KINDS = ("controller", "empty")
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "latency-test",
+        help="measure this machine's loop wake-up lateness and state the highest safe rate",
+        description="Apply the real-time set-up of CONFIG, run the fixed-rate loop with its "
+        "wait strategy for S seconds per rate, print the wake-up lateness (p50/p99/p99.9/max), "
+        "overruns and compute time, and state the highest loop rate considered safe: the "
+        "highest standard rate whose period is at least 2 x (max lateness + p99 compute of "
+        "the three-finger controller).  Nothing is sent to the gripper.",
+        epilog="Example: gripperd latency-test --config config/sim.yaml --seconds 600 "
+        "--rate 1000 2000 5000  (the longer the better: minutes, under the normal load)",
+    )
+    p.add_argument("--config", required=True, help="YAML configuration file")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        default=DEFAULT_SECONDS,
+        metavar="S",
+        help=f"measured time per rate (default {DEFAULT_SECONDS:g}; more is better)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="HZ",
+        help="loop rates to measure (default: control.rate_hz of CONFIG)",
+    )
+    p.add_argument(
+        "--tick",
+        choices=TICK_KINDS,
+        default="controller",
+        help="what each tick runs: the three-finger controller (default) or nothing",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (by default a thread reads the tick count once a second)",
+    )
+    p.set_defaults(handler=handle)
+
+
+# -- the ticks ------------------------------------------------------------------------------------
+
+
+def record_lvdt(config: GripperdConfig, ticks: int) -> list[list[float]]:
+    """LVDT samples of a closed-loop step on the simulated gripper (realistic inputs)."""
+    backend = SimBackend.from_config(config)
+    ctrl = GripperController(config)
+    m, cmd = Measurement(), CoilCommand()
+    out: list[list[float]] = []
+    with backend:
+        backend.read(m)
+        ctrl.reset(m)
+        for f in range(3):
+            ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
+        for _ in range(ticks):
+            ctrl.step(m, cmd)
+            backend.write(cmd)
+            backend.read(m)
+            out.append(list(m.lvdt_m))
+    return out
+
+
+@dataclass
+class ControllerTick:
+    """The three-finger controller's step on recorded LVDT samples, replayed in a cycle.
+
+    Per tick: copy one sample into the measurement (in place), ``GripperController.step``.
+    It stands for read -> control -> write without the bus.
+    """
+
+    controller: GripperController
+    samples: list[list[float]]
+    measurement: Measurement
+    command: CoilCommand
+
+    @classmethod
+    def build(cls, config: GripperdConfig, ticks: int = RECORDED_TICKS) -> ControllerTick:
+        samples = record_lvdt(config, ticks)
+        ctrl = GripperController(config)
+        m = Measurement()
+        m.lvdt_m[:] = samples[0]
+        ctrl.reset(m)
+        for f in range(3):
+            ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
+        return cls(ctrl, samples, m, CoilCommand())
+
+    def as_tick(self) -> Tick:
+        """The loop's tick callable (everything bound to locals)."""
+        samples, n = self.samples, len(self.samples)
+        m, cmd = self.measurement, self.command
+        lvdt, step = m.lvdt_m, self.controller.step
+
+        def tick(k: int, _deadline: float) -> bool:
+            lvdt[:] = samples[k % n]
+            step(m, cmd)
+            return True
+
+        return tick
+
+    def time_steps_us(self, steps: int) -> list[float]:
+        """Durations [us] of ``steps`` unpaced ``step`` calls, sorted."""
+        samples, n = self.samples, len(self.samples)
+        m, cmd = self.measurement, self.command
+        lvdt, step = m.lvdt_m, self.controller.step
+        clock = time.perf_counter_ns
+        out = [0.0] * steps
+        for i in range(steps):
+            lvdt[:] = samples[i % n]
+            t0 = clock()
+            step(m, cmd)
+            out[i] = (clock() - t0) / 1e3
+        out.sort()
+        return out
+
+
+def empty_tick(_k: int, _deadline: float) -> bool:
+    """A tick that does nothing: pure wake-up latency."""
+    return True
+
+
+def percentile(sorted_values: list[float], q: float) -> float:
+    """Linear-interpolation percentile (numpy's default) of sorted values."""
+    if not sorted_values:
+        return math.nan
+    rank = (len(sorted_values) - 1) * q / 100.0
+    lo = math.floor(rank)
+    hi = min(lo + 1, len(sorted_values) - 1)
+    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (rank - lo)
+
+
+# -- the command ----------------------------------------------------------------------------------
+
+
+def _check_args(args: argparse.Namespace, config: GripperdConfig) -> list[float]:
+    """The rates to measure; a ``GripperdError`` for the user's mistakes."""
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise GripperdError(f"--seconds must be a number of seconds > 0, got {args.seconds:g}")
+    rates = [float(r) for r in args.rate] if args.rate else [config.control.rate_hz]
+    for r in rates:
+        if not (math.isfinite(r) and 0 < r <= MAX_RATE_HZ):
+            raise GripperdError(f"--rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {r:g}")
+        if args.seconds * r < 1:
+            raise GripperdError(f"--seconds {args.seconds:g} at {r:g} Hz is not even one tick")
+        loop = config.loop
+        if (
+            config.realtime.sched_fifo_priority > 0
+            and loop.sleep == "sleep_spin"
+            and loop.spin_s >= 1.0 / r
+        ):
+            raise GripperdError(
+                f"--rate {r:g}: with SCHED_FIFO (realtime.sched_fifo_priority) and "
+                f"loop.sleep: sleep_spin, loop.spin_s {loop.spin_s * 1e6:g} us >= the "
+                f"{1e6 / r:g} us period never sleeps: it starves the kernel's threads on that "
+                "CPU; use loop.sleep: sleep or a shorter loop.spin_s"
+            )
+    return rates
+
+
+def _bus_cap(config: GripperdConfig, rate_hz: float) -> dict[str, Any] | None:
+    """For the ``can`` backend: the highest rate the bus budget allows (check-config's rule)."""
+    if config.hal.backend != "can":
+        return None
+    b = can_budget(config.hal.can, rate_hz)
+    std = [r for r in STANDARD_RATES_HZ if r <= b.max_rate_hz]
+    return {
+        "layout": config.hal.can.layout,
+        "max_bus_load": config.hal.can.max_bus_load,
+        "max_rate_hz": b.max_rate_hz,
+        "standard_rate_hz": max(std, default=None),
+    }
+
+
+class _Stopper:
+    """SIGINT/SIGTERM stop the measured loop; the ticks run so far are reported."""
+
+    def __init__(self) -> None:
+        self.loop: FixedRateLoop | None = None
+        self.interrupted = False
+        self.runs_done = 0
+
+    def attach(self, loop: FixedRateLoop) -> None:
+        self.loop = loop
+
+    def __call__(self, _signum: int, _frame: object) -> None:
+        self.interrupted = True
+        if self.loop is not None:
+            self.loop.request_stop()
+
+
+class _ProgressThread:
+    """Reports the measured time done, from the loop's tick count, every ``EVERY_S``.
+
+    Reading ``loop.ticks`` (an int) from another thread is safe; the thread wakes once a
+    second and writes a short line, so the loop's figures barely notice it (``--quiet``:
+    no thread at all).
+    """
+
+    EVERY_S = 1.0
+
+    def __init__(
+        self, stopper: _Stopper, rates: list[float], seconds: float, progress: Progress | None
+    ) -> None:
+        self.stopper = stopper
+        self.rates = rates
+        self.seconds = seconds
+        self.progress = progress
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="latency-progress", daemon=True)
+
+    def start(self) -> None:
+        if self.progress is not None:
+            self.progress.restart()  # the ticks are built: the measurement starts
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._done.set()
+        if self._thread.is_alive():
+            self._thread.join(5.0)
+        if self.progress is not None:
+            self.progress.close()
+
+    def _run(self) -> None:
+        assert self.progress is not None
+        while not self._done.wait(self.EVERY_S):
+            i = self.stopper.runs_done
+            loop = self.stopper.loop
+            if i >= len(self.rates):
+                continue
+            rate, n = self.rates[i], len(self.rates)
+            ticks = loop.ticks if loop is not None else 0  # None: warming up
+            done = i * self.seconds + min(self.seconds, ticks / rate)
+            self.progress.update(done, f"{rate:g} Hz" + (f", rate {i + 1} of {n}" if n > 1 else ""))
+
+
+def _measure_all(
+    config: GripperdConfig,
+    rates: list[float],
+    seconds: float,
+    kind: str,
+    progress: Progress | None = None,
+) -> tuple[list[LatenessRun], RealtimeReport, float, str, bool]:
+    """Every run under the real-time set-up; the controller's compute p99 and its source."""
+    ticks: list[Tick] = []
+    calib: ControllerTick | None = None
+    for r in rates:
+        cfg = with_keys(config, control={"rate_hz": r})
+        if kind == "controller":
+            ticks.append(ControllerTick.build(cfg).as_tick())
+        else:
+            ticks.append(empty_tick)
+            if calib is None:
+                calib = ControllerTick.build(cfg)
+    compute_p99 = math.nan
+    source = "measured in the loop"
+    if calib is not None:
+        compute_p99 = percentile(calib.time_steps_us(CALIBRATION_STEPS), 99.0)
+        source = f"measured in {CALIBRATION_STEPS} unpaced controller steps"
+    stopper = _Stopper()
+    previous = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
+    reporter = _ProgressThread(stopper, rates, seconds, progress)
+    reporter.start()  # before the real-time set-up: it stays under the normal scheduler
+    # After the start-up allocations, before the first measured tick (as gripperd run).
+    report = apply_realtime(config.realtime)
+    runs: list[LatenessRun] = []
+    try:
+        for r, tick in zip(rates, ticks, strict=True):
+            if stopper.interrupted:
+                break
+            runs.append(measure(r, seconds, tick, config.loop, on_loop=stopper.attach))
+            stopper.loop, stopper.runs_done = None, len(runs)
+    finally:
+        undo_realtime(report)
+        reporter.stop()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if kind == "controller":
+        compute_p99 = max((run.compute_p99_us for run in runs), default=math.nan)
+    return runs, report, compute_p99, source, stopper.interrupted
+
+
+def handle(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    rates = _check_args(args, config)
+    configure_logging(config.log.level, config.log.format)
+    progress = None if args.quiet else Progress("latency-test", args.seconds * len(rates))
+    runs, report, compute_p99, source, interrupted = _measure_all(
+        config, rates, args.seconds, args.tick, progress
+    )
+    if not runs:
+        raise GripperdError("interrupted before any measurement")
+    warn_refusals(report, structlog.get_logger("gripperd.latency_test"))
+    max_lateness = max(run.lateness_max_us for run in runs)
+    rec = recommend(max_lateness, compute_p99)
+    bus = _bus_cap(config, max(rates))
+    final = rec.rate_hz
+    if bus is not None and final is not None:
+        cap = bus["standard_rate_hz"]
+        final = None if cap is None else min(final, cap)
+    out = _result(args, config, runs, report, rec, source, bus, final, interrupted)
+    if args.json:
+        print(json.dumps(out, indent=1, allow_nan=False, default=_json_default))
+    else:
+        print(_text(out, rec))
+    return 0
+
+
+def _json_default(value: object) -> object:
+    raise TypeError(f"not JSON serialisable: {value!r}")
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _warnings(
+    config: GripperdConfig, report: RealtimeReport, seconds: float, interrupted: bool
+) -> list[str]:
+    out = []
+    if report.refused:
+        out.append(
+            "the real-time set-up was refused in part ("
+            + "; ".join(report.refused.values())
+            + "): these figures are those of a process without it; gripperd run would get "
+            "the same refusals"
+        )
+    if config.realtime.sched_fifo_priority == 0:
+        out.append(
+            "realtime.sched_fifo_priority is 0: the loop ran under the normal scheduler; "
+            "on the gripper computer test with the SCHED_FIFO priority the daemon will use"
+        )
+    if seconds < 60 or interrupted:
+        out.append(
+            "a short run: the max lateness only grows with the time measured; run for "
+            "minutes (e.g. --seconds 600) under the machine's normal load before trusting it"
+        )
+    return out
+
+
+def _result(
+    args: argparse.Namespace,
+    config: GripperdConfig,
+    runs: list[LatenessRun],
+    report: RealtimeReport,
+    rec: Recommendation,
+    source: str,
+    bus: dict[str, Any] | None,
+    final: int | None,
+    interrupted: bool,
+) -> dict[str, Any]:
+    c = config.control
+    tick = (
+        f"the three-finger controller ({c.coordinates}, {config.estimator.kind}) "
+        "on replayed LVDT samples"
+        if args.tick == "controller"
+        else "empty (does nothing)"
+    )
+    runs_out = []
+    for run in runs:
+        d = run.as_dict()
+        runs_out.append({k: _finite(v) if isinstance(v, float) else v for k, v in d.items()})
+        period_us = 1e6 / run.rate_hz
+        runs_out[-1]["period_us"] = period_us
+        runs_out[-1]["safe"] = period_us >= rec.budget_us
+    return {
+        "config": str(args.config),
+        "machine": machine_info(),
+        "seconds_per_rate": args.seconds,
+        "tick": args.tick,
+        "tick_description": tick,
+        "loop": {"sleep": config.loop.sleep, "spin_us": config.loop.spin_s * 1e6},
+        "realtime": report.as_dict(),
+        "runs": runs_out,
+        "interrupted": interrupted,
+        "compute_source": source,
+        "rule": rec.rule,
+        "recommendation": {
+            k: _finite(v) if isinstance(v, float) else v for k, v in rec.as_dict().items()
+        },
+        "bus": bus,
+        "recommended_rate_hz": final,
+        "warnings": _warnings(config, report, args.seconds, interrupted),
+    }
+
+
+def _text(out: dict[str, Any], rec: Recommendation) -> str:
+    rt = out["realtime"]
+    applied = "; ".join(f"{k}: {v}" for k, v in rt["applied"].items()) or "nothing"
+    refused = "; ".join(rt["refused"].values()) or "nothing"
+    loop = out["loop"]
+    wait = loop["sleep"] + (
+        f", spin {loop['spin_us']:g} us" if loop["sleep"] == "sleep_spin" else ""
+    )
+    lines = [
+        f"gripperd latency-test: {out['config']}, {out['seconds_per_rate']:g} s per rate"
+        + (" (interrupted)" if out["interrupted"] else ""),
+        f"machine: {machine_line(out['machine'])}",
+        f"tick: {out['tick_description']}",
+        f"loop: {wait}",
+        f"real-time set-up applied: {applied}",
+        f"real-time set-up refused: {refused}",
+        "",
+        "| rate Hz | ticks | overruns | lateness p50 us | lateness p99 us | lateness p99.9 us "
+        "| lateness max us | compute p50 us | compute p99 us |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in out["runs"]:
+        lines.append(
+            f"| {r['rate_hz']:g} | {r['ticks']} | {r['overruns']} | {_f(r['lateness_p50_us'])} "
+            f"| {_f(r['lateness_p99_us'])} | {_f(r['lateness_p999_us'])} "
+            f"| {_f(r['lateness_max_us'])} | {_f(r['compute_p50_us'])} "
+            f"| {_f(r['compute_p99_us'])} |"
+        )
+    lines += [
+        "",
+        f"rule: {rec.rule}",
+        f"max lateness {rec.max_lateness_us:.1f} us + controller compute p99 "
+        f"{rec.compute_p99_us:.1f} us ({out['compute_source']}) = "
+        f"{rec.max_lateness_us + rec.compute_p99_us:.1f} us; x {rec.safety_factor:g} = "
+        f"{rec.budget_us:.1f} us: at most {rec.bound_hz:.1f} Hz",
+    ]
+    for r in out["runs"]:
+        verdict = "safe" if r["safe"] else "NOT safe"
+        lines.append(
+            f"  {r['rate_hz']:g} Hz: period {r['period_us']:.1f} us against "
+            f"{rec.budget_us:.1f} us needed: {verdict}"
+        )
+    bus = out["bus"]
+    if bus is not None:
+        lines.append(
+            f"bus ({bus['layout']}, max load {bus['max_bus_load']:.0%}): at most "
+            f"{bus['max_rate_hz']:.0f} Hz (gripperd check-config)"
+        )
+    final = out["recommended_rate_hz"]
+    lines.append(
+        f"highest safe loop rate: {final} Hz"
+        if final is not None
+        else f"highest safe loop rate: none (not even {STANDARD_RATES_HZ[0]} Hz)"
+    )
+    lines += [f"warning: {w}" for w in out["warnings"]]
+    return "\n".join(lines)
+
+
+def _f(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"

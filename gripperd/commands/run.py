@@ -1,0 +1,252 @@
+"""``gripperd run``: the daemon, in the foreground or under systemd (Type=notify).
+
+It forks the control process first (the control socket, status, recordings:
+``gripperd.daemon.control_process``), then opens the backend, reads every finger's
+position, starts *disabled* (coils off) unless ``daemon.start_enabled``, and runs the
+fixed-rate loop (``gripperd.daemon.service``) in a process of its own.  Every signal ends
+with the coils off (``gripperd.daemon.signals``); so does an error in the loop.  With
+``--scenario`` the fingers follow a scenario's timed targets (control enabled from the
+start); with ``--trace`` every tick is written to a CSV file.  docs/daemon.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import structlog
+
+from gripperd.batch.driver import ScenarioDriver
+from gripperd.batch.scenario import Scenario, load_scenario
+from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.control.gripper import GripperController
+from gripperd.daemon.channel import ChannelEnd
+from gripperd.daemon.control_process import ControlProcess
+from gripperd.daemon.realtime import apply_realtime, warn_refusals
+from gripperd.daemon.recorder import RecordBuffer, write_csv
+from gripperd.daemon.sdnotify import Notifier, format_status
+from gripperd.daemon.service import Daemon
+from gripperd.daemon.shared import SharedRegion
+from gripperd.daemon.signals import SignalPolicy, StopRequested
+from gripperd.daemon.status import rounded
+from gripperd.errors import GripperdError
+from gripperd.fileio import atomic_open
+from gripperd.logs import configure_logging
+from gripperd.loop.fixed_rate import FixedRateLoop
+from gripperd.loop.tick import ControlTick
+from gripperd.safety.supervisor import Supervisor
+from hal.errors import HalError
+from hal.registry import create_backend
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run the control loop in the foreground (Ctrl-C stops it, coils off)",
+        description="Run the fixed-rate control loop on the backend of CONFIG.  Fingers hold "
+        "their measured pose (or follow --scenario).  SIGINT/SIGTERM stop it cleanly with "
+        "every coil off.",
+        epilog="Example: gripperd run --config config/sim.yaml --duration 10",
+    )
+    p.add_argument("--config", required=True, help="YAML configuration file")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--scenario", default=None, help="closed-loop scenario: timed targets")
+    p.add_argument(
+        "--trace",
+        default=None,
+        metavar="CSV",
+        help="write every tick, with the columns of the control socket's record (needs --duration)",
+    )
+    p.set_defaults(handler=handle)
+
+
+def _scenario_of(args: argparse.Namespace) -> Scenario | None:
+    """The --scenario file, and the checks of the options that go with it."""
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    if scenario is not None and scenario.mode != "closed_loop":
+        raise GripperdError(f"{args.scenario}: gripperd run takes closed-loop scenarios only")
+    if args.trace and args.duration is None:
+        raise GripperdError("--trace needs --duration (the trace is kept in memory)")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise GripperdError(f"--duration must be > 0 seconds, got {args.duration}")
+    return scenario
+
+
+def record_ticks(config: GripperdConfig) -> int:
+    """The longest recording [ticks]: the shared buffer is this long."""
+    return math.ceil(config.record.max_seconds * config.control.rate_hz)
+
+
+def _daemon(
+    config: GripperdConfig,
+    scenario: Scenario | None,
+    trace: RecordBuffer | None,
+    notifier: Notifier,
+    shared: SharedRegion,
+    channel: ChannelEnd | None,
+) -> Daemon:
+    """The daemon on the configured backend, with its supervisor and scenario."""
+    backend = create_backend(config)
+    controller = GripperController(config)
+    tick = ControlTick(backend, controller, Supervisor.from_config(config), time.monotonic)
+    driver = ScenarioDriver(scenario, controller) if scenario is not None else None
+    return Daemon(
+        config,
+        tick,
+        notifier,
+        shared,
+        channel,
+        driver=driver,
+        trace=trace,
+        # A scenario drives the targets: it needs control from the first tick.
+        start_enabled=True if driver is not None else None,
+    )
+
+
+def _run_loop(
+    daemon: Daemon,
+    loop: FixedRateLoop,
+    signals: SignalPolicy,
+    notifier: Notifier,
+    config_path: str,
+    max_ticks: int | None,
+) -> None:
+    """Backend, first positions, real-time set-up, READY, then the loop."""
+    config = daemon.config
+    log = structlog.get_logger("gripperd.run")
+    tick = daemon.tick
+    with tick.backend:
+        tick.start()
+        if daemon.driver is not None:
+            daemon.driver.start()
+        daemon.started()
+        # After start-up allocations, before the first tick; this process only (the
+        # control process keeps its own scheduling and memory).
+        warn_refusals(apply_realtime(config.realtime), log)
+        log.info(
+            "started",
+            backend=config.hal.backend,
+            rate_hz=config.control.rate_hz,
+            config=config_path,
+            state=str(daemon.state),
+            socket=config.control_socket.path if config.control_socket.enabled else None,
+        )
+        # READY only now: the link is up, every finger's position has been read and
+        # the control socket answers.
+        notifier.ready(format_status(str(daemon.state), rate_hz=config.control.rate_hz))
+        signals.running()
+        loop.run(max_ticks)
+        signals.stopping()
+    # Leaving `with backend` has commanded every coil off.
+
+
+def handle(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    scenario = _scenario_of(args)
+    configure_logging(config.log.level, config.log.format)
+    signals = SignalPolicy()
+    signals.install()
+    try:
+        return _Run(config, args, scenario, signals).run()
+    finally:
+        signals.restore()
+
+
+class _Run:
+    """One ``gripperd run``: its processes, its loop and the order they stop in."""
+
+    def __init__(
+        self,
+        config: GripperdConfig,
+        args: argparse.Namespace,
+        scenario: Scenario | None,
+        signals: SignalPolicy,
+    ) -> None:
+        self.config = config
+        self.args = args
+        self.scenario = scenario
+        self.signals = signals
+        self.log = structlog.get_logger("gripperd.run")
+        # The trace is a recording of the whole run (the `record` command's columns).
+        rate = config.control.rate_hz
+        self.trace = RecordBuffer(math.ceil(args.duration * rate)) if args.trace else None
+        self.notifier = Notifier.from_environment(unset_environment=True)  # no-op outside systemd
+        self.shared = SharedRegion(config.loop.stats_window, record_ticks(config))
+        self.control: ControlProcess | None = None
+        self.daemon: Daemon | None = None
+        self.loop: FixedRateLoop | None = None
+
+    def run(self) -> int:
+        log = self.log
+        t0 = time.monotonic()
+        status = 0
+        try:
+            status = self._start_and_loop()
+        except StopRequested as stop:
+            log.info("start_abandoned", signal=stop.signal_name, coils="off")
+        except HalError as exc:
+            log.error("fault", error=str(exc), code=getattr(exc, "code", type(exc).__name__))
+            status = 1
+        except GripperdError:
+            raise  # a user's mistake (the socket's group, its path): a message, exit 2
+        except Exception as exc:
+            # `with backend` has already commanded every coil off on the way out.
+            log.exception("loop_exception", error=repr(exc), coils="off")
+            status = 1
+        finally:
+            self._stop_everything()
+        figures = rounded(self.loop.figures()) if self.loop is not None else {}
+        log.info(
+            "stopped",
+            coils="off",
+            seconds=round(time.monotonic() - t0, 3),
+            signal=self.signals.stop_signal,
+            **figures,
+        )
+        if self.trace is not None:
+            with atomic_open(Path(self.args.trace)) as out:
+                write_csv(self.trace.values(), out)
+        return status
+
+    def _start_and_loop(self) -> int:
+        config, shared = self.config, self.shared
+        # First the control process and its socket, while this process is a single
+        # thread: a wrong group or path is found before the hardware is touched.
+        if config.control_socket.enabled:
+            self.control = ControlProcess.spawn(config, shared)
+        channel = self.control.channel if self.control is not None else None
+        daemon = self.daemon = _daemon(
+            config, self.scenario, self.trace, self.notifier, shared, channel
+        )
+        loop = self.loop = FixedRateLoop.from_config(
+            config.control.period_s,
+            daemon,
+            config.loop,
+            shared_stats=(shared.lateness, shared.compute),
+        )
+        daemon.loop = loop
+        self.signals.attach(daemon, loop)
+        max_ticks = (
+            None
+            if self.args.duration is None
+            else round(self.args.duration * config.control.rate_hz)
+        )
+        _run_loop(daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks)
+        return 1 if daemon.failure is not None else 0
+
+    def _stop_everything(self) -> None:
+        """Coils are off by now; hand the recording over, let the control process finish."""
+        self.signals.stopping()
+        if self.daemon is not None:
+            self.daemon.stopped()  # the recording under way is handed over, then "shutdown"
+        elif self.control is not None:
+            self.control.channel.send({"event": "shutdown"})
+        self.notifier.stopping("coils off")
+        if self.control is not None:
+            if self.daemon is not None and self.daemon.failure is not None:
+                self.control.kill()  # gone or hung: nothing to wait for
+            else:
+                self.control.finish()

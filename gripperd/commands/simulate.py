@@ -1,0 +1,97 @@
+"""``gripperd simulate``: a scenario on the simulated gripper, as fast as the machine allows.
+
+Progress goes to stderr while it runs (``gripperd.progress``; ``--quiet`` turns it off).
+The last lines say what each time figure is: the simulated time, the loop's wall time
+(the simulation proper, the realtime factor's denominator) and the whole command's wall
+time with its parts (loading, loop, trace, plot).  ``summary.json`` has them too
+(docs/scenario-format.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from gripperd.batch.metrics import summarize
+from gripperd.batch.output import trace_columns, write_summary, write_trace
+from gripperd.batch.plot import PlotUnavailableError, plot_trace
+from gripperd.batch.scenario import load_scenario
+from gripperd.batch.simulation import run_scenario
+from gripperd.config.schema import load_config
+from gripperd.errors import GripperdError
+from gripperd.progress import Progress
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run a scenario on the simulated gripper (batch, faster than real time)",
+        description="Simulate SCENARIO with the controller of CONFIG on the simulated gripper "
+        "and write DIR/trace.csv, DIR/summary.json and (with the plot extra) DIR/plot.png.  "
+        "Progress on stderr while it runs.",
+        epilog="Example: gripperd simulate --config config/sim.yaml "
+        "--scenario config/scenarios/step.yaml --out out/step",
+    )
+    p.add_argument("--config", required=True, help="YAML configuration file")
+    p.add_argument("--scenario", required=True, help="YAML scenario file")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--no-plot", action="store_true", help="do not write plot.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr while it runs")
+    p.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
+    config = load_config(args.config)
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise GripperdError(f"{out}: cannot create output directory: {exc.strerror}") from None
+    timing: dict[str, float] = {"load_s": time.perf_counter() - t_start}
+    progress = Progress("simulate", scenario.duration_s, enabled=not args.quiet)
+    try:
+        result = run_scenario(config, scenario, progress=progress.update)
+    finally:
+        progress.close()
+    timing["loop_s"] = result.wall_s
+    t = time.perf_counter()
+    summary = summarize(result)
+    summary["config"] = str(args.config)
+    summary["scenario"] = str(args.scenario)
+    write_trace(result, out / "trace.csv")
+    timing["trace_s"] = time.perf_counter() - t
+    written = ["trace.csv"]
+    if not args.no_plot:
+        t = time.perf_counter()
+        try:
+            plot_trace(
+                trace_columns(result),
+                out / "plot.png",
+                title=f"{args.scenario} @ {config.control.rate_hz:g} Hz",
+            )
+            written.append("plot.png")
+        except PlotUnavailableError as exc:
+            print(f"plot.png skipped: {exc}")
+        timing["plot_s"] = time.perf_counter() - t
+    timing["command_s"] = time.perf_counter() - t_start
+    summary["timing"] = timing
+    write_summary(summary, out / "summary.json")
+    written.insert(1, "summary.json")
+    parts = ", ".join(
+        f"{name[:-2]} {timing[name]:.2f} s"
+        for name in ("load_s", "loop_s", "trace_s", "plot_s")
+        if name in timing
+    )
+    print(
+        f"simulated {summary['duration_s']:.3f} s of gripper time: the loop took "
+        f"{result.wall_s:.2f} s ({result.realtime_factor:.1f}x real time); the command "
+        f"{timing['command_s']:.2f} s after start-up ({parts}); "
+        f"wrote {', '.join(written)} to {out}"
+    )
+    print(json.dumps(summary["fingers"], indent=1))
+    return 0

@@ -1,0 +1,114 @@
+"""One control tick, read -> control -> write, shared by the daemon and its tests."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+
+from gripperd.control.gripper import GripperController
+from gripperd.safety.supervisor import Supervisor
+from hal.backend import Backend
+from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.types import N_FINGERS, CoilCommand, Measurement
+
+
+class ControlTick:
+    """The tick callable the fixed-rate loop runs: owns the measurement and command buffers.
+
+    Nothing is allocated per tick: the measurement and the command are filled in place.
+    A read timeout counts as a stale tick and a HAL fault trips the supervisor: the coils
+    go off and the loop goes on, faulted; the next successful read tells the supervisor
+    that the HAL's cause is gone.  Any other error propagates to the caller, which must
+    leave the coils off; ``Backend.close`` does that.
+
+    ``enabled`` False (the daemon's *disabled* state): positions are read and the
+    controller runs (its estimators keep up with the fingers), but every coil is off and
+    each finger's reference follows its measured pose.
+    """
+
+    __slots__ = (
+        "backend",
+        "clock",
+        "command",
+        "controller",
+        "enabled",
+        "measurement",
+        "supervisor",
+        "written",
+    )
+
+    def __init__(
+        self,
+        backend: Backend,
+        controller: GripperController,
+        supervisor: Supervisor,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        """``clock``: the loop's clock, to check just before the write that the tick did
+        not stall since its deadline (None: no check, for ticks without a schedule)."""
+        self.backend = backend
+        self.clock = clock
+        self.controller = controller
+        self.supervisor = supervisor
+        self.measurement = Measurement()
+        self.command = CoilCommand()
+        self.enabled = True
+        #: The coils of the last command written (what the status shows: ``command`` is
+        #: being filled while a tick runs, so another thread may see it half done).
+        self.written = [0] * N_FINGERS
+
+    def start(self, timeout_s: float = 1.0) -> None:
+        """Read a first measurement and start every finger from it, holding its pose.
+
+        The first read may wait longer than a tick's (``timeout_s``): a node that has just
+        seen the link come up needs a moment to answer.
+        """
+        self.backend.read(self.measurement, timeout_s)
+        self.controller.reset(self.measurement)
+
+    def _coils_off(self) -> None:
+        """Command every coil off; a link too broken to take it is left to the node's timeout."""
+        self.command.all_off()
+        with contextlib.suppress(HalError):
+            self.backend.write(self.command)
+        written = self.written
+        written[0] = written[1] = written[2] = 0
+
+    def __call__(self, k: int, deadline_s: float) -> bool:  # noqa: ARG002 - loop's signature
+        m, cmd, sup = self.measurement, self.command, self.supervisor
+        try:
+            self.backend.read(m)
+        except HalTimeoutError:
+            # No fresh position: no coil this tick; stale_ticks of these latch a fault.
+            sup.check_measurement(m, False)
+            sup.sensors_lost()
+            self._coils_off()
+            return True
+        except HalFaultError as exc:
+            sup.trip_hal(exc.code, exc.message)  # latched; the cause held until a read
+            sup.sensors_lost()
+            self._coils_off()
+            return True
+        sup.hal_ok()
+        sup.check_measurement(m, True)
+        self.controller.step(m, cmd)
+        if not self.enabled:
+            cmd.all_off()
+            self.controller.follow_measured()
+        fingers = self.controller.fingers
+        sup.check_fingers(fingers)
+        sup.check_sensors(fingers, m)
+        sup.check_command(cmd)
+        clock = self.clock
+        if clock is not None:
+            sup.check_write(clock() - deadline_s)
+        sup.apply(cmd)  # coils off while a fault is latched
+        try:
+            self.backend.write(cmd)
+        except HalFaultError as exc:  # e.g. the link went down between read and write
+            sup.trip_hal(exc.code, exc.message)
+            self._coils_off()
+            return True
+        coil, written = cmd.coil, self.written
+        written[0], written[1], written[2] = coil[0], coil[1], coil[2]
+        return True

@@ -1,0 +1,1 @@
+"""The safety supervisor: coils off and a latched fault on any doubt (docs/safety.md)."""

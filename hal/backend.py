@@ -1,0 +1,139 @@
+"""The HAL seam: the interface every backend implements, and the behaviour they share.
+
+A backend implements ``_open``, ``_read``, ``_write`` and ``_close``.  The base class owns
+the rest, as python-can's ``BusABC`` does: read timeouts, an idempotent ``close`` that
+first commands every coil off, the context manager, and a warning when a backend that was
+opened is garbage-collected without being closed.
+
+Per tick the loop calls ``read(measurement)`` and ``write(command)`` on objects it
+allocated once; backends fill and read them in place, so a tick allocates nothing here.
+"""
+
+from __future__ import annotations
+
+import warnings
+from abc import ABC, abstractmethod
+from types import TracebackType
+from typing import TYPE_CHECKING, ClassVar
+
+from hal.errors import HalError, HalTimeoutError
+from hal.types import CoilCommand, Measurement
+
+if TYPE_CHECKING:
+    from gripperd.config.schema import GripperdConfig
+
+
+class Backend(ABC):
+    """A source of LVDT measurements and a sink of coil commands."""
+
+    #: The name under which ``hal.registry`` finds this backend.
+    name: ClassVar[str] = ""
+
+    def __init__(self, read_timeout_s: float) -> None:
+        if not read_timeout_s > 0.0:
+            raise ValueError(f"read_timeout_s must be > 0, got {read_timeout_s}")
+        self.read_timeout_s = read_timeout_s
+        self._is_open = False
+        self._was_opened = False
+        self._off = CoilCommand()
+
+    @classmethod
+    @abstractmethod
+    def from_config(cls, config: GripperdConfig) -> Backend:
+        """Build the backend from the whole validated configuration (not opened yet)."""
+
+    # -- lifecycle -------------------------------------------------------------------------
+    @property
+    def is_open(self) -> bool:
+        return self._is_open
+
+    def open(self) -> None:
+        """Bring the link up.  Opening an open backend does nothing."""
+        if self._is_open:
+            return
+        self._open()
+        self._is_open = True
+        self._was_opened = True
+
+    def close(self) -> None:
+        """Command every coil off, then release the link.  Safe to call more than once."""
+        if not self._is_open:
+            return
+        try:
+            self._write(self._off)
+        except Exception:
+            pass
+        finally:
+            self._is_open = False
+            self._close()
+
+    def __enter__(self) -> Backend:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if getattr(self, "_is_open", False):
+            warnings.warn(
+                f"{type(self).__name__} was not closed; call close() or use 'with'",
+                ResourceWarning,
+                stacklevel=2,
+            )
+
+    # -- per tick ----------------------------------------------------------------------------
+    def read(self, out: Measurement, timeout_s: float | None = None) -> None:
+        """Fill ``out`` with the next measurement or raise ``HalTimeoutError``."""
+        if not self._is_open:
+            raise HalError(f"{type(self).__name__} is not open")
+        timeout = self.read_timeout_s if timeout_s is None else timeout_s
+        if not self._read(out, timeout):
+            raise HalTimeoutError(f"no measurement within {timeout * 1e3:.1f} ms")
+
+    def write(self, command: CoilCommand) -> None:
+        """Send one coil command (one coil or none per finger)."""
+        if not self._is_open:
+            raise HalError(f"{type(self).__name__} is not open")
+        self._write(command)
+
+    # -- emergency stop, for hardware with its own latch --------------------------------------
+    def estop(self) -> bool:
+        """Tell the hardware to stop on its own as well (the daemon already drops the coils).
+
+        A backend whose electronics latch an emergency stop (``can``: ESTOP to the node)
+        overrides this; the default has nothing to tell.  Returns whether it was sent.
+        """
+        return True
+
+    def clear_estop(self) -> bool:
+        """The operator's reset edge for the hardware's own latch (``can``: ESTOP CLEAR)."""
+        return True
+
+    def report_fault(self, fault: str | None, *, estop: bool = False) -> None:  # noqa: B027 - an optional hook
+        """The daemon's latched fault changed: its code, or None once reset (healthy).
+
+        Defence in depth for hardware with its own safety: the ``can`` backend carries it
+        in gripperd's heartbeat (FAULT, or ESTOP for an e-stop), so the node drops its
+        coils while its host is faulted, whoever else sends it commands.  Called on events
+        only (a latch, a reset), never per tick; the default has nobody to tell.
+        """
+
+    # -- what a backend implements -------------------------------------------------------------
+    @abstractmethod
+    def _open(self) -> None: ...
+
+    @abstractmethod
+    def _read(self, out: Measurement, timeout_s: float) -> bool:
+        """Fill ``out``; return False if nothing arrived within ``timeout_s``."""
+
+    @abstractmethod
+    def _write(self, command: CoilCommand) -> None: ...
+
+    @abstractmethod
+    def _close(self) -> None: ...
