@@ -44,7 +44,7 @@ supervisor:
   max_stall_s: 1.0
 
 control_socket:
-  path: /tmp/gripperd-vcan-vm.sock
+  path: /tmp/gripperd-vcan-vm/control.sock   # gripperd makes the directory private (0700)
   group: null
   mode: 0600
 

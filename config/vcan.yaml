@@ -29,7 +29,7 @@ hal:
     initial_pose_deg: [[10, 0], [10, 120], [10, 240]]
 
 control_socket:            # for gripperctl on a bench; the installed service uses /run/gripperd
-  path: /tmp/gripperd-vcan.sock
+  path: /tmp/gripperd-vcan/control.sock   # gripperd makes the directory private (0700)
   group: null
   mode: 0600
 

@@ -14,9 +14,30 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 GRIPPERD = [sys.executable, "-m", "gripperd.cli.main"]
+
+
+def private_sim_config(tmp: Path, **sections: dict[str, object]) -> Path:
+    """config/sim.yaml with its socket and recordings in ``tmp`` (and ``sections``
+    merged in): the shipped socket path is one per machine, and another run of the suite
+    may be using it right now."""
+    data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
+    data["control_socket"] = {"path": str(tmp / "ctl.sock"), "group": None, "mode": 0o600}
+    data["record"] = {"directory": str(tmp / "records")}
+    for name, values in sections.items():
+        merged = dict(data.get(name) or {})
+        for key, value in values.items():
+            if isinstance(value, dict) and isinstance(merged.get(key), dict):
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
+        data[name] = merged
+    path = tmp / "sim.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -116,8 +137,8 @@ def test_bad_scenario_is_a_clear_error(tmp_path: Path) -> None:
     assert r.stderr.strip() == f"{bad}:3: events[0].finger: must be one of 'all', 0, 1, 2, got 4"
 
 
-def test_run_for_a_duration_starts_and_stops_with_coils_off() -> None:
-    r = _run("run", "--config", "config/sim.yaml", "--duration", "0.5")
+def test_run_for_a_duration_starts_and_stops_with_coils_off(tmp_path: Path) -> None:
+    r = _run("run", "--config", str(private_sim_config(tmp_path)), "--duration", "0.5")
     assert r.returncode == 0, r.stderr
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
     names = [e["event"] for e in events]
@@ -144,9 +165,9 @@ def _wait_for(proc: subprocess.Popen[str], text: str, timeout: float) -> str:
     raise AssertionError(f"{text!r} not seen within {timeout} s; got:\n{seen}")
 
 
-def test_sigterm_stops_run_cleanly() -> None:
+def test_sigterm_stops_run_cleanly(tmp_path: Path) -> None:
     proc = subprocess.Popen(
-        [*GRIPPERD, "run", "--config", "config/sim.yaml"],
+        [*GRIPPERD, "run", "--config", str(private_sim_config(tmp_path))],
         cwd=ROOT,
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -166,7 +187,7 @@ def test_sigterm_stops_run_cleanly() -> None:
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
-def test_make_run_starts_and_ctrl_c_stops_it_cleanly() -> None:
+def test_make_run_starts_and_ctrl_c_stops_it_cleanly(tmp_path: Path) -> None:
     """`make run` as the README says; Ctrl-C is SIGINT to the terminal's process group."""
     venv = Path(sys.prefix)
     env = {**os.environ, "VENV": str(venv)}
@@ -174,7 +195,7 @@ def test_make_run_starts_and_ctrl_c_stops_it_cleanly() -> None:
     if not stamp.exists():
         pytest.skip(f"{venv} was not made by `make venv`; make run would reinstall it")
     proc = subprocess.Popen(
-        ["make", "--no-print-directory", "run"],
+        ["make", "--no-print-directory", "run", f"CONFIG={private_sim_config(tmp_path)}"],
         cwd=ROOT,
         env=env,
         stderr=subprocess.PIPE,
@@ -198,10 +219,10 @@ def test_make_run_starts_and_ctrl_c_stops_it_cleanly() -> None:
 @pytest.mark.skipif(shutil.which("setpriv") is None, reason="util-linux setpriv is not installed")
 def test_refused_realtime_setup_is_one_warning_and_gripperd_runs(tmp_path: Path) -> None:
     """Without capabilities SCHED_FIFO and mlockall are refused: one warning, then it runs."""
-    cfg = tmp_path / "rt.yaml"
-    cfg.write_text(
-        (ROOT / "config" / "sim.yaml").read_text()
-        + "\nrealtime:\n  sched_fifo_priority: 80\n  lock_memory: true\nloop:\n  sleep: sleep\n"
+    cfg = private_sim_config(
+        tmp_path,
+        realtime={"sched_fifo_priority": 80, "lock_memory": True},
+        loop={"sleep": "sleep"},
     )
     r = subprocess.run(
         [
@@ -242,7 +263,7 @@ def test_run_speaks_the_systemd_notify_protocol(tmp_path: Path) -> None:
     sock.settimeout(0.2)
     env = {**os.environ, "NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "200000"}
     proc = subprocess.Popen(
-        [*GRIPPERD, "run", "--config", "config/sim.yaml", "--duration", "1.0"],
+        [*GRIPPERD, "run", "--config", str(private_sim_config(tmp_path)), "--duration", "1.0"],
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
@@ -289,15 +310,7 @@ def test_simulate_without_matplotlib_skips_only_the_plot(tmp_path: Path) -> None
 
 def test_bad_measurement_trips_the_supervisor_and_the_coils_stay_off(tmp_path: Path) -> None:
     """An LVDT reading out of range (a 30 mm pickup) latches a fault: one event, coils off."""
-    cfg = tmp_path / "bad.yaml"
-    cfg.write_text(
-        (ROOT / "config" / "sim.yaml")
-        .read_text()
-        .replace(
-            "    lvdt_noise_m: 2.0e-6",
-            "    lvdt_noise_m: 2.0e-6\n    disturbance_amplitude_m: 0.03",
-        )
-    )
+    cfg = private_sim_config(tmp_path, hal={"sim": {"disturbance_amplitude_m": 0.03}})
     trace = tmp_path / "t.csv"
     r = _run("run", "--config", str(cfg), "--duration", "0.5", "--trace", str(trace))
     assert r.returncode == 0, r.stderr

@@ -168,12 +168,14 @@ def test_status_matches_the_protocol(gd: RealDaemon) -> None:
 def test_status_watch(gd: RealDaemon) -> None:
     out = ok(gd, "status", "--watch", "--interval", "0.1", "--count", "3")
     assert out.count("state      disabled") == 3
-    # Without --count, --watch runs until Ctrl-C, which ends it normally.
+    # Without --count, --watch runs until Ctrl-C, which ends it normally, even when its
+    # parent ignored SIGINT (a shell script's background job, as a CI runner may start us).
     proc = subprocess.Popen(
         [*gripperctl_argv(), "--socket", str(gd.socket), "status", "--watch", "--interval", "0.1"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # noqa: PLW1509
     )
     try:
         assert proc.stdout is not None

@@ -16,7 +16,7 @@ from typing import Any, Final
 from gripperd.daemon import shared as sh
 from gripperd.daemon.service import FAULTS, STATES, DaemonState, cause_names
 from gripperd.display import plane_deg, polar_deg
-from gripperd.loop.stats import shared_summary
+from gripperd.loop.stats import shared_max_s, shared_summary
 from gripperd.model.kinematics import tip_direction_from_tilt
 from hal.base import N_FINGERS
 
@@ -75,7 +75,8 @@ class StatusBuilder:
         return STATES[int(self._shared.status[sh.STATE])]
 
     def percentiles(self) -> dict[str, float]:
-        """Lateness and compute p50/p99 [us] of the loop's window, cached for a while."""
+        """Lateness and compute p50/p99 [us] of the loop's window (a sort: cached for a
+        while), and their all-time max [us] (always fresh: a stall shows at once)."""
         now = self._clock()
         if now - self._figures_at > FIGURES_MAX_AGE_S:
             lateness = shared_summary(self._shared.lateness)
@@ -83,13 +84,15 @@ class StatusBuilder:
             self._figures = {
                 "lateness_p50_us": lateness["p50_us"],
                 "lateness_p99_us": lateness["p99_us"],
-                "lateness_max_us": lateness["max_us"],
                 "compute_p50_us": compute["p50_us"],
                 "compute_p99_us": compute["p99_us"],
-                "compute_max_us": compute["max_us"],
             }
             self._figures_at = now
-        return self._figures
+        return {
+            **self._figures,
+            "lateness_max_us": shared_max_s(self._shared.lateness) * 1e6,
+            "compute_max_us": shared_max_s(self._shared.compute) * 1e6,
+        }
 
     def loop_figures(self, values: list[float]) -> dict[str, float | int | None]:
         """The ``loop`` object: rate, counters, percentiles, and how old the snapshot is."""

@@ -116,6 +116,11 @@ class LatencyStats:
         return _summary(self._buf, self._count, self._capacity, self.max)
 
 
+def shared_max_s(shared: memoryview[float]) -> float:
+    """The all-time max [s] of statistics kept in ``shared``; NaN before the first value."""
+    return float(shared[1]) if shared[0] > 0 else math.nan
+
+
 def shared_summary(shared: memoryview[float]) -> dict[str, float]:
     """``LatencyStats.summary`` of statistics kept in ``shared`` by another process.
 

@@ -159,7 +159,14 @@ def candump(tmp_path: Path) -> Iterator[Any]:
 
     def _start() -> Path:
         fh = path.open("wb")
-        p = subprocess.Popen(["candump", "-L", CHANNEL], stdout=fh, stderr=subprocess.DEVNULL)
+        p = subprocess.Popen(
+            ["candump", "-L", CHANNEL],
+            stdout=fh,
+            stderr=subprocess.DEVNULL,
+            # SIGINT ends it below, even if this run inherited SIGINT ignored (a job in the
+            # background of a shell script)
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+        )
         started.append(p)
         time.sleep(0.2)
         return path
