@@ -29,13 +29,11 @@ import numpy as np
 
 from bench import bench_can_codec, bench_controller, bench_sim
 from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
+from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from gripperd.loop.tick import ControlTick
-from gripperd.safety.supervisor import Supervisor
 from hal.model.params import FingerParams
-from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
 
 #: The target of the earlier issues: controller, three fingers, median below this [us].
@@ -102,9 +100,9 @@ def backend_rows(cfg: GripperdConfig, seconds: float) -> list[tuple[str, str, fl
 
 
 def whole_tick_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, float, float]]:
-    backend = SimBackend.from_config(cfg)
-    controller = GripperController(cfg)
-    tick = ControlTick(backend, controller, Supervisor.from_config(cfg))
+    backend = compose.sim_backend(cfg)
+    controller = compose.controller(cfg)
+    tick = ControlTick(backend, controller, compose.supervisor(cfg))
     durations = np.empty(ticks)
     clock = time.perf_counter_ns
     with backend:

@@ -15,14 +15,14 @@ import time
 import numpy as np
 
 from bench.common import base_config, machine_line, table, variant
+from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from hal.types import CoilCommand, Measurement
 
 
 def time_controller(cfg: GripperdConfig, samples: list[list[float]]) -> tuple[float, float]:
-    ctrl = GripperController(cfg)
+    ctrl = compose.controller(cfg)
     m, cmd = Measurement(), CoilCommand()
     m.lvdt_m[:] = samples[0]
     ctrl.reset(m)

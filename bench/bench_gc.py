@@ -26,8 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench.common import base_config, machine_line, table
-from gripperd.control.gripper import GripperController
-from hal.sim.backend import SimBackend
+from gripperd import compose
 from hal.types import CoilCommand, Measurement
 
 
@@ -70,8 +69,8 @@ def run(
     ticks: int, keep: bool, setup: Callable[[], None], undo: Callable[[], None]
 ) -> list[object]:
     cfg = base_config()
-    backend = SimBackend.from_config(cfg)
-    ctrl = GripperController(cfg)
+    backend = compose.sim_backend(cfg)
+    ctrl = compose.controller(cfg)
     m, cmd = Measurement(), CoilCommand()
     pauses = _Pauses()
     durations = np.empty(ticks)

@@ -33,13 +33,12 @@ from typing import Any
 
 from bench.bench_loop import Case, Runner, _timer_slack_ns
 from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
+from gripperd import compose
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime
 from gripperd.daemon.rt_config import RealtimeConfig
 from gripperd.loop import SleepStrategy
 from gripperd.loop.tick import ControlTick
-from gripperd.safety.supervisor import Supervisor
 from hal.sim.backend import SimBackend
 
 FIFO_PRIORITY = 80
@@ -69,8 +68,8 @@ class SimLoop:
 
     @classmethod
     def open(cls, cfg: GripperdConfig) -> SimLoop:
-        backend = SimBackend.from_config(cfg)
-        tick = ControlTick(backend, GripperController(cfg), Supervisor.from_config(cfg))
+        backend = compose.sim_backend(cfg)
+        tick = ControlTick(backend, compose.controller(cfg), compose.supervisor(cfg))
         backend.open()
         tick.start()
         for k in range(200):  # warm-up, not recorded

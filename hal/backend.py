@@ -13,14 +13,26 @@ from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from types import TracebackType
-from typing import TYPE_CHECKING, ClassVar
+from typing import Any, ClassVar
 
 from hal.errors import HalError, HalTimeoutError
+from hal.model.params import FingerParams
 from hal.types import CoilCommand, Measurement
 
-if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
+
+@dataclass(frozen=True, slots=True)
+class BackendContext:
+    """What a backend is told besides its own section (``hal.<name>:``)."""
+
+    rate_hz: float  # the control loop's rate: a tick-driven plant advances 1 / rate_hz
+    finger: FingerParams  # the finger's physics and its LVDTs' scale
+    read_timeout_s: float  # a read that brings no measurement within this fails
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
 
 
 class Backend(ABC):
@@ -28,6 +40,9 @@ class Backend(ABC):
 
     #: The name under which ``hal.registry`` finds this backend.
     name: ClassVar[str] = ""
+    #: The frozen dataclass of its section ``hal.<name>:`` (None: it takes none); the
+    #: configuration loader validates it like every other section.
+    config_class: ClassVar[type[Any] | None] = None
 
     def __init__(self, read_timeout_s: float) -> None:
         if not read_timeout_s > 0.0:
@@ -39,8 +54,9 @@ class Backend(ABC):
 
     @classmethod
     @abstractmethod
-    def from_config(cls, config: GripperdConfig) -> Backend:
-        """Build the backend from the whole validated configuration (not opened yet)."""
+    def create(cls, section: Any, context: BackendContext) -> Backend:
+        """Build the backend (not opened yet) from its own section (an instance of
+        ``config_class``, or None when it has none) and the context."""
 
     # -- lifecycle -------------------------------------------------------------------------
     @property

@@ -10,6 +10,7 @@ an upper bound (``tests/test_config_bounds.py`` walks the schema to make sure).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Mapping
 from typing import Any
 
 
@@ -55,3 +56,10 @@ def param(
 def section(cls: Any, *, doc: str) -> Any:
     """A nested section with defaults for every key."""
     return dataclasses.field(default_factory=cls, metadata={"doc": doc, "section": True})
+
+
+def sections_of(find: Callable[[], Mapping[str, type]], *, doc: str) -> Any:
+    """Further sections, one per name ``find()`` returns (the backends other packages
+    register): each is built and validated like any section, given in the file or not,
+    and the field holds them by name."""
+    return dataclasses.field(default_factory=dict, metadata={"doc": doc, "sections_of": find})

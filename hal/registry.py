@@ -1,20 +1,20 @@
 """Backends by name, imported lazily (python-can's ``BACKENDS`` pattern).
 
-``hal.backend: sim`` in the YAML selects ``hal.sim.backend:SimBackend``.  Third-party
-backends register under the entry-point group ``gripperd.backends``.
+``hal.backend: sim`` in the YAML selects ``hal.sim.backend:SimBackend``.  Other packages
+register theirs under the entry-point group ``gripperd.backends``; a backend's
+``config_class`` is its section ``hal.<name>:``, validated by the same loader as every
+other section (``plugin_sections``).  Finding the built-in backends' sections imports
+only their config modules (not python-can).
 """
 
 from __future__ import annotations
 
 import importlib
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING, Final
+from typing import Any, Final
 
-from hal.backend import Backend
+from hal.backend import Backend, BackendContext
 from hal.errors import HalError
-
-if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
 
 #: Built-in backends: name -> "module:Class".
 BACKENDS: Final[dict[str, str]] = {
@@ -46,12 +46,29 @@ def backend_class(name: str) -> type[Backend]:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise HalError(f"backend {name!r} ({target}) cannot be imported: {exc}") from exc
-    cls = getattr(module, class_name)
+    cls = getattr(module, class_name, None)
     if not (isinstance(cls, type) and issubclass(cls, Backend)):
-        raise HalError(f"backend {name!r} ({target}) is not a hal.Backend")
+        raise HalError(f"backend {name!r} ({target}) is not a hal.backend.Backend")
     return cls
 
 
-def create_backend(config: GripperdConfig) -> Backend:
-    """Instantiate (not open) the backend that ``config.hal.backend`` names."""
-    return backend_class(config.hal.backend).from_config(config)
+def plugin_sections() -> dict[str, type]:
+    """``{name: config_class}`` of the backends other packages register (the built-in
+    ones have sections of their own in the schema); one that cannot be imported has none,
+    and selecting it says why."""
+    sections: dict[str, type] = {}
+    for name in available_backends():
+        if name in BACKENDS:
+            continue
+        try:
+            config_class = backend_class(name).config_class
+        except HalError:
+            continue
+        if config_class is not None:
+            sections[name] = config_class
+    return sections
+
+
+def create_backend(name: str, section: Any, context: BackendContext) -> Backend:
+    """Instantiate (not open) the backend ``name`` with its section and the context."""
+    return backend_class(name).create(section, context)

@@ -35,6 +35,7 @@ import can
 import pytest
 from can.interfaces import virtual
 
+from gripperd import compose
 from gripperd.config.schema import GripperdConfig
 from hal.can import codec
 from hal.can import protocol as p
@@ -318,14 +319,15 @@ def test_registered_as_can() -> None:
     assert CanBackend.name == "can"
 
 
-def test_from_config() -> None:
+def test_created_from_its_section_and_the_context() -> None:
     cfg = GripperdConfig()
     can_cfg = dataclasses.replace(cfg.hal.can, interface="virtual", layout="fd")
     finger = dataclasses.replace(cfg.finger, lvdt_counts_per_m=1e6)
     cfg = dataclasses.replace(
         cfg, finger=finger, hal=dataclasses.replace(cfg.hal, backend="can", can=can_cfg)
     )
-    backend = CanBackend.from_config(cfg)
+    backend = compose.backend(cfg)
+    assert isinstance(backend, CanBackend)
     assert backend.config is can_cfg
     assert backend.layout is FD
     assert backend.read_timeout_s == cfg.hal.read_timeout_s

@@ -214,7 +214,7 @@ def test_ctrl_z_latches_an_estop_and_stops_the_loop_only_after_the_coils(
 _SLOW_OPEN = textwrap.dedent(
     """
     import sys, time
-    from gripperd.commands import run as run_module
+    from gripperd import compose
     from gripperd.commands.main import main
     from hal.sim.backend import SimBackend
 
@@ -223,7 +223,7 @@ _SLOW_OPEN = textwrap.dedent(
             time.sleep(60)  # a node that takes its time to answer
             super()._open()
 
-    run_module.create_backend = lambda c: SlowNode(c.finger, c.control.rate_hz, c.hal.sim)
+    compose.backend = lambda c: SlowNode(c.finger, c.control.rate_hz, c.hal.sim)
     sys.exit(main(sys.argv[1:]))
     """
 )

@@ -33,20 +33,14 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gripperd import compose
 from gripperd.commands import node as node_cli
+from gripperd.commands.node import NodeConfigError, node_config_warnings
 from gripperd.config.schema import GripperdConfig, load_config
-from gripperd.control.gripper import GripperController
 from hal.can import codec
 from hal.can import protocol as p
-from hal.node.node import (
-    GripperNode,
-    NodeConfigError,
-    node_config_warnings,
-    node_receive_ids,
-    serve,
-)
+from hal.node.node import node_receive_ids, serve
 from hal.node.safety import NodeSafety
-from hal.sim.backend import SimBackend
 from hal.types import CoilCommand, Measurement
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -77,7 +71,7 @@ class Rig:
         self.layout = p.LAYOUTS[cfg.hal.can.layout]
         self.now = 0.0
         self.sent: list[tuple[float, can.Message]] = []
-        self.node = GripperNode.from_config(cfg, lambda m: self.sent.append((self.now, m)))
+        self.node = compose.node(cfg, lambda m: self.sent.append((self.now, m)))
         self.node.start(self.now)
         self.seq = -1
         self.host_counter = 0
@@ -189,7 +183,7 @@ def test_sync_answers_with_the_sim_backends_readings(layout: str) -> None:
     cfg = with_can(base_config(), layout=layout)
     rig = Rig(cfg)
     spec = rig.layout
-    ref = SimBackend.from_config(cfg)
+    ref = compose.sim_backend(cfg)
     ref.open()
     ref_m, got = Measurement(), Measurement()
     rng = random.Random(3)
@@ -852,7 +846,7 @@ def test_garbage_never_raises_and_never_moves_the_coils(
 def test_seeded_garbage_between_valid_ticks_does_not_disturb_them() -> None:
     cfg = base_config()
     rig = Rig(cfg)
-    ref = SimBackend.from_config(cfg)
+    ref = compose.sim_backend(cfg)
     ref.open()
     gen = random.Random(7)
     ref_m, got = Measurement(), Measurement()
@@ -956,7 +950,7 @@ def test_send_errors_are_counted_not_raised() -> None:
     def refuse(_msg: can.Message) -> None:
         raise can.CanOperationError("transmit buffer full")
 
-    node = GripperNode.from_config(base_config(), refuse)
+    node = compose.node(base_config(), refuse)
     node.start(0.0)
     node.handle(
         can.Message(arbitration_id=p.SYNC.frame_id, data=b"\x00", is_extended_id=False), 0.0
@@ -975,7 +969,7 @@ def test_bus_outages_are_logged_once_each() -> None:
             raise can.CanOperationError("Failed to transmit: Network is down")
 
     with structlog.testing.capture_logs() as logs:
-        node = GripperNode.from_config(base_config(), send)
+        node = compose.node(base_config(), send)
         node.start(0.0)
         for outage in range(2):
             failing[0] = True
@@ -1059,7 +1053,7 @@ def test_closed_loop_over_the_virtual_bus_reproduces_the_sim_backend(layout: str
     spec = p.LAYOUTS[layout]
     host_bus = can.Bus(interface="virtual", channel=cfg.hal.can.channel)
     node_bus = can.Bus(interface="virtual", channel=cfg.hal.can.channel)
-    node = GripperNode.from_config(cfg, node_bus.send)
+    node = compose.node(cfg, node_bus.send)
     stop = threading.Event()
     server = threading.Thread(
         target=serve, args=(node, node_bus), kwargs={"should_stop": stop.is_set}
@@ -1068,9 +1062,9 @@ def test_closed_loop_over_the_virtual_bus_reproduces_the_sim_backend(layout: str
     try:
         host = VirtualHost(host_bus, spec)
         host.heartbeat()
-        ref = SimBackend.from_config(cfg)
+        ref = compose.sim_backend(cfg)
         ref.open()
-        ctl_can, ctl_sim = GripperController(cfg), GripperController(cfg)
+        ctl_can, ctl_sim = compose.controller(cfg), compose.controller(cfg)
         m_can, m_sim, c_can, c_sim = Measurement(), Measurement(), CoilCommand(), CoilCommand()
         host.read(m_can)
         ref.read(m_sim)

@@ -22,7 +22,7 @@ from tests.daemon_harness import ROOT, e2e_config
 _DRIVER = textwrap.dedent(
     """
     import json, sys
-    from gripperd.commands import run as run_module
+    from gripperd import compose
     from gripperd.commands.main import main
     from hal.sim.backend import SimBackend
 
@@ -42,7 +42,7 @@ _DRIVER = textwrap.dedent(
     def create(config):
         return BrokenBackend(config.finger, config.control.rate_hz, config.hal.sim)
 
-    run_module.create_backend = create
+    compose.backend = create
     code = main(sys.argv[1:])
     with open(sys.argv[-1] + ".written.json", "w") as fh:
         json.dump(BrokenBackend.written, fh)

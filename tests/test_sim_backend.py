@@ -9,6 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
+from gripperd import compose
 from hal.backend import Backend
 from hal.errors import HalError, HalFaultError
 from hal.model.kinematics import tilt_from_polar
@@ -41,12 +42,12 @@ def test_registered_as_sim() -> None:
     assert issubclass(SimBackend, Backend)
 
 
-def test_from_config() -> None:
+def test_created_from_its_section_and_the_context() -> None:
     schema = pytest.importorskip("gripperd.config.schema")
     cfg = schema.GripperdConfig()
     sim = dataclasses.replace(cfg.hal.sim, dead_time_ticks=3, seed=9)
     cfg = dataclasses.replace(cfg, hal=dataclasses.replace(cfg.hal, sim=sim))
-    backend = SimBackend.from_config(cfg)
+    backend = compose.sim_backend(cfg)
     assert backend.period_s == pytest.approx(1.0 / cfg.control.rate_hz)
     assert backend.read_timeout_s == cfg.hal.read_timeout_s
     assert backend.actuators.dead_time_ticks == 3

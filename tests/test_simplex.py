@@ -7,8 +7,8 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
+from gripperd import compose
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from gripperd.control.simplex import region_of, select_coil
 from hal.model.geometry import (
     BELLOWS_ANGLES_RAD,
@@ -122,7 +122,7 @@ def test_nan_fires_no_coil() -> None:
 
 
 def test_nan_measurement_fires_no_coil_through_the_controller(sim_config: GripperdConfig) -> None:
-    ctrl = GripperController(sim_config)
+    ctrl = compose.controller(sim_config)
     m, cmd = Measurement(), CoilCommand()
     m.lvdt_m[:] = [0.001, -0.0005, -0.0005] * 3
     ctrl.reset(m)

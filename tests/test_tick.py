@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from gripperd import compose
 from gripperd.batch.driver import ScenarioDriver
 from gripperd.batch.scenario import load_scenario
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from gripperd.loop.tick import ControlTick
 from gripperd.safety.supervisor import Fault, Supervisor
 from hal.errors import HalFaultError, HalTimeoutError
@@ -45,7 +45,7 @@ def _tick(config: GripperdConfig) -> tuple[ControlTick, FlakyBackend, Supervisor
     sup = Supervisor(
         dataclasses.replace(config.supervisor, stale_ticks=3), config.control.period_s, 0.7
     )
-    tick = ControlTick(backend, GripperController(config), sup)
+    tick = ControlTick(backend, compose.controller(config), sup)
     return tick, backend, sup
 
 
@@ -139,7 +139,7 @@ def test_a_failed_command_write_latches_a_hal_fault_and_the_loop_goes_on(
 ) -> None:
     backend = WriteFailsBackend(sim_config)
     sup = Supervisor(sim_config.supervisor, sim_config.control.period_s, 0.7)
-    tick = ControlTick(backend, GripperController(sim_config), sup)
+    tick = ControlTick(backend, compose.controller(sim_config), sup)
     with backend:
         tick.start()
         tick.controller.set_target_deg(0, 20.0, 60.0)
@@ -179,8 +179,8 @@ def test_the_sensor_checks_raise_no_false_alarm_in_closed_loop(
         hal=dataclasses.replace(sim_config.hal, sim=sim),
     )
     backend = SimBackend(config.finger, rate_hz, config.hal.sim)
-    controller = GripperController(config)
-    sup = Supervisor.from_config(config)
+    controller = compose.controller(config)
+    sup = compose.supervisor(config)
     tick = ControlTick(backend, controller, sup)
     plan = load_scenario(ROOT / "config" / "scenarios" / f"{scenario}.yaml")
     driver = ScenarioDriver(plan, controller)
@@ -215,7 +215,7 @@ def test_a_freeze_between_read_and_write_sends_no_stale_command(
     now = [100.0]
     backend = FreezingBackend(sim_config, now)
     sup = Supervisor(sim_config.supervisor, sim_config.control.period_s, 0.7)
-    tick = ControlTick(backend, GripperController(sim_config), sup, lambda: now[0])
+    tick = ControlTick(backend, compose.controller(sim_config), sup, lambda: now[0])
     with backend:
         tick.start()
         tick.controller.set_target_deg(0, 20.0, 60.0)

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gripperd import compose
 from gripperd.batch.driver import ScenarioDriver
 from gripperd.batch.scenario import Scenario
 from gripperd.config.schema import GripperdConfig
-from gripperd.control.gripper import GripperController
 from hal.sim.backend import SimBackend
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
@@ -53,7 +53,7 @@ def make_backend(config: GripperdConfig, scenario: Scenario) -> SimBackend:
     if scenario.initial_pose_deg is not None:
         sim = dataclasses.replace(config.hal.sim, initial_pose_deg=scenario.initial_pose_deg)
         config = dataclasses.replace(config, hal=dataclasses.replace(config.hal, sim=sim))
-    return SimBackend.from_config(config)
+    return compose.sim_backend(config)
 
 
 PROGRESS_CALLS = 200
@@ -74,7 +74,7 @@ def run_scenario(
     n = round(scenario.duration_s / dt)
     every = max(1, -(-n // PROGRESS_CALLS)) if progress is not None else n + 1
     backend = make_backend(config, scenario)
-    controller = GripperController(config)
+    controller = compose.controller(config)
     closed = scenario.mode == "closed_loop"
     m = Measurement()
     cmd = CoilCommand()

@@ -36,6 +36,7 @@ from typing import Any
 
 import structlog
 
+from gripperd import compose
 from gripperd.config.overrides import with_keys
 from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
@@ -54,7 +55,6 @@ from gripperd.loop.latency import (
 )
 from gripperd.progress import Progress
 from hal.can.config import can_budget
-from hal.sim.backend import SimBackend
 from hal.types import CoilCommand, Measurement
 
 DEFAULT_SECONDS = 10.0
@@ -115,8 +115,8 @@ def add_parser(sub: Any) -> None:
 
 def record_lvdt(config: GripperdConfig, ticks: int) -> list[list[float]]:
     """LVDT samples of a closed-loop step on the simulated gripper (realistic inputs)."""
-    backend = SimBackend.from_config(config)
-    ctrl = GripperController(config)
+    backend = compose.sim_backend(config)
+    ctrl = compose.controller(config)
     m, cmd = Measurement(), CoilCommand()
     out: list[list[float]] = []
     with backend:
@@ -148,7 +148,7 @@ class ControllerTick:
     @classmethod
     def build(cls, config: GripperdConfig, ticks: int = RECORDED_TICKS) -> ControllerTick:
         samples = record_lvdt(config, ticks)
-        ctrl = GripperController(config)
+        ctrl = compose.controller(config)
         m = Measurement()
         m.lvdt_m[:] = samples[0]
         ctrl.reset(m)

@@ -14,9 +14,49 @@ from typing import Any
 
 import structlog
 
-from gripperd.config.schema import load_config
+from gripperd import compose
+from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.errors import EXIT_CONFIG, GripperdError
 from gripperd.logs import configure_logging
+from hal.can.config import budget_problems
 from hal.can.protocol import LAYOUTS
+
+
+class NodeConfigError(GripperdError):
+    """The configuration cannot run a node (the rules of ``hal.can`` at the loop rate)."""
+
+    exit_code = EXIT_CONFIG
+
+
+def node_config_problems(config: GripperdConfig) -> list[tuple[str, str]]:
+    """The ``hal.can`` rules the node needs, as ``(key, message)`` pairs.
+
+    The schema checks them only for ``hal.backend: can``; the node runs ``hal.can``
+    whatever the backend says, so it checks them itself (the same rules, so gripperd on
+    ``can`` accepts every file the node accepts).
+    """
+    if config.hal.backend == "can":
+        return []  # already checked when the file was loaded
+    return budget_problems(config.hal.can, config.control.rate_hz)
+
+
+def node_config_warnings(config: GripperdConfig) -> list[str]:
+    """Node limits that sit inside gripperd's own (the node would trip first): not wrong,
+    but the outer layer of a defence in depth belongs outside the inner one."""
+    can_cfg, sup = config.hal.can, config.supervisor
+    envelope_deg = config.reference.max_alpha_deg + sup.envelope_margin_deg
+    warnings = []
+    if can_cfg.node_max_alpha_deg < envelope_deg:
+        warnings.append(
+            f"hal.can.node_max_alpha_deg {can_cfg.node_max_alpha_deg:g} deg is inside "
+            f"gripperd's envelope ({envelope_deg:g} deg): the node trips first"
+        )
+    if can_cfg.node_max_coil_on_s < sup.max_coil_on_s:
+        warnings.append(
+            f"hal.can.node_max_coil_on_s {can_cfg.node_max_coil_on_s:g} s is below "
+            f"supervisor.max_coil_on_s ({sup.max_coil_on_s:g} s): the node trips first"
+        )
+    return warnings
 
 
 def add_parser(sub: Any) -> None:
@@ -41,14 +81,7 @@ def add_parser(sub: Any) -> None:
 def handle(args: argparse.Namespace) -> int:
     # python-can costs ~0.1 s to import: only this subcommand pays for it.
     from hal.can.bus import open_bus  # noqa: PLC0415 - see above
-    from hal.node.node import (  # noqa: PLC0415 - see above
-        GripperNode,
-        NodeConfigError,
-        node_config_problems,
-        node_config_warnings,
-        node_receive_ids,
-        serve,
-    )
+    from hal.node.node import node_receive_ids, serve  # noqa: PLC0415 - see above
 
     config = load_config(args.config)
     problems = node_config_problems(config)
@@ -75,7 +108,7 @@ def handle(args: argparse.Namespace) -> int:
         return pressed
 
     with open_bus(can_cfg, node_receive_ids(layout)) as bus:
-        node = GripperNode.from_config(config, bus.send)
+        node = compose.node(config, bus.send)
         previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
         previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, _press)
         try:

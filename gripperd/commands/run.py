@@ -19,10 +19,10 @@ from typing import Any
 
 import structlog
 
+from gripperd import compose
 from gripperd.batch.driver import ScenarioDriver
 from gripperd.batch.scenario import Scenario, load_scenario
 from gripperd.config.schema import GripperdConfig, load_config
-from gripperd.control.gripper import GripperController
 from gripperd.daemon.channel import ChannelEnd
 from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
@@ -37,9 +37,7 @@ from gripperd.fileio import atomic_open
 from gripperd.logs import configure_logging
 from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.loop.tick import ControlTick
-from gripperd.safety.supervisor import Supervisor
 from hal.errors import HalError
-from hal.registry import create_backend
 
 
 def add_parser(sub: Any) -> None:
@@ -89,9 +87,9 @@ def _daemon(
     channel: ChannelEnd | None,
 ) -> Daemon:
     """The daemon on the configured backend, with its supervisor and scenario."""
-    backend = create_backend(config)
-    controller = GripperController(config)
-    tick = ControlTick(backend, controller, Supervisor.from_config(config), time.monotonic)
+    backend = compose.backend(config)
+    controller = compose.controller(config)
+    tick = ControlTick(backend, controller, compose.supervisor(config), time.monotonic)
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
         config,

@@ -107,6 +107,12 @@ def _section_rows(
         if f.metadata.get("section"):
             sections.append((key, tp, f.metadata.get("doc", "")))
             continue
+        find = f.metadata.get("sections_of")
+        if find is not None:  # other packages' backends installed here, each its section
+            for name, section_cls in sorted(find().items()):
+                where = f"{path}.{name}" if path else name
+                sections.append((where, section_cls, f"backend {name!r} (another package)"))
+            continue
         meta = f.metadata
         unit = meta.get("unit", "")
         bounds = _bounds_text(meta)

@@ -367,6 +367,12 @@ def _build(ctx: _Context, cls: type[T], node: Node | None, path: str) -> T:
         tp = hints[name]
         if name not in values and dataclasses.is_dataclass(tp) and f.metadata.get("section"):
             values[name] = _build(ctx, tp, None, _join(path, name))  # type: ignore[arg-type]
+        find = f.metadata.get("sections_of")
+        if find is not None:  # further sections (other packages' backends), by name
+            given = values.setdefault(name, {})
+            for key, section_cls in find().items():
+                if key not in given:
+                    given[key] = _build(ctx, section_cls, None, _join(path, key))
     try:
         obj = cls(**values)
     except (TypeError, ValueError) as exc:
@@ -385,15 +391,28 @@ def _build_keys(
     values: dict[str, Any],
 ) -> None:
     seen: set[str] = set()
+    further = _further_sections(fields)
+    holders = _holders(fields)
     for key_node, value_node in node.value:
         key = _key_name(ctx, key_node, path)
         if key is None:
             continue
         key_path = _join(path, shorten(key))
+        if key in holders:
+            key = f"{key} "  # the holding field is no key of the file: unknown below
+        if key not in fields and key in further:
+            holder, section_cls = further[key]
+            if key in seen:
+                ctx.problem(_line(key_node), key_path, "duplicate key")
+                continue
+            seen.add(key)
+            ctx.lines[key_path] = _line(key_node)
+            values.setdefault(holder, {})[key] = _build(ctx, section_cls, value_node, key_path)
+            continue
         if key not in fields:
             hint = difflib.get_close_matches(key, list(fields), n=1) if len(key) < 100 else []
             near = f"; did you mean {hint[0]!r}?" if hint else ""
-            valid = ", ".join(sorted(fields))
+            valid = ", ".join(sorted(set(fields) - set(_holders(fields)) | set(further)))
             ctx.problem(_line(key_node), key_path, f"unknown key{near} (valid keys: {valid})")
             continue
         if key in seen:
@@ -404,6 +423,21 @@ def _build_keys(
         converted = _convert(ctx, hints[key], value_node, key_path, dict(fields[key].metadata))
         if converted is not _INVALID:
             values[key] = converted
+
+
+def _holders(fields: dict[str, dataclasses.Field[Any]]) -> list[str]:
+    """The fields that hold further sections (``hal.keys.sections_of``)."""
+    return [name for name, f in fields.items() if f.metadata.get("sections_of") is not None]
+
+
+def _further_sections(fields: dict[str, dataclasses.Field[Any]]) -> dict[str, tuple[str, type]]:
+    """``{key: (holding field, section class)}`` of the further sections a class takes."""
+    found: dict[str, tuple[str, type]] = {}
+    for name in _holders(fields):
+        for key, section_cls in fields[name].metadata["sections_of"]().items():
+            if key not in fields:
+                found[key] = (name, section_cls)
+    return found
 
 
 def _default_text(obj: Any, key: str) -> str | None:

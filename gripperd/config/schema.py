@@ -8,9 +8,10 @@ See config/README.md (generated from these declarations) for every key.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
@@ -22,8 +23,9 @@ from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.loop.config import LoopConfig
 from gripperd.safety.supervisor import SupervisorConfig
 from hal.can.config import CanConfig, budget_problems
-from hal.keys import param, section
+from hal.keys import param, section, sections_of
 from hal.model.params import FingerParams
+from hal.registry import available_backends, plugin_sections
 from hal.sim.config import SimConfig
 
 #: Longest time a lost measurement may go without a fault [s], read timeouts included.
@@ -49,10 +51,21 @@ class HalConfig:
         SimConfig, doc="The simulated gripper (backend 'sim', and the plant of 'gripperd node')"
     )
     can: CanConfig = section(CanConfig, doc="The CAN link (backend 'can' and 'gripperd node')")
+    plugins: Mapping[str, Any] = sections_of(
+        plugin_sections,
+        doc="The sections of backends other packages register (entry point "
+        "gripperd.backends), each under its name: hal.<name>",
+    )
+
+    def section(self, name: str) -> Any:
+        """The section of backend ``name`` (None for a backend that takes none)."""
+        if name == "sim":
+            return self.sim
+        if name == "can":
+            return self.can
+        return self.plugins.get(name)
 
     def validate(self) -> list[tuple[str, str]]:
-        from hal.registry import available_backends  # noqa: PLC0415 - avoids an import cycle
-
         names = available_backends()
         if self.backend not in names:
             return [

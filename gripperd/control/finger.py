@@ -27,15 +27,22 @@ from hal.model.kinematics import tilt_rate_from_polar
 from hal.model.lvdt import ExactInverse, tilt_from_bellows
 
 if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
+    from gripperd.control.config import ControlConfig, ReferenceConfig
+    from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
+    from hal.model.params import FingerParams
 
 
 class FingerController:
     """The simplex sliding-mode controller of one finger."""
 
-    def __init__(self, config: GripperdConfig) -> None:
-        control = config.control
-        finger = config.finger
+    def __init__(
+        self,
+        finger: FingerParams,
+        control: ControlConfig,
+        reference: ReferenceConfig,
+        estimator: EstimatorConfig,
+        input_filter: InputFilterConfig,
+    ) -> None:
         dt = control.period_s
         self._dt = dt
         self._polar = control.coordinates == "polar"
@@ -50,12 +57,12 @@ class FingerController:
         self._d = finger.lever_arm_m
         self._h = finger.joint_offset_m
         self._inv_area_ratio = 1.0 / finger.area_ratio
-        self.reference = TiltReference(config.reference, dt)
-        self._filters = tuple(LowPass(config.input_filter, dt) for _ in range(3))
-        self._filtered = config.input_filter.enabled
-        self._diff1 = make_differentiator(config.estimator, dt)
+        self.reference = TiltReference(reference, dt)
+        self._filters = tuple(LowPass(input_filter, dt) for _ in range(3))
+        self._filtered = input_filter.enabled
+        self._diff1 = make_differentiator(estimator, dt)
         # In polar mode the second coordinate is phi, whose second derivative is larger.
-        est2 = scaled_for_phi(config.estimator) if self._polar else config.estimator
+        est2 = scaled_for_phi(estimator) if self._polar else estimator
         self._diff2 = make_differentiator(est2, dt)
         self._lift = PolarLift()
         self._lift_ref = PolarLift()

@@ -10,7 +10,9 @@ from hal.model.kinematics import tilt_from_polar
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
+    from gripperd.control.config import ControlConfig, ReferenceConfig
+    from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
+    from hal.model.params import FingerParams
 
 
 class TargetError(ValueError):
@@ -20,11 +22,21 @@ class TargetError(ValueError):
 class GripperController:
     """Three independent finger controllers (Section 3: the free-motion problem separates)."""
 
-    def __init__(self, config: GripperdConfig) -> None:
-        self.fingers = tuple(FingerController(config) for _ in range(N_FINGERS))
-        self._force_fraction = config.control.force_fraction
-        self._max_alpha_rad = math.radians(config.reference.max_alpha_deg)
-        self._max_alpha_deg = config.reference.max_alpha_deg
+    def __init__(
+        self,
+        finger: FingerParams,
+        control: ControlConfig,
+        reference: ReferenceConfig,
+        estimator: EstimatorConfig,
+        input_filter: InputFilterConfig,
+    ) -> None:
+        self.fingers = tuple(
+            FingerController(finger, control, reference, estimator, input_filter)
+            for _ in range(N_FINGERS)
+        )
+        self._force_fraction = control.force_fraction
+        self._max_alpha_rad = math.radians(reference.max_alpha_deg)
+        self._max_alpha_deg = reference.max_alpha_deg
 
     def reset(self, m: Measurement) -> None:
         """Start every finger from the measured pose, holding it."""

@@ -23,7 +23,7 @@ from hal.model.params import FingerParams
 from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
+    pass
 
 
 class Fault(StrEnum):
@@ -161,13 +161,6 @@ class Supervisor:
     read succeeds again (``hal_ok``), an e-stop until ``release_estop`` and any other
     external cause until ``cause_gone``.
     """
-
-    @classmethod
-    def from_config(cls, config: GripperdConfig) -> Supervisor:
-        """The supervisor of ``config``: its envelope is the reference's plus the margin."""
-        envelope_deg = config.reference.max_alpha_deg + config.supervisor.envelope_margin_deg
-        envelope_rad = math.radians(min(envelope_deg, 85.0))
-        return cls(config.supervisor, config.control.period_s, envelope_rad, config.finger)
 
     def __init__(
         self,

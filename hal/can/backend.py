@@ -76,11 +76,11 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, ClassVar, Final, cast
+from typing import Any, ClassVar, Final, cast
 
 import can
 
-from hal.backend import Backend
+from hal.backend import Backend, BackendContext
 from hal.can.bus import BusOpenError, open_bus
 from hal.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
 from hal.can.config import CanConfig
@@ -102,9 +102,6 @@ from hal.can.protocol import (
 from hal.can.watch import NodeWatch
 from hal.errors import HalError, HalFaultError, HalTimeoutError
 from hal.types import CoilCommand, Measurement
-
-if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
 
 BusFactory = Callable[[CanConfig, Iterable[int]], can.BusABC]
 """Opens the bus: ``(hal.can section, identifiers to receive) -> bus`` (``open_bus``)."""
@@ -163,6 +160,7 @@ class CanBackend(Backend):
     """The gripper's node on a CAN bus; see the module's docstring."""
 
     name: ClassVar[str] = "can"
+    config_class: ClassVar[type[Any] | None] = CanConfig
     _estop_fault: int | None  # the STOP asserted by ``estop``, its reason
     _reported: int | None  # the daemon's latched fault (``report_fault``), its wire code
     _own: int | None  # a fault this backend raised for itself (bus-off, heartbeat loss)
@@ -253,13 +251,9 @@ class CanBackend(Backend):
         self._forget_session()
 
     @classmethod
-    def from_config(cls, config: GripperdConfig) -> CanBackend:
-        """The backend of ``config.hal.can``, ``config.finger`` and ``hal.read_timeout_s``."""
-        return cls(
-            config.hal.can,
-            config.finger.lvdt_counts_per_m,
-            read_timeout_s=config.hal.read_timeout_s,
-        )
+    def create(cls, section: Any, context: BackendContext) -> CanBackend:
+        """The link of ``hal.can`` (``CanConfig``), LVDT counts of the context's finger."""
+        return cls(section, context.finger.lvdt_counts_per_m, read_timeout_s=context.read_timeout_s)
 
     # -- what the daemon reads and does --------------------------------------------------------
     @property

@@ -13,8 +13,8 @@ from typing import Any, Final
 
 import can
 
-from gripperd.errors import GripperdError
 from hal.can.config import CanConfig
+from hal.errors import GripperdError
 
 #: Interfaces configured outside python-can (or without a bitrate at all).
 _OS_CONFIGURED: Final = frozenset({"socketcan", "virtual", "udp_multicast", "socketcand"})

@@ -52,15 +52,14 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
 import can
 import structlog
 
-from gripperd.errors import GripperdError
 from hal.can import codec
 from hal.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker
-from hal.can.config import CanConfig, budget_problems
+from hal.can.config import CanConfig
 from hal.can.protocol import (
     ESTOP_GRIPPERD,
     ESTOP_NODE,
@@ -79,9 +78,6 @@ from hal.node.safety import NodeSafety
 from hal.sim.backend import SimBackend
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
-if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
-
 #: Sends one frame (``bus.send``); may raise ``can.CanError``.
 Send = Callable[[can.Message], None]
 
@@ -91,41 +87,6 @@ MAX_WAIT_S: Final = 0.01
 _SEQ_MASK: Final = 0xFF
 _INVALID_READINGS: Final = [math.nan] * (3 * N_FINGERS)
 _HOST_FAULTED: Final = frozenset({NodeState.FAULT, NodeState.ESTOP})
-
-
-class NodeConfigError(GripperdError):
-    """The configuration cannot run a node (the rules of ``hal.can`` at the loop rate)."""
-
-
-def node_config_problems(config: GripperdConfig) -> list[tuple[str, str]]:
-    """The ``hal.can`` rules the node needs, as ``(key, message)`` pairs.
-
-    The schema checks them only for ``hal.backend: can``; the node runs ``hal.can``
-    whatever the backend says, so it checks them itself (the same rules, so gripperd on
-    ``can`` accepts every file the node accepts).
-    """
-    if config.hal.backend == "can":
-        return []  # already checked when the file was loaded
-    return budget_problems(config.hal.can, config.control.rate_hz)
-
-
-def node_config_warnings(config: GripperdConfig) -> list[str]:
-    """Node limits that sit inside gripperd's own (the node would trip first): not wrong,
-    but the outer layer of a defence in depth belongs outside the inner one."""
-    can_cfg, sup = config.hal.can, config.supervisor
-    envelope_deg = config.reference.max_alpha_deg + sup.envelope_margin_deg
-    warnings = []
-    if can_cfg.node_max_alpha_deg < envelope_deg:
-        warnings.append(
-            f"hal.can.node_max_alpha_deg {can_cfg.node_max_alpha_deg:g} deg is inside "
-            f"gripperd's envelope ({envelope_deg:g} deg): the node trips first"
-        )
-    if can_cfg.node_max_coil_on_s < sup.max_coil_on_s:
-        warnings.append(
-            f"hal.can.node_max_coil_on_s {can_cfg.node_max_coil_on_s:g} s is below "
-            f"supervisor.max_coil_on_s ({sup.max_coil_on_s:g} s): the node trips first"
-        )
-    return warnings
 
 
 def node_receive_ids(layout: LayoutSpec) -> tuple[int, ...]:
@@ -262,17 +223,6 @@ class GripperNode:
         }
         for frame_id in node_own_ids(self.layout):
             self._handlers[frame_id] = self._on_foreign
-
-    @classmethod
-    def from_config(cls, config: GripperdConfig, send: Send) -> GripperNode:
-        """The node of ``config``: the plant of ``hal.sim``, ``finger`` and ``control.rate_hz``
-        (as ``SimBackend.from_config``), the link and the limits of ``hal.can``."""
-        return cls(
-            SimBackend.from_config(config),
-            config.hal.can,
-            send,
-            summary_interval_s=config.log.status_interval_s,
-        )
 
     # -- queries ---------------------------------------------------------------------------------
     @property

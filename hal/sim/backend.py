@@ -13,9 +13,9 @@ a fresh experiment (initial pose at rest, coils off, time 0, the seeded streams 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, ClassVar
+from typing import Any, ClassVar
 
-from hal.backend import Backend
+from hal.backend import Backend, BackendContext
 from hal.errors import HalFaultError
 from hal.model.kinematics import tilt_from_polar
 from hal.model.params import FingerParams
@@ -26,14 +26,12 @@ from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
-if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
-
 
 class SimBackend(Backend):
     """Simulated gripper: plants, actuators and LVDTs of ``hal.sim``."""
 
     name: ClassVar[str] = "sim"
+    config_class: ClassVar[type[Any] | None] = SimConfig
 
     def __init__(
         self,
@@ -70,14 +68,9 @@ class SimBackend(Backend):
         self.reset()
 
     @classmethod
-    def from_config(cls, config: GripperdConfig) -> SimBackend:
-        """The backend of ``config.finger``, ``config.control.rate_hz`` and ``config.hal``."""
-        return cls(
-            config.finger,
-            config.control.rate_hz,
-            config.hal.sim,
-            read_timeout_s=config.hal.read_timeout_s,
-        )
+    def create(cls, section: Any, context: BackendContext) -> SimBackend:
+        """The simulated gripper of ``hal.sim`` (``SimConfig``) and the context."""
+        return cls(context.finger, context.rate_hz, section, read_timeout_s=context.read_timeout_s)
 
     def _make_lvdt(self) -> LvdtArray:
         s = self.sim
