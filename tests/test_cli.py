@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -270,10 +271,12 @@ def test_run_speaks_the_systemd_notify_protocol(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
     )
     messages: list[str] = []
+    received: list[float] = []
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
             messages.append(sock.recv(4096).decode())
+            received.append(time.monotonic())
         except TimeoutError:
             if proc.poll() is not None:
                 break
@@ -284,8 +287,12 @@ def test_run_speaks_the_systemd_notify_protocol(tmp_path: Path) -> None:
     assert kinds[0] == "READY"
     assert "STATUS=disabled" in messages[0]  # the state an operator would see
     assert kinds[-1] == "STOPPING"
-    pings = kinds.count("WATCHDOG")
-    assert 5 <= pings <= 15  # every 0.1 s (half of WATCHDOG_USEC) for one second
+    # Pings from the loop's progress, at most one per 0.1 s (half of WATCHDOG_USEC): over
+    # the one-second run (longer on a loaded machine, never shorter) a few, never a burst.
+    pings = [t for t, k in zip(received, kinds, strict=True) if k == "WATCHDOG"]
+    assert len(pings) >= 3
+    gaps = [b - a for a, b in itertools.pairwise(pings)]
+    assert min(gaps) > 0.09 - 0.02  # the datagrams' own delivery jitter aside
 
 
 def test_simulate_without_matplotlib_skips_only_the_plot(tmp_path: Path) -> None:

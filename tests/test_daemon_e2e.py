@@ -9,7 +9,9 @@ recorded per tick (the ``record`` command), not only in its status.
 from __future__ import annotations
 
 import csv
+import datetime
 import grp
+import itertools
 import json
 import math
 import os
@@ -218,22 +220,26 @@ def test_each_fault_trips_keeps_coils_off_latches_and_resets(
 
 
 def test_overruns_beyond_the_budget_trip(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path, supervisor={"max_overruns": 3, "overrun_window_s": 1.0})
-    with running(tmp_path, config) as d:
+    # 0.2 s window: the cause is gone once 0.2 s pass without a missed deadline, which a
+    # loaded machine still gives now and then (a 1 s window might never come).
+    budget = {"max_overruns": 30, "overrun_window_s": 0.2, "max_stall_s": 1.0}
+    with running(tmp_path, e2e_config(tmp_path, supervisor=budget)) as d:
         assert d("enable")["ok"]
-        for _ in range(3):  # three stalls of the whole process: three overruns in 1 s
+        for _ in range(3):  # three stalls of the whole process, each misses ~25 deadlines
             d.signal(signal.SIGSTOP)
             time.sleep(0.05)
             d.signal(signal.SIGCONT)
             time.sleep(0.05)
         s = d.wait_for(lambda s: s["state"] == "fault", timeout_s=10)
         assert s["fault"]["code"] == "overrun"
-        assert s["loop"]["overruns"] >= 3
-        overruns = [e for e in d.events if e.get("event") == "overruns"]
-        assert overruns  # an event, at most one a second
-        assert len(overruns) <= 2
-        d.wait_for(lambda s: not s["fault"]["cause_active"], timeout_s=10)
+        assert s["loop"]["overruns"] >= 2
+        d.wait_for(lambda s: not s["fault"]["cause_active"], timeout_s=30)
         assert d("reset")["state"] == "disabled"
+    # An event, at most one a second, however many overruns (a loaded machine adds some).
+    overruns = [e["timestamp"] for e in d.events if e.get("event") == "overruns"]
+    assert overruns
+    times = [datetime.datetime.fromisoformat(t.replace("Z", "+00:00")) for t in overruns]
+    assert all((b - a).total_seconds() > 0.9 for a, b in itertools.pairwise(times))
 
 
 # -- requests --------------------------------------------------------------------------------

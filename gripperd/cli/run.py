@@ -149,10 +149,9 @@ def handle(args: argparse.Namespace) -> int:
     configure_logging(config.log.level, config.log.format)
     signals = SignalPolicy()
     signals.install()
-    try:
-        return _Run(config, args, scenario, signals).run()
-    finally:
-        signals.restore()
+    # The handlers stay until the process exits: a stop signal on the way out (while the
+    # control process writes its recording, say) is ignored, not a kill by default action.
+    return _Run(config, args, scenario, signals).run()
 
 
 class _Run:
