@@ -16,10 +16,31 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from dataclasses import dataclass
 from typing import Any, Final, Literal, TextIO
 
 import structlog
 from structlog.typing import EventDict, WrappedLogger
+
+from hal.keys import param
+
+
+@dataclass(frozen=True, slots=True)
+class LogConfig:
+    """Logging (structlog): events, never one per tick."""
+
+    level: Literal["debug", "info", "warning", "error"] = param("info", doc="Lowest level logged")
+    format: Literal["auto", "json", "console"] = param(
+        "auto", doc="'auto': JSON lines when stdout is not a terminal (journald), else console"
+    )
+    status_interval_s: float = param(
+        5.0,
+        doc="Period of the loop-figures status event in the foreground run (0: never)",
+        unit="s",
+        ge=0,
+        le=3600,
+    )
+
 
 #: syslog priorities (sd-daemon(3)) of structlog's levels.
 PRIORITIES: Final = {

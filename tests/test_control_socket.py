@@ -29,8 +29,8 @@ import pytest
 
 from gripperd.config.loader import load_text
 from gripperd.daemon.commands import CommandError, CommandTable, Reply, Request, parse_request
+from gripperd.daemon.config import ControlSocketConfig
 from gripperd.daemon.control_socket import OVERFLOW_SLOTS, ControlServer
-from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.errors import ConfigError, GripperdError
 
 TIMEOUT_S = 5.0

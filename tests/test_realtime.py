@@ -22,13 +22,13 @@ from structlog.testing import capture_logs
 
 from gripperd.config.loader import load_text
 from gripperd.daemon import realtime
+from gripperd.daemon.config import RealtimeConfig
 from gripperd.daemon.realtime import (
     RealtimeReport,
     apply_realtime,
     undo_realtime,
     warn_refusals,
 )
-from gripperd.daemon.rt_config import RealtimeConfig
 from gripperd.errors import ConfigError
 
 NOTHING = RealtimeConfig(gc_freeze=False)

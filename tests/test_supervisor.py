@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gripperd.safety.supervisor import Fault, Supervisor, SupervisorConfig
+from gripperd.safety.config import SupervisorConfig
+from gripperd.safety.supervisor import Fault, Supervisor
 from hal.model.kinematics import tilt_from_polar
 from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams

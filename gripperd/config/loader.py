@@ -499,3 +499,27 @@ def load_text(cls: type[T], text: str, source: str) -> T:
 def load_file(cls: type[T], path: str | Path) -> T:
     """Read and validate a YAML file; unreadable, huge or special files are a ``ConfigError``."""
     return load_text(cls, read_text(path), str(path))
+
+
+def load_file_section(cls: type[T], path: str | Path, key: str) -> T | None:
+    """Only section ``key`` of a YAML file, validated as ``cls`` (the rest of the file is
+    not looked at); None when the file has no such section.
+
+    For a reader that needs one setting and none of the rest's imports (gripperctl wants
+    ``control_socket.path``, not numpy and the controller that the whole schema pulls in).
+    """
+    source = str(path)
+    node = compose(read_text(path), source)
+    if not isinstance(node, MappingNode):
+        return None
+    ctx = _Context(source)
+    for key_node, value_node in node.value:
+        if isinstance(key_node, ScalarNode) and key_node.value == key:
+            try:
+                obj = _build(ctx, cls, value_node, key)
+            except _StopError as exc:
+                raise ConfigError([ConfigProblem(source, exc.line, "", exc.message)]) from None
+            if ctx.problems:
+                raise ConfigError(_report(ctx))
+            return obj
+    return None

@@ -11,17 +11,22 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
+from gripperd.daemon.config import (
+    MAX_RECORD_BYTES,
+    ControlSocketConfig,
+    DaemonConfig,
+    RealtimeConfig,
+    RecordConfig,
+)
 from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
-from gripperd.daemon.rt_config import RealtimeConfig
-from gripperd.daemon.service_config import MAX_RECORD_BYTES, DaemonConfig, RecordConfig
-from gripperd.daemon.socket_config import ControlSocketConfig
 from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
+from gripperd.logs import LogConfig
 from gripperd.loop.config import LoopConfig
-from gripperd.safety.supervisor import SupervisorConfig
+from gripperd.safety.config import SupervisorConfig
 from hal.can.config import CanConfig, budget_problems
 from hal.keys import param, section, sections_of
 from hal.model.params import FingerParams
@@ -72,23 +77,6 @@ class HalConfig:
                 ("backend", f"unknown backend {self.backend!r}; valid: {', '.join(sorted(names))}")
             ]
         return []
-
-
-@dataclass(frozen=True, slots=True)
-class LogConfig:
-    """Logging (structlog): events, never one per tick."""
-
-    level: Literal["debug", "info", "warning", "error"] = param("info", doc="Lowest level logged")
-    format: Literal["auto", "json", "console"] = param(
-        "auto", doc="'auto': JSON lines when stdout is not a terminal (journald), else console"
-    )
-    status_interval_s: float = param(
-        5.0,
-        doc="Period of the loop-figures status event in the foreground run (0: never)",
-        unit="s",
-        ge=0,
-        le=3600,
-    )
 
 
 @dataclass(frozen=True, slots=True)

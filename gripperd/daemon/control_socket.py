@@ -41,7 +41,7 @@ from typing import Final
 import structlog
 
 from gripperd.daemon.commands import Reply, Request, encode_reply, error_reply, parse_request
-from gripperd.daemon.socket_config import ControlSocketConfig
+from gripperd.daemon.config import ControlSocketConfig
 from gripperd.errors import GripperdError
 
 Handler = Callable[[Request], Awaitable[Reply]]

@@ -33,7 +33,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from gripperd.daemon.rt_config import RealtimeConfig
+from gripperd.daemon.config import RealtimeConfig
 
 # <sys/mman.h> on Linux x86, arm, riscv (alpha, powerpc and sparc use other values).
 _MCL_CURRENT = 1

@@ -4,10 +4,11 @@ In order: ``--socket PATH``; the environment variable ``GRIPPERD_SOCKET``;
 ``control_socket.path`` of ``--config FILE`` or, when it exists, of the installed
 configuration ``/etc/gripperd/gripperd.yaml``; else ``/run/gripperd/control.sock``.
 
-The configuration is loaded with gripperd's own loader (``load_config``).  A file that
-loader refuses (for instance a schema without a ``control_socket`` section yet, or a key
-this version does not know) is read as plain YAML for the one key ``control_socket.path``:
-gripperctl only needs to know where the socket is, the daemon validates the rest.
+Only the ``control_socket`` section is read, with gripperd's own loader
+(``load_file_section``), so gripperctl does not import the controller the whole schema
+pulls in.  A section that loader refuses (a key this version does not know, say) is read as
+plain YAML for the one key ``control_socket.path``: gripperctl only needs to know where the
+socket is, the daemon validates the rest.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from typing import Any, Final
 
 import yaml
 
+from gripperd.config.loader import load_file_section
+from gripperd.daemon.config import ControlSocketConfig
 from gripperd.errors import GripperdError
 from gripperd.gripperctl.errors import UsageError
 
@@ -75,14 +78,10 @@ def socket_from_config(path: Path) -> str | None:
     except OSError as exc:
         raise UsageError(f"cannot read the configuration {path}: {exc.strerror or exc}") from None
     try:
-        from gripperd.config.schema import load_config  # noqa: PLC0415 - slow import, rare
-
-        section = getattr(load_config(path), "control_socket", None)
+        section = load_file_section(ControlSocketConfig, path, "control_socket")
     except GripperdError:
-        section = None  # refused by this version's schema: read the one key below
-    if section is not None:
-        return str(section.path)
-    return _raw_socket_path(path, text)
+        return _raw_socket_path(path, text)  # refused by this version: read the one key
+    return None if section is None else section.path
 
 
 def _raw_socket_path(path: Path, text: str) -> str | None:

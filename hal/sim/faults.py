@@ -10,45 +10,10 @@ loose connector that is pushed back in.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
 
 from hal.errors import HalFaultError
-from hal.keys import param
-from hal.types import COILS_PER_FINGER, N_FINGERS, Measurement
-
-
-@dataclass(frozen=True, slots=True)
-class SimFault:
-    """One scheduled fault (an entry of ``hal.sim.faults``)."""
-
-    kind: Literal["stale", "nan", "lvdt_offset", "hal_fault"] = param(
-        "stale",
-        doc="'stale': no measurement arrives (read timeouts); 'nan': the finger's first LVDT "
-        "reads NaN; 'lvdt_offset': offset_m is added to the finger's three LVDTs; "
-        "'hal_fault': every read raises the backend fault `code`",
-    )
-    finger: int = param(0, doc="The finger concerned (nan, lvdt_offset)", ge=0, le=N_FINGERS - 1)
-    start_s: float = param(0.0, doc="Simulated time the fault starts", unit="s", ge=0, le=1e6)
-    duration_s: float = param(1.0, doc="How long it lasts (simulated time)", unit="s", gt=0, le=1e6)
-    offset_m: tuple[float, ...] = param(
-        (0.0, 0.0, 0.0),
-        doc="lvdt_offset: the offsets of the finger's three LVDTs",
-        unit="m",
-        ge=-0.1,
-        le=0.1,
-        length=3,
-    )
-    code: str = param(
-        "bus_off",
-        doc="hal_fault: the HalFaultError code (as the can backend's: bus_off, "
-        "heartbeat_timeout, estop, node_leak, ...)",
-    )
-
-    def validate(self) -> list[tuple[str, str]]:
-        if self.kind == "hal_fault" and not self.code:
-            return [("code", "must not be empty")]
-        return []
+from hal.sim.config import SimFault
+from hal.types import COILS_PER_FINGER, Measurement
 
 
 class FaultSchedule:

@@ -1,0 +1,232 @@
+"""The daemon's sections: its states and commands (``daemon``), the control socket
+(``control_socket``), recordings (``record``) and the real-time set-up (``realtime``).
+
+Permission bits (``control_socket.mode``, ``record.file_mode``) are written in octal,
+``0660`` or ``0o660`` (``gripperd.config.modes``); connecting to a Unix socket needs write
+permission, so ``0660`` with ``group`` set lets exactly the owner and the members of
+``group`` command the gripper.  Every real-time setting is off or harmless by default and
+applies on its own; a setting the system refuses is one warning (docs/daemon.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gripperd.config.modes import file_mode_problems, socket_mode_problems
+from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
+from hal.keys import param
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """The real-time set-up of the process (section ``realtime``).
+
+    ``sched_fifo_priority`` is 0 (scheduler left alone) by default: a SCHED_FIFO thread
+    that busy-waits starves the kernel threads of its CPU and is throttled by
+    ``sched_rt_runtime_us`` (see ``loop``'s docstring on ``sleep_spin``), and the
+    default loop (``loop.sleep: sleep_spin`` with ``spin_s`` of one period) never sleeps.
+    For SCHED_FIFO use e.g. ``sched_fifo_priority: 80`` with ``loop.sleep: sleep`` (or a
+    ``spin_s`` well below the period).  It needs CAP_SYS_NICE or an RLIMIT_RTPRIO (systemd
+    ``LimitRTPRIO=``) at least as high.  Whether a CPU id exists is only known on the
+    target, so ``cpu_affinity`` is checked when applied, not here.
+    """
+
+    sched_fifo_priority: int = param(
+        0,
+        doc=(
+            "SCHED_FIFO priority of the loop thread, 1..99 (0: leave the scheduler alone; "
+            "e.g. 80 with loop.sleep: sleep, never with a spin of a whole period)"
+        ),
+        ge=0,
+        le=99,
+    )
+    cpu_affinity: tuple[int, ...] | None = param(
+        None,
+        doc="CPUs to pin every thread of the process to, e.g. [1] (null: all CPUs); ids up "
+        "to 8191, Linux's largest NR_CPUS",
+        ge=0,
+        le=8191,
+        max_length=1024,
+    )
+    lock_memory: bool = param(
+        False,
+        doc=(
+            "mlockall(MCL_CURRENT | MCL_FUTURE): no page faults to swap in the loop "
+            "(needs CAP_IPC_LOCK or a high enough LimitMEMLOCK)"
+        ),
+    )
+    gc_freeze: bool = param(
+        True,
+        doc=(
+            "gc.freeze() after start-up: the start-up objects leave the garbage collector, "
+            "so its collections in the loop only scan what the loop allocated since"
+        ),
+    )
+
+    def validate(self) -> list[tuple[str, str]]:
+        if self.cpu_affinity is not None and not self.cpu_affinity:
+            return [("cpu_affinity", "must list at least one CPU, or be null for all CPUs")]
+        return []
+
+
+#: Largest recording buffer [bytes] (1 GiB: about 25 minutes at 2 kHz).
+MAX_RECORD_BYTES = 1 << 30
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """The daemon's states and how it takes commands from the control socket."""
+
+    start_enabled: bool = param(
+        False,
+        doc="Enable control at start-up (default: start disabled, coils off, until an "
+        "operator's enable)",
+    )
+    settled_tolerance_deg: float = param(
+        0.5,
+        doc="A finger counts as settled once its reference has reached the target and the "
+        "measured pose is within this angle of it",
+        unit="deg",
+        gt=0,
+        le=10,
+    )
+    command_timeout_s: float = param(
+        0.5,
+        doc="A command the loop has not taken within this time gets a timeout reply and is "
+        "never applied",
+        unit="s",
+        gt=0,
+        le=5,
+    )
+    commands_per_tick: int = param(
+        4, doc="Most control-socket commands the loop applies between two ticks", ge=1, le=64
+    )
+    reset_timeout_s: float = param(
+        0.5,
+        doc="How long a reset waits for its cause to go (on can: the node's answer to ESTOP "
+        "CLEAR) before it is refused",
+        unit="s",
+        gt=0,
+        le=10,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class RecordConfig:
+    """Recordings of per-tick data (the control socket's ``record`` command)."""
+
+    directory: str = param(
+        "/var/lib/gripperd/records",
+        doc="Directory the CSV files are written to (relative: to gripperd's working "
+        "directory); created if missing",
+    )
+    max_seconds: float = param(
+        60.0,
+        doc=f"Longest recording accepted; its memory, control.rate_hz x max_seconds x "
+        f"{RECORD_BYTES_PER_TICK} bytes, must stay within {MAX_RECORD_BYTES >> 20} MiB "
+        f"({MAX_RECORD_BYTES // (2000 * RECORD_BYTES_PER_TICK)} s at 2 kHz)",
+        unit="s",
+        gt=0,
+        le=3600,
+    )
+    file_mode: int = param(
+        0o640,
+        doc="Permission bits of the recorded files, octal (0640 or 0o640), no bits for "
+        '"other"; their group is control_socket.group, so operators can read them',
+        ge=0,
+        le=0o777,
+        octal=True,
+    )
+
+    def validate(self) -> list[tuple[str, str]]:
+        problems = [("file_mode", message) for message in file_mode_problems(self.file_mode)]
+        if not self.directory:
+            problems.append(("directory", "must not be empty"))
+        return problems
+
+
+@dataclass(frozen=True, slots=True)
+class ControlSocketConfig:
+    """The control socket (section ``control_socket``): path, permissions and limits.
+
+    Under systemd, ``path`` belongs in the unit's ``RuntimeDirectory=`` (``/run/gripperd``
+    for ``RuntimeDirectory=gripperd``), which systemd creates before the start and removes
+    after the stop.  The directory must exist: the server does not create it.
+    """
+
+    enabled: bool = param(True, doc="Serve the control socket (false: no operator commands)")
+    path: str = param(
+        "/run/gripperd/control.sock",
+        doc="Path of the control socket (AF_UNIX stream); its directory must exist",
+    )
+    mode: int = param(
+        0o660,
+        doc=(
+            "Permission bits of the socket file, octal (0660 or 0o660); connecting needs "
+            'write permission, so "other" gets no bits and the owner read and write'
+        ),
+        ge=0,
+        le=0o777,
+        octal=True,
+    )
+    group: str | None = param(
+        "gripperd-operators",
+        doc="Group given the socket file: the operators allowed to command (null: leave it)",
+    )
+    max_request_bytes: int = param(
+        4096,
+        doc="Longest request line; a longer one gets an error reply and the connection closed",
+        unit="bytes",
+        ge=64,
+        le=65536,
+    )
+    max_clients: int = param(
+        16,
+        doc="Most clients connected at once; beyond them 8 extra connections serve only "
+        "estop (each may buffer max_request_bytes and max_output_bytes)",
+        ge=1,
+        le=256,
+    )
+    max_output_bytes: int = param(
+        65536,
+        doc="Replies buffered for a client that does not read them; beyond it it is dropped",
+        unit="bytes",
+        ge=1024,
+        le=1 << 20,
+    )
+
+    idle_timeout_s: float = param(
+        60.0,
+        doc="A client that sends no request for this long is disconnected (gripperctl "
+        "reconnects); frees the table of clients that went away without closing",
+        unit="s",
+        ge=1,
+        le=3600,
+    )
+    request_timeout_s: float = param(
+        2.0,
+        doc="A request line begun must end within this time, or the client is disconnected; "
+        "also how long an extra connection (table full) has to send its estop",
+        unit="s",
+        ge=0.05,
+        le=60,
+    )
+    max_requests_per_s: float = param(
+        200.0,
+        doc="Requests one client may send per second; more wait their turn (estop never waits)",
+        unit="1/s",
+        ge=1,
+        le=10000,
+    )
+
+    def validate(self) -> list[tuple[str, str]]:
+        problems = [("mode", message) for message in socket_mode_problems(self.mode)]
+        if not self.enabled:
+            return problems
+        if not self.path:
+            problems.append(("path", "must not be empty"))
+        elif len(self.path.encode()) >= 108:
+            problems.append(("path", "too long for a Unix socket (at most 107 bytes)"))
+        if self.group is not None and not self.group:
+            problems.append(("group", "must not be empty (null leaves the group alone)"))
+        return problems
