@@ -31,8 +31,8 @@ from bench import bench_can_codec, bench_controller, bench_sim
 from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
 from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
-from gripperd.config.schema import GripperdConfig
 from gripperd.loop.tick import ControlTick
+from gripperd.schema import GripperdConfig
 from hal.model.params import FingerParams
 from hal.sim.config import SimConfig
 

@@ -17,7 +17,7 @@ import numpy as np
 from bench.common import base_config, machine_line, table, variant
 from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
-from gripperd.config.schema import GripperdConfig
+from gripperd.schema import GripperdConfig
 from hal.types import CoilCommand, Measurement
 
 

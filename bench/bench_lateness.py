@@ -34,11 +34,11 @@ from typing import Any
 from bench.bench_loop import Case, Runner, _timer_slack_ns
 from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
 from gripperd import compose
-from gripperd.config.schema import GripperdConfig
 from gripperd.daemon.config import RealtimeConfig
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime
 from gripperd.loop import SleepStrategy
 from gripperd.loop.tick import ControlTick
+from gripperd.schema import GripperdConfig
 from hal.sim.backend import SimBackend
 
 FIFO_PRIORITY = 80

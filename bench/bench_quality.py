@@ -59,9 +59,9 @@ from bench.common import (
     variant,
 )
 from gripperd.batch.metrics import summarize_finger
-from gripperd.batch.scenario import Scenario, load_scenario
 from gripperd.batch.simulation import run_scenario
-from gripperd.config.schema import GripperdConfig
+from gripperd.scenario.format import Scenario, load_scenario
+from gripperd.schema import GripperdConfig
 
 #: name -> (file, duration override [s] or None)
 SCENARIOS: dict[str, tuple[Path, float | None]] = {

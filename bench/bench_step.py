@@ -16,9 +16,9 @@ import numpy as np
 
 from bench.common import ROOT, base_config, machine_line, table, variant
 from gripperd.batch.metrics import summarize_finger
-from gripperd.batch.scenario import load_scenario
 from gripperd.batch.simulation import run_scenario
-from gripperd.config.schema import GripperdConfig
+from gripperd.scenario.format import load_scenario
+from gripperd.schema import GripperdConfig
 
 INTEGRAL_GAIN = 400.0
 

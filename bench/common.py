@@ -13,9 +13,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gripperd.config.overrides import with_keys
-from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.loop.latency import machine_info
 from gripperd.loop.latency import machine_line as _machine_line
+from gripperd.schema import GripperdConfig, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = Path(__file__).resolve().parent

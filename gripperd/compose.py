@@ -13,6 +13,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from gripperd.control.gripper import GripperController
+from gripperd.daemon.config import DaemonSetup
 from gripperd.safety.supervisor import Supervisor
 from hal.backend import Backend, BackendContext
 from hal.registry import create_backend
@@ -20,7 +21,7 @@ from hal.registry import create_backend
 if TYPE_CHECKING:
     import can
 
-    from gripperd.config.schema import GripperdConfig
+    from gripperd.schema import GripperdConfig
     from hal.node.node import GripperNode
     from hal.sim.backend import SimBackend
 
@@ -41,6 +42,18 @@ def backend(config: GripperdConfig) -> Backend:
     """The backend ``hal.backend`` names, with its section (not opened)."""
     name = config.hal.backend
     return create_backend(name, config.hal.section(name), backend_context(config))
+
+
+def daemon_setup(config: GripperdConfig) -> DaemonSetup:
+    """The daemon's own sections, and what it must know of the rest."""
+    return DaemonSetup(
+        rate_hz=config.control.rate_hz,
+        backend_name=config.hal.backend,
+        status_interval_s=config.log.status_interval_s,
+        daemon=config.daemon,
+        record=config.record,
+        control_socket=config.control_socket,
+    )
 
 
 def sim_backend(config: GripperdConfig) -> SimBackend:

@@ -2,7 +2,7 @@
 
 Every configuration section is a frozen dataclass whose fields are declared with
 ``param()``.  The loader (``gripperd.config.loader``) reads the bounds from the field's
-metadata and the documentation generator (``gripperd.config.docs``) its text, so a key's
+metadata and the documentation generator its text, so a key's
 validation and its documentation can never disagree.  Every numeric key has a lower and
 an upper bound (``tests/test_config_bounds.py`` walks the schema to make sure).
 """

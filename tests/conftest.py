@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -36,7 +36,7 @@ import pytest
 from can.interfaces import virtual
 
 from gripperd import compose
-from gripperd.config.schema import GripperdConfig
+from gripperd.schema import GripperdConfig
 from hal.can import codec
 from hal.can import protocol as p
 from hal.can.backend import CLEAR_RETRIES, IDLE_TICKS, SUPERVISOR_FAULT_CODES, CanBackend

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from gripperd.batch.metrics import summarize_finger, tip_angle_deg
-from gripperd.batch.scenario import Scenario, ScenarioEvent
 from gripperd.batch.simulation import SimResult, run_scenario
 from gripperd.config.overrides import with_keys
-from gripperd.config.schema import GripperdConfig
+from gripperd.scenario.format import Scenario, ScenarioEvent
+from gripperd.schema import GripperdConfig
 
 
 def _step(duration: float = 0.6) -> Scenario:

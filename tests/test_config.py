@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from gripperd.config.docs import render
-from gripperd.config.schema import GripperdConfig, load_config, load_config_text
 from gripperd.errors import ConfigError
+from gripperd.reference import render_config, render_scenario
+from gripperd.schema import GripperdConfig, load_config, load_config_text
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -114,13 +114,19 @@ def test_missing_file() -> None:
 def test_config_reference_is_up_to_date() -> None:
     """config/README.md is generated from the schema; regenerate with the docs module."""
     committed = (ROOT / "config" / "README.md").read_text()
-    assert committed == render(GripperdConfig), (
-        "run: python -m gripperd.config.docs > config/README.md"
+    assert committed == render_config(), "run: python -m gripperd.reference > config/README.md"
+
+
+def test_scenario_reference_is_up_to_date() -> None:
+    """docs/scenario-format.md is generated from the scenario's declarations."""
+    committed = (ROOT / "docs" / "scenario-format.md").read_text()
+    assert committed == render_scenario(), (
+        "run: python -m gripperd.reference scenario > docs/scenario-format.md"
     )
 
 
 def test_every_key_is_documented() -> None:
-    text = render(GripperdConfig)
+    text = render_config()
     assert "| `control.rate_hz` |" in text
     assert "| `hal.sim.seed` |" in text
     assert "| `estimator.sosm.vm` |" in text

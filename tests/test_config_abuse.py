@@ -18,10 +18,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gripperd.batch.scenario import Scenario
 from gripperd.config.loader import load_text
-from gripperd.config.schema import GripperdConfig, load_config, load_config_text
 from gripperd.errors import ConfigError
+from gripperd.scenario.format import Scenario
+from gripperd.schema import GripperdConfig, load_config, load_config_text
 
 ROOT = Path(__file__).resolve().parent.parent
 EX_CONFIG = 78

@@ -22,9 +22,9 @@ from typing import Any, get_args, get_origin
 import pytest
 import yaml
 
-from gripperd.config.docs import render
-from gripperd.config.schema import GripperdConfig, load_config_text
 from gripperd.errors import ConfigError
+from gripperd.reference import render_config
+from gripperd.schema import GripperdConfig, load_config_text
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,7 +90,7 @@ def _nested(key: str, value_text: str) -> str:
 def _rows() -> list[tuple[str, str, str]]:
     """``(key, default, bounds)`` of every key row of config/README.md."""
     rows = []
-    for line in render(GripperdConfig).splitlines():
+    for line in render_config().splitlines():
         m = re.match(r"^\| `([^`]+)` \| [^|]*(?:\\\|[^|]*)* \| `(.*)` \| [^|]* \| ([^|]*) \|", line)
         if m and "[]" not in m.group(1):
             rows.append((m.group(1), m.group(2), m.group(3).strip()))

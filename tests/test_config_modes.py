@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from gripperd.config.schema import load_config_text
 from gripperd.errors import ConfigError
+from gripperd.schema import load_config_text
 
 
 def _socket_mode(text: str) -> int:

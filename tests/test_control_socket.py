@@ -29,9 +29,9 @@ import pytest
 
 from gripperd.config.loader import load_text
 from gripperd.daemon.commands import CommandError, CommandTable, Reply, Request, parse_request
-from gripperd.daemon.config import ControlSocketConfig
 from gripperd.daemon.control_socket import OVERFLOW_SLOTS, ControlServer
 from gripperd.errors import ConfigError, GripperdError
+from gripperd.protocol.config import ControlSocketConfig
 
 TIMEOUT_S = 5.0
 AsyncHandler = Callable[[Request], Awaitable[Reply]]

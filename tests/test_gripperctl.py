@@ -933,8 +933,8 @@ def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, le
     import matplotlib.pyplot as plt  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from gripperd.batch.plot import figure  # noqa: PLC0415
     from gripperd.gripperctl.plotting import read_recording  # noqa: PLC0415
+    from gripperd.plot import figure  # noqa: PLC0415
 
     csv = tmp_path / "centre.csv"
     csv.write_text(_held_near_the_centre(legacy))

@@ -31,8 +31,8 @@ from typing import Any
 
 import pytest
 
-from gripperd.daemon.record_format import RECORD_COLUMNS
 from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.protocol.record_format import RECORD_COLUMNS
 from tests.test_gripperctl_support import RealDaemon, gripperctl_argv, gripperctl_as_nobody
 
 CMD_TIMEOUT_S = 60

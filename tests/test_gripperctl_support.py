@@ -26,8 +26,8 @@ from typing import Any, Final, Self
 
 import yaml
 
-from gripperd.daemon.record_format import RECORD_COLUMNS
 from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.protocol.record_format import RECORD_COLUMNS
 
 CLOSE: Final = b"<close>"
 """The end of a handler's answer that closes the connection after the bytes before it."""

@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 from gripperd import compose
 from gripperd.commands import node as node_cli
 from gripperd.commands.node import NodeConfigError, node_config_warnings
-from gripperd.config.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig, load_config
 from hal.can import codec
 from hal.can import protocol as p
 from hal.node.node import node_receive_ids, serve

@@ -11,9 +11,9 @@ from typing import Any, cast
 import pytest
 
 from gripperd.control.finger import FingerController
-from gripperd.daemon.record_format import RECORD_COLUMNS
 from gripperd.daemon.recorder import RecordBuffer, check_name, write_csv
 from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.protocol.record_format import RECORD_COLUMNS
 
 PERIOD = 0.001
 

@@ -43,7 +43,7 @@ def test_registered_as_sim() -> None:
 
 
 def test_created_from_its_section_and_the_context() -> None:
-    schema = pytest.importorskip("gripperd.config.schema")
+    schema = pytest.importorskip("gripperd.schema")
     cfg = schema.GripperdConfig()
     sim = dataclasses.replace(cfg.hal.sim, dead_time_ticks=3, seed=9)
     cfg = dataclasses.replace(cfg, hal=dataclasses.replace(cfg.hal, sim=sim))

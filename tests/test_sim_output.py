@@ -18,10 +18,10 @@ import pytest
 from gripperd import display
 from gripperd.batch.metrics import plane_deg, polar_deg
 from gripperd.batch.output import TRACE_COLUMNS, trace_columns, trace_csv
-from gripperd.batch.plot import defined_phi_deg, figure, unwrap_segments_deg
-from gripperd.batch.scenario import load_scenario
 from gripperd.batch.simulation import run_scenario
-from gripperd.config.schema import load_config
+from gripperd.plot import defined_phi_deg, figure, unwrap_segments_deg
+from gripperd.scenario.format import load_scenario
+from gripperd.schema import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -8,8 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gripperd import compose
-from gripperd.config.schema import GripperdConfig
 from gripperd.control.simplex import region_of, select_coil
+from gripperd.schema import GripperdConfig
 from hal.model.geometry import (
     BELLOWS_ANGLES_RAD,
     TORQUE_DIRECTIONS,

@@ -130,7 +130,7 @@ def test_unit_says_what_the_issue_requires() -> None:
 
 def test_the_installed_configuration_fits_the_unit() -> None:
     """config/gripperd.yaml (the /etc template) puts its files where the unit lets it write."""
-    from gripperd.config.schema import load_config  # noqa: PLC0415
+    from gripperd.schema import load_config  # noqa: PLC0415
 
     s = _settings(UNIT)
     cfg = load_config(SYSTEMD_DIR.parent / "config" / "gripperd.yaml")

@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 from gripperd import compose
-from gripperd.batch.driver import ScenarioDriver
-from gripperd.batch.scenario import load_scenario
-from gripperd.config.schema import GripperdConfig
 from gripperd.loop.tick import ControlTick
 from gripperd.safety.supervisor import Fault, Supervisor
+from gripperd.scenario.driver import ScenarioDriver
+from gripperd.scenario.format import load_scenario
+from gripperd.schema import GripperdConfig
 from hal.errors import HalFaultError, HalTimeoutError
 from hal.sim.backend import SimBackend
 from hal.types import CoilCommand, Measurement

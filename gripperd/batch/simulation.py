@@ -17,9 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gripperd import compose
-from gripperd.batch.driver import ScenarioDriver
-from gripperd.batch.scenario import Scenario
-from gripperd.config.schema import GripperdConfig
+from gripperd.scenario.driver import ScenarioDriver
+from gripperd.scenario.format import Scenario
+from gripperd.schema import GripperdConfig
 from hal.sim.backend import SimBackend
 from hal.types import N_FINGERS, CoilCommand, Measurement
 

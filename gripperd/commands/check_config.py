@@ -10,8 +10,8 @@ import argparse
 import math
 from typing import Any
 
-from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.errors import EXIT_CONFIG, EXIT_USAGE
+from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import describe_budget
 
 

@@ -38,7 +38,6 @@ import structlog
 
 from gripperd import compose
 from gripperd.config.overrides import with_keys
-from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime, warn_refusals
 from gripperd.errors import GripperdError
@@ -54,6 +53,7 @@ from gripperd.loop.latency import (
     recommend,
 )
 from gripperd.progress import Progress
+from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import can_budget
 from hal.types import CoilCommand, Measurement
 

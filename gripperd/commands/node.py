@@ -15,9 +15,9 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.errors import EXIT_CONFIG, GripperdError
 from gripperd.logs import configure_logging
+from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import budget_problems
 from hal.can.protocol import LAYOUTS
 

@@ -20,9 +20,6 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.batch.driver import ScenarioDriver
-from gripperd.batch.scenario import Scenario, load_scenario
-from gripperd.config.schema import GripperdConfig, load_config
 from gripperd.daemon.channel import ChannelEnd
 from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
@@ -37,6 +34,9 @@ from gripperd.fileio import atomic_open
 from gripperd.logs import configure_logging
 from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.loop.tick import ControlTick
+from gripperd.scenario.driver import ScenarioDriver
+from gripperd.scenario.format import Scenario, load_scenario
+from gripperd.schema import GripperdConfig, load_config
 from hal.errors import HalError
 
 
@@ -92,7 +92,7 @@ def _daemon(
     tick = ControlTick(backend, controller, compose.supervisor(config), time.monotonic)
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
-        config,
+        compose.daemon_setup(config),
         tick,
         notifier,
         shared,
@@ -105,6 +105,7 @@ def _daemon(
 
 
 def _run_loop(
+    config: GripperdConfig,
     daemon: Daemon,
     loop: FixedRateLoop,
     signals: SignalPolicy,
@@ -113,7 +114,6 @@ def _run_loop(
     max_ticks: int | None,
 ) -> None:
     """Backend, first positions, real-time set-up, READY, then the loop."""
-    config = daemon.config
     log = structlog.get_logger("gripperd.run")
     tick = daemon.tick
     with tick.backend:
@@ -213,7 +213,7 @@ class _Run:
         # First the control process and its socket, while this process is a single
         # thread: a wrong group or path is found before the hardware is touched.
         if config.control_socket.enabled:
-            self.control = ControlProcess.spawn(config, shared)
+            self.control = ControlProcess.spawn(compose.daemon_setup(config), shared)
         channel = self.control.channel if self.control is not None else None
         daemon = self.daemon = _daemon(
             config, self.scenario, self.trace, self.notifier, shared, channel
@@ -231,7 +231,9 @@ class _Run:
             if self.args.duration is None
             else round(self.args.duration * config.control.rate_hz)
         )
-        _run_loop(daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks)
+        _run_loop(
+            config, daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks
+        )
         return 1 if daemon.failure is not None else 0
 
     def _stop_everything(self) -> None:

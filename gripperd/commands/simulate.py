@@ -17,12 +17,12 @@ from typing import Any
 
 from gripperd.batch.metrics import summarize
 from gripperd.batch.output import trace_columns, write_summary, write_trace
-from gripperd.batch.plot import PlotUnavailableError, plot_trace
-from gripperd.batch.scenario import load_scenario
 from gripperd.batch.simulation import run_scenario
-from gripperd.config.schema import load_config
 from gripperd.errors import GripperdError
+from gripperd.plot import PlotUnavailableError, plot_trace
 from gripperd.progress import Progress
+from gripperd.scenario.format import load_scenario
+from gripperd.schema import load_config
 
 
 def add_parser(sub: Any) -> None:

@@ -61,7 +61,7 @@ from gripperd.fileio import PendingFile
 from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
-    from gripperd.config.schema import GripperdConfig
+    from gripperd.daemon.config import DaemonSetup
 
 #: The commands of the control socket, with their arguments (docs/control-protocol.md).
 COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
@@ -112,9 +112,9 @@ def command_table() -> CommandTable:
     return table
 
 
-def socket_gid(config: GripperdConfig) -> int:
+def socket_gid(setup: DaemonSetup) -> int:
     """The operators' group id (the control socket's), or -1."""
-    group = config.control_socket.group
+    group = setup.control_socket.group
     if group is None:
         return -1
     try:
@@ -135,7 +135,7 @@ class ControlProcess:
         self.exit_status: int | None = None
 
     @classmethod
-    def spawn(cls, config: GripperdConfig, shared: sh.SharedRegion) -> ControlProcess:
+    def spawn(cls, setup: DaemonSetup, shared: sh.SharedRegion) -> ControlProcess:
         """Fork the control process and wait until its socket listens.
 
         A problem with the socket (its group, its directory, a process already listening)
@@ -155,7 +155,7 @@ class ControlProcess:
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)  # until its event loop's
                 signal.pthread_sigmask(signal.SIG_SETMASK, previous)
                 loop_end.close()
-                _child_main(config, shared, control_end, parent)
+                _child_main(setup, shared, control_end, parent)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         control_end.close()
@@ -219,7 +219,7 @@ class ControlProcess:
 
 
 def _child_main(
-    config: GripperdConfig,
+    setup: DaemonSetup,
     shared: sh.SharedRegion,
     channel: ChannelEnd,
     parent: int,
@@ -230,8 +230,8 @@ def _child_main(
         # Second to the loop wherever they share a CPU (without SCHED_FIFO on the loop).
         with contextlib.suppress(OSError):
             os.nice(CONTROL_NICENESS)
-        router = ControlRouter(config, shared, channel, parent=parent)
-        server = ControlServer(config.control_socket, router.handle)
+        router = ControlRouter(setup, shared, channel, parent=parent)
+        server = ControlServer(setup.control_socket, router.handle)
         try:
             server.bind()
         except GripperdError as exc:
@@ -294,14 +294,14 @@ class ControlRouter:
 
     def __init__(
         self,
-        config: GripperdConfig,
+        setup: DaemonSetup,
         shared: sh.SharedRegion,
         channel: ChannelEnd,
         *,
         parent: int | None = None,
         clock: Any = time.monotonic,
     ) -> None:
-        self.config = config
+        self.setup = setup
         self._shared = shared
         self._ints = shared.ints
         self._channel = channel
@@ -311,14 +311,14 @@ class ControlRouter:
         self.table = command_table()
         self.status = StatusBuilder(
             shared,
-            backend=config.hal.backend,
-            rate_hz=config.control.rate_hz,
-            settled_tolerance_deg=config.daemon.settled_tolerance_deg,
+            backend=setup.backend_name,
+            rate_hz=setup.rate_hz,
+            settled_tolerance_deg=setup.daemon.settled_tolerance_deg,
             clock=clock,
         )
-        self._period_s = config.control.period_s
-        self._record_dir = Path(config.record.directory)
-        self._gid = socket_gid(config)
+        self._period_s = setup.period_s
+        self._record_dir = Path(setup.record.directory)
+        self._gid = socket_gid(setup)
         self._pending: dict[int, asyncio.Future[Reply]] = {}
         self._next_id = 1
         self._recording: _Recording | None = None
@@ -374,7 +374,7 @@ class ControlRouter:
 
     async def _report(self) -> None:
         """The periodic ``status`` event, with the loop's percentiles (computed here)."""
-        interval = self.config.log.status_interval_s
+        interval = self.setup.status_interval_s
         if interval <= 0:
             return
         while True:
@@ -465,7 +465,7 @@ class ControlRouter:
         elif cmd == "record":
             reply = await self._record(request)
         else:
-            wait_s = self.config.daemon.reset_timeout_s if cmd == "reset" else 0.0
+            wait_s = self.setup.daemon.reset_timeout_s if cmd == "reset" else 0.0
             reply = await self._forward(request, wait_s)
         return self._logged(request, reply)
 
@@ -497,7 +497,7 @@ class ControlRouter:
         ints = self._ints
         target = ints[sh.ESTOP_REQUESTS] + 1
         ints[sh.ESTOP_REQUESTS] = target
-        timeout = self.config.daemon.command_timeout_s
+        timeout = self.setup.daemon.command_timeout_s
         deadline = self._clock() + timeout
         while ints[sh.ESTOP_ACKS] < target:
             if self._clock() >= deadline:
@@ -519,7 +519,7 @@ class ControlRouter:
             return error_reply("busy: too many commands waiting for the control loop")
         rid = self._next_id
         self._next_id += 1
-        timeout = self.config.daemon.command_timeout_s
+        timeout = self.setup.daemon.command_timeout_s
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
         self._pending[rid] = future
         message = {
@@ -608,7 +608,7 @@ class ControlRouter:
         """Check a ``record`` request and open its file, before anything is recorded
         (in a thread: the directory may be on a slow mount)."""
         seconds = float(request["seconds"])
-        limit = self.config.record.max_seconds
+        limit = self.setup.record.max_seconds
         if not (math.isfinite(seconds) and 0.0 < seconds <= limit):
             raise GripperdError(
                 f"record: seconds must be > 0 and <= {limit:g} (record.max_seconds), "
@@ -628,7 +628,7 @@ class ControlRouter:
                     "never replaced)"
                 )
             pending = PendingFile(
-                path, mode=self.config.record.file_mode, gid=self._gid, replace=False
+                path, mode=self.setup.record.file_mode, gid=self._gid, replace=False
             )
         except OSError as exc:
             raise GripperdError(

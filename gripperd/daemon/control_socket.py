@@ -41,8 +41,8 @@ from typing import Final
 import structlog
 
 from gripperd.daemon.commands import Reply, Request, encode_reply, error_reply, parse_request
-from gripperd.daemon.config import ControlSocketConfig
 from gripperd.errors import GripperdError
+from gripperd.protocol.config import ControlSocketConfig
 
 Handler = Callable[[Request], Awaitable[Reply]]
 """``await handler(request) -> reply`` for every request that parses."""

@@ -3,7 +3,7 @@
 ``RecordBuffer`` is preallocated once (for the daemon, in the memory it shares with the
 control process, ``gripperd.daemon.shared``), so the loop's per-tick ``add`` only stores
 floats.  ``write_csv`` turns what was stored into the columns of
-``gripperd.daemon.record_format`` (degrees, phi only where it is defined, NaN as an empty
+``gripperd.protocol.record_format`` (degrees, phi only where it is defined, NaN as an empty
 field), in chunks, so the process writing it never holds the interpreter for long.
 ``check_name`` is the rule for the names operators give.
 """
@@ -22,8 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gripperd.control.finger import FingerController
-from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK, RECORD_COLUMNS
 from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK, RECORD_COLUMNS
 from hal.types import COILS_PER_FINGER, N_FINGERS
 
 VALUES_PER_TICK: Final = RECORD_BYTES_PER_TICK // 8

@@ -38,11 +38,11 @@ from hal.errors import HalError
 from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
-    from gripperd.batch.driver import ScenarioDriver
-    from gripperd.config.schema import GripperdConfig
     from gripperd.control.finger import FingerController
+    from gripperd.daemon.config import DaemonSetup
     from gripperd.loop.fixed_rate import FixedRateLoop
     from gripperd.loop.tick import ControlTick
+    from gripperd.scenario.driver import ScenarioDriver
 
 
 class DaemonState(StrEnum):
@@ -74,7 +74,7 @@ class Daemon:
 
     def __init__(
         self,
-        config: GripperdConfig,
+        setup: DaemonSetup,
         tick: ControlTick,
         notifier: Notifier,
         shared: sh.SharedRegion,
@@ -84,7 +84,7 @@ class Daemon:
         trace: RecordBuffer | None = None,
         start_enabled: bool | None = None,
     ) -> None:
-        self.config = config
+        self.setup = setup
         self.tick = tick
         self._controller = tick.controller
         self._fingers: tuple[FingerController, ...] = tick.controller.fingers
@@ -96,13 +96,11 @@ class Daemon:
         self._channel = channel
         self.driver = driver
         self._trace = trace
-        self._dt = config.control.period_s
-        self._rate_hz = config.control.rate_hz
-        self._start_enabled = (
-            config.daemon.start_enabled if start_enabled is None else start_enabled
-        )
-        self._reset_timeout_s = config.daemon.reset_timeout_s
-        self._per_tick = config.daemon.commands_per_tick
+        self._dt = setup.period_s
+        self._rate_hz = setup.rate_hz
+        self._start_enabled = setup.daemon.start_enabled if start_enabled is None else start_enabled
+        self._reset_timeout_s = setup.daemon.reset_timeout_s
+        self._per_tick = setup.daemon.commands_per_tick
         self._log = structlog.get_logger("gripperd.daemon")
         self._record = (
             RecordBuffer(shared.record_ticks, shared.record) if shared.record_ticks else None
@@ -124,7 +122,7 @@ class Daemon:
         self._next_poll = 0
         self._poll_every = max(1, round(_POLL_EVERY_S * self._rate_hz))
         self._publish_every = max(1, math.ceil(_PUBLISH_EVERY_S * self._rate_hz))
-        self._status_every = round(config.log.status_interval_s * self._rate_hz)
+        self._status_every = round(setup.status_interval_s * self._rate_hz)
         self._next_publish = 0
         self._published_fault: Fault | None = None
         self._overruns_logged = 0

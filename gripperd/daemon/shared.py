@@ -27,7 +27,7 @@ import mmap
 import multiprocessing
 from typing import Final
 
-from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
+from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK
 from hal.types import N_FINGERS
 
 # -- ints ---------------------------------------------------------------------------------

@@ -22,9 +22,9 @@ from typing import Any, Final
 import yaml
 
 from gripperd.config.loader import load_file_section
-from gripperd.daemon.config import ControlSocketConfig
 from gripperd.errors import GripperdError
 from gripperd.gripperctl.errors import UsageError
+from gripperd.protocol.config import ControlSocketConfig
 
 ENV_SOCKET: Final = "GRIPPERD_SOCKET"
 INSTALLED_CONFIG: Final = Path("/etc/gripperd/gripperd.yaml")

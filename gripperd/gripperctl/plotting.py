@@ -1,6 +1,6 @@
 """``gripperctl plot FILE.csv -o FILE.png``: a recording as figures (the ``plot`` extra).
 
-Per finger, one row of panels (``gripperd.batch.plot``): alpha against its reference and
+Per finger, one row of panels (``gripperd.plot``): alpha against its reference and
 target over time (the step response of the paper's Fig. 6-7); the tilt plane's x and y
 the same way; phi only where it is defined (alpha >= 1 deg); the coil activity; the tip
 path in the tilt plane.  Columns are read by name (docs/control-protocol.md, ``record``);
@@ -140,7 +140,7 @@ def _duration(columns: Columns) -> float:
 
 def render_png(columns: Columns, fingers: list[int], title: str) -> bytes:
     """The figure as PNG bytes; ``UsageError`` without matplotlib."""
-    from gripperd.batch.plot import PlotUnavailableError, figure_png  # noqa: PLC0415 - numpy
+    from gripperd.plot import PlotUnavailableError, figure_png  # noqa: PLC0415 - numpy
 
     try:
         return figure_png(columns, fingers, title)

@@ -2,7 +2,7 @@
 
 Every limit has bounds, so no value can switch a protection off; the rules that involve
 the loop's rate or the finger (the overrun budget's window, the stall and jump bounds)
-are checked by the root schema (``gripperd.config.schema``).
+are checked by the root schema (``gripperd.schema``).
 """
 
 from __future__ import annotations

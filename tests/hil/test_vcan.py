@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gripperd.batch.plot import read_trace
-from gripperd.config.schema import load_config
+from gripperd.plot import read_trace
+from gripperd.schema import load_config
 from hal.can.budget import frame_time_s
 from hal.can.config import can_budget
 from hal.can.protocol import FRAMES, FaultCode, FrameId

@@ -24,7 +24,7 @@ import cantools
 import pytest
 import yaml
 
-from gripperd.config.schema import load_config
+from gripperd.schema import load_config
 from hal.can.protocol import FaultCode, FrameId, NodeState
 from tests.daemon_harness import Client, wait_status
 from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump

@@ -17,15 +17,15 @@ from gripperd.config.loader import load_file, load_text
 from gripperd.control.config import ControlConfig, ReferenceConfig
 from gripperd.daemon.config import (
     MAX_RECORD_BYTES,
-    ControlSocketConfig,
     DaemonConfig,
     RealtimeConfig,
     RecordConfig,
 )
-from gripperd.daemon.record_format import RECORD_BYTES_PER_TICK
 from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.logs import LogConfig
 from gripperd.loop.config import LoopConfig
+from gripperd.protocol.config import ControlSocketConfig
+from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK
 from gripperd.safety.config import SupervisorConfig
 from hal.can.config import CanConfig, budget_problems
 from hal.keys import param, section, sections_of

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import math
 
-from gripperd.batch.scenario import Scenario, ScenarioEvent
 from gripperd.control.gripper import GripperController
+from gripperd.scenario.format import Scenario, ScenarioEvent
 from hal.model.kinematics import tilt_from_polar
 from hal.types import N_FINGERS, CoilCommand
 

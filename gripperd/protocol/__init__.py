@@ -1,0 +1,2 @@
+"""What gripperd says to the outside: the control protocol and the recording format
+(docs/control-protocol.md)."""

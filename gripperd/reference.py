@@ -1,0 +1,130 @@
+"""The generated references: config/README.md and docs/scenario-format.md.
+
+``python -m gripperd.reference > config/README.md`` (and ``... scenario >
+docs/scenario-format.md``) regenerate them; a test fails when a committed file is out of
+date, so the documentation always matches the code.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from gripperd.config.docs import render, section_rows
+from gripperd.config.loader import MAX_TEXT_CHARS
+from gripperd.config.yaml_source import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES
+from gripperd.scenario.format import Scenario, ScenarioEvent
+from gripperd.schema import GripperdConfig
+
+CONFIG_HEADER = f"""# gripperd configuration reference
+
+One YAML file configures gripperd (`gripperd run --config FILE`, `gripperd simulate`,
+`gripperd check-config --config FILE`).  Every key is optional: a missing key takes the
+default below.  Unknown keys are errors, so a typo is never silently ignored.  Errors name
+the file, the line and the key path, e.g.
+
+    config/sim.yaml:14: control.rate_hz: must be >= 100, got -5
+
+and a rule about a key the file does not set says so, with the default it checked:
+
+    config/sim.yaml: reference.max_alpha_deg (not in the file: default 30): the bellows' ...
+
+Every gripperd command that reads a file exits with status 78 (`EX_CONFIG`) when the
+file cannot run, 2 on a usage error.
+
+SI units inside (metres, radians, seconds, newtons); angles of poses are in degrees.
+Every number has a lower and an upper bound (the safety limits' are what the hardware
+and the loop can mean), and rules between keys bound what they make together (the
+overrun budget and the ticks in its window, a recording's memory, how long a lost
+measurement may go unnoticed).
+
+How values are written:
+
+- Numbers as in YAML 1.2: `2000`, `0.5`, `1e6`, `5e-6`, `2.0e-6`, `1_000_000`.  Integer
+  keys also take a whole number written as a float (`bitrate: 1e6`), not `2.5`.
+- An integer with a leading zero (`010`) means octal in YAML 1.1 and decimal in YAML 1.2,
+  so it is refused, except in permission bits (`control_socket.mode`,
+  `record.file_mode`), which are octal: `0660` or `0o660`.  Their decimal value (`432`,
+  as `yaml.dump` writes it) is read as decimal; `600` (decimal, 0o1130) is refused with
+  how to write it (`0600`).
+- Booleans: `true`/`false` (YAML 1.1's `yes`/`no`/`on`/`off` too); `null` or `~`.
+- Text up to {MAX_TEXT_CHARS} characters; quote text that would read as a number.
+- Plain YAML only: tags (`!!python/name`, `!custom`) and merge keys (`<<`) are refused;
+  anchors and aliases are allowed.
+- A file is a regular file (not a device or a pipe) of at most {MAX_FILE_BYTES >> 20} MiB
+  of UTF-8 text without control characters: at most {MAX_NODES} values, nested at most
+  {MAX_DEPTH} deep.
+
+This file is generated from the code by `python -m gripperd.reference`: do not edit it.
+"""
+
+
+SCENARIO_HEADER = """# gripperd scenario format
+
+`gripperd simulate --config FILE --scenario SCENARIO --out DIR` runs a scenario on the
+simulated gripper.  A scenario is YAML, validated like the configuration (unknown keys
+are errors; errors name the file, line and key).  Shipped scenarios: `config/scenarios/`.
+
+    duration_s: 0.6
+    mode: closed_loop
+    initial_pose_deg: [[10, 0], [10, 0], [10, 0]]
+    events:
+      - {t_s: 0.1, finger: all, alpha_deg: 20, phi_deg: 60}
+
+Each event is a step target (`alpha_deg`, `phi_deg`), the start of a circle
+(`circle_alpha_deg`, `circle_period_s`, starting at `phi_deg`, until the finger's next
+event) or, in `open_loop` mode, a coil to fire (`coil`, 0 = none).  Fingers are 0, 1, 2.
+This file is generated from the code by `python -m gripperd.reference scenario`.
+"""
+
+
+SCENARIO_OUTPUT = """\
+## Output
+
+`DIR/trace.csv`: one row per finger per tick, columns by name: `t_s`, `finger`; for the
+plant's true pose (no suffix), the reference (`_ref`), the target (`_target`) and the pose
+the controller measured (`_meas`) each `alpha*_deg`, `phi*_deg`, `x*_deg`, `y*_deg`
+(`alpha_deg, phi_deg, x_deg, y_deg, alpha_ref_deg, ..., y_meas_deg`); `coil` (0: none);
+`error_deg` (the tip-direction angle to the target).  x = alpha cos phi, y = alpha sin
+phi, continuous through the centre; phi is empty below 1 deg of tilt
+(`gripperd.display.PHI_MIN_ALPHA_DEG`), where it is noise, as in a recording.
+
+`DIR/summary.json`: per finger the settling time, errors and switching figures; the run's
+`duration_s` (simulated), `wall_s` and `realtime_factor` (the loop alone), and `timing`:
+`load_s`, `loop_s`, `trace_s`, `plot_s` and `command_s` (the whole command after Python's
+start-up) in wall-clock seconds.  `DIR/plot.png`: the figure of `gripperctl plot`
+(docs/gripperctl.md, *record and plot*).  While it runs, progress goes to stderr
+(`--quiet`: none); the last lines printed name each of these times.
+"""
+
+
+def render_config() -> str:
+    """config/README.md: every key of the configuration."""
+    return render(GripperdConfig, CONFIG_HEADER)
+
+
+def render_scenario() -> str:
+    """The scenario format: the root keys, then the keys of one event."""
+    top = section_rows(Scenario, "")
+    events = section_rows(ScenarioEvent, "events[]")
+    table = ["| key | type | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
+    return (
+        "\n".join(
+            [SCENARIO_HEADER, "## Root", "", *table, *top, "", "## Events", "", *table, *events]
+        )
+        + "\n\n"
+        + SCENARIO_OUTPUT
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print the configuration reference, or with ``scenario`` the scenario format."""
+
+    args = sys.argv[1:] if argv is None else argv
+    if args == ["scenario"]:
+        print(render_scenario(), end="")
+        return
+    print(render_config(), end="")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Scenarios: timed targets and faults for a run (docs/scenario-format.md)."""
