@@ -29,9 +29,11 @@ run: venv-run
 ## make test: ruff, mypy --strict and the whole pytest suite (installs the test extras)
 test: venv lint typecheck pytest
 
+## make lint: ruff, and the import layers of docs/architecture.md (pyproject.toml's contracts)
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports
 
 typecheck: venv
 	$(VENV)/bin/mypy
