@@ -145,6 +145,7 @@ class Node:
         self.heartbeat_fault: int = FaultCode.NONE
         self.heartbeat_seq_errors = 0
         self.freeze_counter = False
+        self._heartbeat_lock = threading.Lock()  # report() never races a heartbeat in flight
         self.received: list[can.Message] = []
         self._stop = threading.Event()
         self._counter = 0
@@ -153,6 +154,12 @@ class Node:
 
     def send(self, msg: can.Message) -> None:
         self.bus.send(msg)
+
+    def report(self, state: NodeState, fault: int = FaultCode.NONE) -> None:
+        """From now on every heartbeat says ``state`` and ``fault``: none built before this
+        call is sent after it, and none carries one without the other."""
+        with self._heartbeat_lock:
+            self.heartbeat_state, self.heartbeat_fault = state, fault
 
     def reset_counter(self) -> None:
         """The heartbeat counter starts again from 1 (a restarted node)."""
@@ -188,13 +195,17 @@ class Node:
                     self.bus.send(answer)
 
     def _send_heartbeat(self) -> None:
-        if not self.freeze_counter:
-            self._counter = (self._counter + 1) & 0xFF
-        self.bus.send(
-            heartbeat(
-                self.heartbeat_state, self._counter, self.heartbeat_fault, self.heartbeat_seq_errors
+        with self._heartbeat_lock:
+            if not self.freeze_counter:
+                self._counter = (self._counter + 1) & 0xFF
+            self.bus.send(
+                heartbeat(
+                    self.heartbeat_state,
+                    self._counter,
+                    self.heartbeat_fault,
+                    self.heartbeat_seq_errors,
+                )
             )
-        )
 
 
 # -- fixtures --------------------------------------------------------------------------------
@@ -655,14 +666,14 @@ def test_node_heartbeat_fault_is_a_fault(chan: Chan, node: Node) -> None:
     backend = make_backend(chan)
     with backend:
         backend.read(Measurement())
-        node.heartbeat_state, node.heartbeat_fault = NodeState.FAULT, FaultCode.LEAK
+        node.report(NodeState.FAULT, FaultCode.LEAK)
         err = read_until_fault(backend)
         assert err.code == "node_leak"
         assert "FAULT" in err.message
         assert backend.node.fault_name == "LEAK"
         with pytest.raises(HalFaultError):  # a condition: raised while it holds
             backend.read(Measurement())
-        node.heartbeat_state, node.heartbeat_fault = NodeState.IDLE, FaultCode.NONE
+        node.report(NodeState.IDLE)
         node.answer = lambda seq: lvdt_frames(CLASSIC, seq, state=NodeState.IDLE)
         time.sleep(3 * HEARTBEAT_S)
         backend.read(Measurement())
@@ -1141,11 +1152,13 @@ def test_an_idle_node_while_gripperd_commands_it_is_a_fault(chan: Chan, node: No
 def test_a_node_reporting_command_timeout_while_commanded_is_that_fault(
     chan: Chan, node: Node
 ) -> None:
-    node.heartbeat_state, node.heartbeat_fault = NodeState.IDLE, FaultCode.COMMAND_TIMEOUT
+    node.report(NodeState.IDLE, FaultCode.COMMAND_TIMEOUT)
     node.answer = lambda seq: lvdt_frames(CLASSIC, seq, state=NodeState.IDLE)
     backend = make_backend(chan, clock=ManualClock())
     with backend:
-        while backend.counters.node_heartbeats < 1:
+        deadline = time.monotonic() + 2.0
+        while backend.node.fault != FaultCode.COMMAND_TIMEOUT:  # the node's heartbeat says so
+            assert time.monotonic() < deadline, "no heartbeat with COMMAND_TIMEOUT"
             backend.read(Measurement())
         _, err = reads_until_fault(backend)
     assert err.code == "node_command_timeout"
@@ -1244,7 +1257,7 @@ def test_every_supervisor_fault_has_a_wire_code() -> None:
 def test_clear_echoes_the_nodes_challenge_and_is_repeated_while_it_stays_latched(
     chan: Chan, node: Node
 ) -> None:
-    node.heartbeat_state = NodeState.ESTOP
+    node.report(NodeState.ESTOP)
     backend = make_backend(chan, clock=ManualClock())
     with backend:
         while backend.counters.node_heartbeats < 2:
@@ -1255,7 +1268,7 @@ def test_clear_echoes_the_nodes_challenge_and_is_repeated_while_it_stays_latched
         while backend.counters.clears_sent < 1 + CLEAR_RETRIES:
             with contextlib.suppress(HalFaultError):
                 backend.service(0.01)
-        node.heartbeat_state = NodeState.IDLE
+        node.report(NodeState.IDLE)
         for _ in range(10):
             with contextlib.suppress(HalFaultError):
                 backend.service(0.01)
