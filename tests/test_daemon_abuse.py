@@ -70,7 +70,7 @@ def test_the_loop_runs_alone_in_its_process_and_clients_talk_to_another(tmp_path
         stat = Path(f"/proc/{server_pid}/stat").read_text().rsplit(")", 1)[1].split()
         assert stat[1] == str(loop_pid)  # the control process is the loop's child
         loop_nice = int(Path(f"/proc/{loop_pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
-        assert int(stat[16]) >= loop_nice + CONTROL_NICENESS  # second to it on a shared CPU
+        assert int(stat[16]) >= min(19, loop_nice + CONTROL_NICENESS)  # second to the loop
         # A recording request allocates nothing in the loop: its buffer was made at start.
         rss0 = _rss_kib(loop_pid)
         for _ in range(40):

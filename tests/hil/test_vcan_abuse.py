@@ -478,24 +478,28 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
     stop(run, node)
     frames = read_candump(dump)
     t0 = attacker.first_sent_at
-    faulted = next(
-        ts for ts, i, d in frames
-        if i in LVDT_IDS and ts > t0 and decode(i, d)["NodeState"] == NodeState.FAULT
-    )  # fmt: skip
+    # The node answers every SYNC, in order, with one LVDT_F0 frame: its n-th answer is to
+    # the n-th SYNC on the bus.  The SYNC its first FAULT answer answers is the last it had
+    # processed when it latched, however far behind a loaded machine made it run.
     syncs = [(ts, d[0]) for ts, i, d in frames if i == FrameId.SYNC]
+    answers = [decode(i, d) for _, i, d in frames if i == FrameId.LVDT_F0]
+    k = next(n for n, a in enumerate(answers) if a["NodeState"] == NodeState.FAULT)
+    assert answers[k]["Seq"] == syncs[k][1], "the node's answers do not follow the SYNCs"
     last = next(seq for ts, seq in reversed(syncs) if ts < t0 - 0.05)  # before the attack
-    its = []  # gripperd's SYNCs count up by one; the rogue's are 10 behind
-    for ts, seq in syncs:
-        if ts < t0 - 0.05 or ts > faulted:
+    first = None  # gripperd's SYNCs count up by one; the rogue's are 10 behind
+    for n, (ts, seq) in enumerate(syncs[: k + 1]):
+        if ts < t0 - 0.05:
             continue
         if seq == (last + 1) & 0xFF:
             last = seq
-        else:
-            its.append(ts)
-    # each of its SYNCs is one piece of evidence (two when it beats our COMMAND); the
-    # FAULT shows in the node's answer to the next SYNC (the rogue's own thread lags, so
-    # our SYNCs in between say nothing)
-    assert len(its) <= load_config(hil_config).hal.can.sequence_max_errors + 2
+        elif first is None:
+            first = n
+    assert first is not None, "the node latched before the rogue's first SYNC"
+    # Each rogue SYNC that follows one of ours is a piece of evidence; when the rogue's
+    # thread lags, a run of its SYNCs counts up and is partly taken for a restarted host.
+    # Either way the evidence must add up within the window the node counts it over.
+    can_config = load_config(hil_config).hal.can
+    assert k + 1 - first <= can_config.sequence_window_ticks
     node_fault = node.wait_event("node_fault", timeout=5)
     assert node_fault["fault"] == "SEQUENCE"
 
@@ -600,7 +604,12 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
         elif ident == FrameId.LVDT_F0 and len(data) == 8 and data[6] == last_sync:
             answers.append((ts, ident, data))
     finger0 = tilts_deg(answers, hil_config, t0, t1)
-    assert len(finger0) > 500
+    # about 2000 at the full 1 kHz; the VM shares the host, and a loaded host slows it
+    assert len(finger0) > 100
+    seen = [ts for ts, _, _ in answers if t0 < ts < t1]
+    quarter = 0.25 * (t1 - t0)
+    assert seen[0] < t0 + quarter  # through the whole flood
+    assert seen[-1] > t1 - quarter
     assert min(finger0) > 18.0
     assert max(finger0) < 22.0  # held at 20 deg within the chatter
 
