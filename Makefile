@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 CONFIG ?= config/sim.yaml
 
-.PHONY: run test lint typecheck pytest hil bench venv venv-run clean
+.PHONY: run test test-fast lint typecheck pytest hil bench venv venv-run clean
 
 # Two stamps: .installed-run for what `gripperd run` needs (the package and its
 # dependencies), .installed for the development set-up on top of it (the test and plot
@@ -28,6 +28,10 @@ run: venv-run
 
 ## make test: ruff, mypy --strict and the whole pytest suite (installs the test extras)
 test: venv lint typecheck pytest
+
+## make test-fast: the unit and property tests only (no process, nothing slow), for each edit
+test-fast: venv
+	$(PY) -m pytest -q -m "not process and not slow and not hil" --ignore=tests/hil
 
 ## make lint: ruff, and the import layers of docs/architecture.md (pyproject.toml's contracts)
 lint: venv

@@ -37,6 +37,7 @@ def _copy_tree(dest: Path) -> None:
     shutil.copy(ROOT / "pyproject.toml", dest)
 
 
+@pytest.mark.process
 def test_the_contracts_hold() -> None:
     result = _lint_imports(ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -51,6 +52,7 @@ def test_the_contracts_hold() -> None:
         ("hal/model/geometry.py", "import hal.sim.plant", "hal's layers"),
     ],
 )
+@pytest.mark.process
 def test_a_forbidden_import_breaks_a_contract(
     tmp_path: Path, module: str, line: str, broken: str
 ) -> None:
@@ -136,6 +138,7 @@ def test_no_hal_module_imports_gripperd() -> None:
     assert offenders == []
 
 
+@pytest.mark.process
 def test_gripperctl_imports_neither_numpy_nor_the_controller() -> None:
     """Finding the socket and talking to it needs neither (0.4 s of numpy at every call)."""
     code = (

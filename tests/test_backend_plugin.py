@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.process
+
 PLUGIN = '''
 """A gripper at rest, from another package."""
 from __future__ import annotations

@@ -957,6 +957,7 @@ def test_late_ticks_restart_the_heartbeat_schedule(chan: Chan, listener: can.Bus
         assert len(decoded_heartbeats(drain(listener))) == 1
 
 
+@pytest.mark.slow
 def test_read_sends_the_heartbeat_when_writes_stop(chan: Chan, node: Node) -> None:
     clock = ManualClock()
     backend = make_backend(chan, heartbeat_period_s=PERIOD, node_timeout_s=10.0, clock=clock)
@@ -1304,6 +1305,7 @@ def test_a_sync_the_bus_failed_to_send_is_no_tick(chan: Chan, node: Node) -> Non
     assert syncs == [1, 2]
 
 
+@pytest.mark.slow
 def test_report_fault_never_raises_on_a_bus_that_is_down(chan: Chan, node: Node) -> None:
     """A link down made the daemon's fault hook raise bus_error and end the loop."""
     made: list[FlakyBus] = []

@@ -104,6 +104,7 @@ def test_classic_worst_case_bounds_real_frames(frame_id: int, data: bytes) -> No
     assert _classic_stuffed_bits(frame_id, data) <= b.classic_frame_bits(len(data))
 
 
+@pytest.mark.slow
 def test_classic_worst_case_is_nearly_reached() -> None:
     # Every id with the payload that repeats the line level (a stuff bit every four data
     # bits): the published bound ignores the fixed control bits and the CRC, which nobody
@@ -140,6 +141,7 @@ def test_fd_arbitration_stuff_bound_over_every_id() -> None:
     assert max(counts) == b.FD_NOMINAL_STUFF_BITS  # reached, never exceeded
 
 
+@pytest.mark.slow
 @given(esi=st.integers(0, 1), data=st.binary(min_size=0, max_size=64))
 def test_fd_data_stuff_bound_holds_for_real_payloads(esi: int, data: bytes) -> None:
     n = max(x for x in b.FD_LENGTHS if x <= len(data))
@@ -192,6 +194,7 @@ def test_fd_without_bit_rate_switching_gains_little() -> None:
     assert classic.max_rate_hz < fd.max_rate_hz < 1.5 * classic.max_rate_hz
 
 
+@pytest.mark.slow
 @given(
     layout=st.sampled_from(["classic", "fd"]),
     bitrate=st.sampled_from([125e3, 250e3, 500e3, 1e6]),

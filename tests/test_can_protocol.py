@@ -165,6 +165,7 @@ def test_dbc_lvdt_scale_is_the_default_sensitivity(db: Any) -> None:
 # -- codec against cantools, both ways ---------------------------------------------------------
 
 
+@pytest.mark.slow
 @given(seq=st.integers(0, 10_000))
 def test_sync(seq: int) -> None:
     db = _db()
@@ -174,6 +175,7 @@ def test_sync(seq: int) -> None:
         assert decode_sync(db.encode_message(frame.frame_id, {"Seq": seq % 256})) == seq % 256
 
 
+@pytest.mark.slow
 @given(
     seq=seqs,
     coil=st.lists(st.integers(0, 3), min_size=3, max_size=3),
@@ -194,6 +196,7 @@ def test_command_encode_is_what_cantools_decodes(
             assert phys[f"F{f}_Force"] == pytest.approx(force[f] * 100, abs=100 / 255 / 2 + 1e-9)
 
 
+@pytest.mark.slow
 @given(
     seq=seqs,
     coil=st.lists(st.integers(0, 3), min_size=3, max_size=3),
@@ -215,6 +218,7 @@ def test_command_cantools_encode_is_what_codec_decodes(
     assert encode_command(seq, out) == data  # and back, bit for bit
 
 
+@pytest.mark.slow
 @given(seq=seqs, state=states, counts=st.lists(valid_counts, min_size=9, max_size=9))
 def test_lvdt_finger_both_ways(seq: int, state: p.NodeState, counts: list[int]) -> None:
     db = _db()
@@ -235,6 +239,7 @@ def test_lvdt_finger_both_ways(seq: int, state: p.NodeState, counts: list[int]) 
     assert out.lvdt_m == lvdt_m  # exact: the sim's quantised readings pass unchanged
 
 
+@pytest.mark.slow
 @given(seq=seqs, state=states, counts=st.lists(valid_counts, min_size=9, max_size=9))
 def test_lvdt_fd_both_ways(seq: int, state: p.NodeState, counts: list[int]) -> None:
     db = _db()
@@ -252,6 +257,7 @@ def test_lvdt_fd_both_ways(seq: int, state: p.NodeState, counts: list[int]) -> N
     assert out.lvdt_m == lvdt_m
 
 
+@pytest.mark.slow
 @given(counts=st.lists(any_counts, min_size=9, max_size=9), state=states)
 def test_invalid_readings_set_the_flag_and_a_flagged_frame_is_all_nan(
     counts: list[int], state: p.NodeState
@@ -282,6 +288,7 @@ def test_invalid_readings_set_the_flag_and_a_flagged_frame_is_all_nan(
             assert math.isnan(out_classic.lvdt_m[3 * f + i]) == finger_invalid
 
 
+@pytest.mark.slow
 @given(seq=seqs, state=states, counts=st.lists(valid_counts, min_size=9, max_size=9))
 def test_a_frame_flagged_invalid_is_no_measurement_whatever_its_readings(
     seq: int, state: p.NodeState, counts: list[int]
@@ -323,6 +330,7 @@ def test_counts_saturate_to_invalid() -> None:
     assert to_counts(-2.5 * M_PER_COUNT, COUNTS_PER_M) == -2
 
 
+@pytest.mark.slow
 @given(state=states, fault=faults, counter=st.integers(0, 1000), errors=st.integers(0, 1000))
 def test_heartbeat_both_ways(
     state: p.NodeState, fault: p.FaultCode, counter: int, errors: int
@@ -340,6 +348,7 @@ def test_heartbeat_both_ways(
         assert tuple(hb) == (state, fault, counter % 256, errors % 256)
 
 
+@pytest.mark.slow
 @given(
     action=st.sampled_from(list(p.EStopAction)),
     fault=faults,
@@ -448,6 +457,7 @@ def test_sequence_tracker_wraps_at_255() -> None:
     assert t.missed == 9
 
 
+@pytest.mark.slow
 @given(last=seqs, step=st.integers(0, 255))
 def test_sequence_tracker_rule(last: int, step: int) -> None:
     t = SequenceTracker()

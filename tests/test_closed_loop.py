@@ -60,6 +60,7 @@ def test_step_settles_within_bound(sim_config: GripperdConfig) -> None:
         assert set(np.unique(result.coil[:, f])) <= {0, 1, 2, 3}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gains", list(itertools.product((0.7, 1.3), repeat=3)))
 def test_convergence_with_coil_gain_errors(
     sim_config: GripperdConfig, gains: tuple[float, ...]
@@ -77,6 +78,7 @@ def test_convergence_with_coil_gain_errors(
         assert _steady_error_deg(result, f) < 0.8
 
 
+@pytest.mark.slow
 def test_path_through_centre_stays_accurate_with_tilt(sim_config: GripperdConfig) -> None:
     """Through alpha = 0 and a hold there: tilt coordinates track the reference closely."""
     result = run_scenario(sim_config, _centre())
@@ -86,6 +88,7 @@ def test_path_through_centre_stays_accurate_with_tilt(sim_config: GripperdConfig
         assert _steady_error_deg(result, f) < 0.3  # holding the straight finger
 
 
+@pytest.mark.slow
 def test_polar_loses_the_centre_where_tilt_does_not(sim_config: GripperdConfig) -> None:
     """DESIGN-NOTES: at alpha = 0 phi is undefined and J* singular; the paper's form fails."""
     polar = with_keys(sim_config, control={"coordinates": "polar"})
@@ -96,6 +99,7 @@ def test_polar_loses_the_centre_where_tilt_does_not(sim_config: GripperdConfig) 
     assert polar_hold > 3 * tilt_hold
 
 
+@pytest.mark.slow
 def test_offset_shrinks_with_loop_rate(sim_config: GripperdConfig) -> None:
     """DESIGN-NOTES: the steady offset is of order (dF/I1) Ts / c, so 4x the rate cuts it."""
     ideal = {"sim": {"lvdt_noise_m": 0.0, "coil_gain_error_max": 0.0}}
@@ -109,6 +113,7 @@ def test_offset_shrinks_with_loop_rate(sim_config: GripperdConfig) -> None:
     assert e_fast < 0.6 * e_slow
 
 
+@pytest.mark.slow
 def test_integral_term_removes_most_of_the_offset(sim_config: GripperdConfig) -> None:
     without = run_scenario(sim_config, _step(0.8))
     with_i = run_scenario(
@@ -119,6 +124,7 @@ def test_integral_term_removes_most_of_the_offset(sim_config: GripperdConfig) ->
     assert e1 < 0.7 * e0
 
 
+@pytest.mark.slow
 def test_circle_is_tracked(sim_config: GripperdConfig) -> None:
     scenario = Scenario(
         duration_s=1.5,

@@ -143,6 +143,7 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.process
 def test_check_config_cli_ok() -> None:
     r = _gripperd("check-config", "--config", "config/sim.yaml")
     assert r.returncode == 0, r.stderr
@@ -150,6 +151,7 @@ def test_check_config_cli_ok() -> None:
     assert "2000 Hz" in r.stdout
 
 
+@pytest.mark.process
 def test_check_config_cli_error_has_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("control:\n  rate_hz: -5\n")

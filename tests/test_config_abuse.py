@@ -172,6 +172,7 @@ def test_an_alias_bomb_as_a_value_is_bounded_by_the_list_lengths() -> None:
     )  # each entry is looked at, never expanded: 9**8 values each
 
 
+@pytest.mark.slow
 def test_aliases_that_repeat_a_mapping_stop_the_walk() -> None:
     """A scenario's events have no length limit: a small file can still repeat much."""
     event = "&e {t_s: 0.1, finger: all, alpha_deg: 10, phi_deg: 0}"
@@ -182,6 +183,7 @@ def test_aliases_that_repeat_a_mapping_stop_the_walk() -> None:
     assert len(info.value.problems) == 1
 
 
+@pytest.mark.slow
 def test_too_many_values_or_too_deep() -> None:
     assert (
         _one("a: " + "[" * 1000 + "\n") == "t.yaml:1: not valid YAML: nested deeper than 32 levels"
@@ -283,6 +285,7 @@ def _check_config(path: Path | str) -> subprocess.CompletedProcess[str]:
         ("huge", "record:\n  directory: " + "x" * 50_000_000 + "\n", ": larger than 1 MiB"),
     ],
 )
+@pytest.mark.process
 def test_check_config_refuses_abuse_without_a_traceback(
     tmp_path: Path, name: str, content: str, expected: str
 ) -> None:
@@ -296,6 +299,7 @@ def test_check_config_refuses_abuse_without_a_traceback(
     assert r.stdout == ""
 
 
+@pytest.mark.process
 def test_check_config_refuses_dev_zero() -> None:
     """/dev/zero was read until a MemoryError after 2.9 GB."""
     r = _check_config("/dev/zero")
@@ -309,6 +313,7 @@ _SIM = (ROOT / "config" / "sim.yaml").read_text()
 _YAMLISH = st.text(alphabet=st.sampled_from(list("ab:-[]{}&*!|>'\",.#?<=~%@` 019eE+\n\t\x00")))
 
 
+@pytest.mark.slow
 @settings(
     max_examples=400,
     derandomize=True,

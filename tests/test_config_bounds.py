@@ -97,6 +97,7 @@ def _rows() -> list[tuple[str, str, str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_the_reference_shows_defaults_the_loader_reads_back() -> None:
     """config/README.md showed `2e+06`, which the loader then refused."""
     rows = _rows()
@@ -115,6 +116,7 @@ def _messages(text: str) -> list[str]:
     return []
 
 
+@pytest.mark.slow
 def test_the_reference_shows_bounds_the_loader_reads_back() -> None:
     """A bound as printed is accepted as the key's value (the limit is inclusive) or is
     just past what is accepted (exclusive)."""
@@ -205,6 +207,7 @@ def test_a_recording_s_memory_is_bounded() -> None:
         load_config_text(fast, "t.yaml")
 
 
+@pytest.mark.process
 def test_gripperd_runs_at_the_upper_bounds(tmp_path: Path) -> None:
     """What check-config accepts at its limits runs: the daemon starts, ticks and stops."""
     config = {

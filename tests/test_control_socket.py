@@ -241,6 +241,7 @@ def test_oversized_line_gets_error_and_is_closed(sock_path: Path) -> None:
         assert other.call({"cmd": "status"})["ok"] is True
 
 
+@pytest.mark.slow
 def test_handler_exception_and_bad_reply_are_error_replies(sock_path: Path) -> None:
     def handler(request: Request) -> Any:
         if request["cmd"] == "boom":
@@ -302,6 +303,7 @@ def test_an_estop_gets_through_a_table_full_of_hostile_clients(sock_path: Path) 
             x.close()
 
 
+@pytest.mark.slow
 def test_a_begun_line_must_end_in_time_and_idle_clients_are_closed(sock_path: Path) -> None:
     cfg = make_cfg(sock_path, request_timeout_s=0.2, idle_timeout_s=1.0)
     with Serving(cfg) as srv:
@@ -321,6 +323,7 @@ def test_a_begun_line_must_end_in_time_and_idle_clients_are_closed(sock_path: Pa
             assert busy.call({"cmd": "status"})["ok"] is True  # each request restarts it
 
 
+@pytest.mark.slow
 def test_requests_beyond_the_rate_wait_and_estops_do_not(sock_path: Path) -> None:
     cfg = make_cfg(sock_path, max_requests_per_s=20)  # a burst of 5, then one per 50 ms
     with Serving(cfg) as srv:

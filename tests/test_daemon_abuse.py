@@ -32,6 +32,8 @@ from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.errors import CtlError
 from tests.daemon_harness import GRIPPERD, ROOT, Client, Daemon, e2e_config, running
 
+pytestmark = pytest.mark.process
+
 
 def _peer_pid(path: Path) -> int:
     """The pid of the process serving the socket (SO_PEERCRED)."""

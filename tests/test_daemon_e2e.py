@@ -30,7 +30,7 @@ from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
 from tests.daemon_harness import Client, Daemon, e2e_config, run_as, running
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.process, pytest.mark.timeout(120)]
 
 
 def _coils(status: dict[str, Any]) -> list[int]:

@@ -211,6 +211,7 @@ def test_euler_with_body_jacobian_equals_lagrange_pointwise() -> None:
         np.testing.assert_allclose(e, lag, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["free", "constant_torque", "switching_torque"])
 def test_tilt_model_agrees_with_euler_body_frame(case: str) -> None:
     """``tilt_acceleration`` in ``p`` and Euler's equation in ``(alpha, phi)``: < 1e-8 rad
@@ -231,6 +232,7 @@ def test_tilt_model_agrees_with_euler_body_frame(case: str) -> None:
     assert tip_error_rad(polar, tilt) < 1e-8
 
 
+@pytest.mark.slow
 def test_tilt_model_agrees_with_lagrange() -> None:
     """Measured: 1.5e-10 rad over 1 s of switching torque."""
     torque, breaks = switching(0.07)
@@ -239,6 +241,7 @@ def test_tilt_model_agrees_with_lagrange() -> None:
     assert tip_error_rad(polar, tilt) < 1e-8
 
 
+@pytest.mark.slow
 def test_printed_eq6_jacobian_drifts_from_the_true_motion() -> None:
     """DESIGN-NOTES: Eq. 10-11 with the inertial Eq. 6 Jacobian in Euler's equation leave
     the true rigid-body motion by more than a degree within half a second.

@@ -30,6 +30,7 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.process
 def test_python_dash_m_gripperd_is_the_gripperd_command() -> None:
     r = _gripperd("--version")
     assert (r.returncode, r.stdout.strip()) == (0, "gripperd 0.1.0")
@@ -54,6 +55,7 @@ def test_python_dash_m_gripperd_is_the_gripperd_command() -> None:
         ("node", "--config", "{bad}", "--duration", "1"),
     ],
 )
+@pytest.mark.process
 def test_every_command_that_reads_a_file_exits_78_on_a_bad_one(
     tmp_path: Path, args: tuple[str, ...]
 ) -> None:
@@ -64,6 +66,7 @@ def test_every_command_that_reads_a_file_exits_78_on_a_bad_one(
     assert r.stderr == f"{bad}:2: control.c_per_s: must be > 0, got -1\n"
 
 
+@pytest.mark.process
 def test_a_bad_scenario_exits_78(tmp_path: Path) -> None:
     bad = tmp_path / "scenario.yaml"
     bad.write_text("duration_s: -1\n")
@@ -74,6 +77,7 @@ def test_a_bad_scenario_exits_78(tmp_path: Path) -> None:
         assert r.stderr.startswith(f"{bad}:1: duration_s: must be > 0, got -1")
 
 
+@pytest.mark.process
 def test_an_unreadable_file_is_a_configuration_error(tmp_path: Path) -> None:
     r = _gripperd("check-config", "--config", str(tmp_path / "missing.yaml"))
     assert r.returncode == EX_CONFIG
@@ -89,12 +93,14 @@ def test_an_unreadable_file_is_a_configuration_error(tmp_path: Path) -> None:
         ("check-config", "--config", "config/sim.yaml", "config/sim.yaml"),
     ],
 )
+@pytest.mark.process
 def test_usage_errors_exit_2(args: tuple[str, ...]) -> None:
     r = _gripperd(*args)
     assert r.returncode == EX_USAGE, r.stderr
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.process
 def test_help_documents_the_exit_status() -> None:
     r = _gripperd("--help")
     assert r.returncode == 0

@@ -198,6 +198,7 @@ def test_a_dropped_idle_connection_is_replaced_and_a_gone_daemon_reported(sock: 
     assert not client.connected
 
 
+@pytest.mark.slow
 def test_no_reply_times_out(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
     with FakeServer(sock, always(None)):  # reads, never answers
         with pytest.raises(errors.NoReplyError), ControlClient(str(sock), timeout_s=0.3) as c:
@@ -397,6 +398,7 @@ def _fill_listen_queue(path: Path) -> list[socket.socket]:
         assert len(held) < 100
 
 
+@pytest.mark.slow
 def test_a_full_listen_queue_is_waited_for(capsys: pytest.CaptureFixture[str], sock: Path) -> None:
     """Issue 10: beyond the backlog a connection got EAGAIN and gripperctl gave up at
     once; it is retried until --timeout."""
@@ -810,6 +812,7 @@ def test_record_copies_the_daemons_file(
     assert {r["cmd"] for r in reqs[1:]} == {"status"}
 
 
+@pytest.mark.process
 def test_record_shows_progress_on_a_terminal(
     server: FakeServer, sock: Path, fake: FakeGripperd, tmp_path: Path
 ) -> None:
@@ -834,6 +837,7 @@ def _umask() -> int:
     return mask
 
 
+@pytest.mark.slow
 def test_record_failure_timeout_and_bad_destination(
     capsys: pytest.CaptureFixture[str],
     server: FakeServer,
@@ -903,6 +907,7 @@ def _held_near_the_centre(legacy: bool) -> str:
     return "\n".join([",".join(names)] + [",".join(str(r[n]) for n in names) for r in rows])
 
 
+@pytest.mark.slow
 def test_plot_writes_a_png_that_shows_something(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -925,6 +930,7 @@ def test_plot_writes_a_png_that_shows_something(
     assert "has no finger 5" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("legacy", [False, True])
 def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, legacy: bool) -> None:
     """Issue 10: a finger held within 0.27 deg of the centre had a phi panel spanning
@@ -955,6 +961,7 @@ def test_plot_near_the_centre_shows_the_tilt_plane_and_no_phi(tmp_path: Path, le
     assert main(["plot", str(csv), "-o", str(tmp_path / "centre.png")]) == 0
 
 
+@pytest.mark.slow
 def test_plot_reads_columns_by_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Columns in another order, one more than today, empty fields: read by name."""
     from gripperd.gripperctl.plotting import read_recording  # noqa: PLC0415

@@ -35,6 +35,8 @@ from gripperd.display import PHI_MIN_ALPHA_DEG
 from gripperd.protocol.record_format import RECORD_COLUMNS
 from tests.test_gripperctl_support import RealDaemon, gripperctl_argv, gripperctl_as_nobody
 
+pytestmark = pytest.mark.process
+
 CMD_TIMEOUT_S = 60
 SETTLED_TOLERANCE_DEG = 0.5
 """``daemon.settled_tolerance_deg`` of the test daemon (the default)."""

@@ -322,6 +322,7 @@ def assert_terminal_restored(stty: str) -> None:
     assert "-echo" not in words
 
 
+@pytest.mark.process
 def test_pty_keys_quit_and_terminal_restored(
     server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
@@ -353,6 +354,7 @@ def test_pty_keys_quit_and_terminal_restored(
     assert fake.target == fake.pose
 
 
+@pytest.mark.process
 def test_pty_space_is_estop_and_ctrl_c_leaves_with_130(
     server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
@@ -379,6 +381,7 @@ def test_pty_space_is_estop_and_ctrl_c_leaves_with_130(
     assert set(cmds[cmds.index("estop") + 1 :]) == {"status"}  # in fault: nothing to hold
 
 
+@pytest.mark.process
 def test_pty_lost_connection(server: FakeServer, sock: Path, fake: FakeGripperd) -> None:
     fake.state = "enabled"
     child = spawn(sock, "--interval", "0.05")
@@ -390,6 +393,7 @@ def test_pty_lost_connection(server: FakeServer, sock: Path, fake: FakeGripperd)
     assert_terminal_restored(stty)
 
 
+@pytest.mark.process
 def test_pty_survives_idle_disconnects(sock: Path) -> None:
     """With a status poll every 2 s and gripperd dropping clients idle for 0.2 s, keys
     pressed in between still work (issue 10: the daemon closes idle connections)."""
@@ -413,6 +417,7 @@ def test_pty_survives_idle_disconnects(sock: Path) -> None:
         assert srv.commands().count("enable") == 1
 
 
+@pytest.mark.process
 def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: FakeGripperd) -> None:
     fake.state = "enabled"
     child = spawn(sock, shell=False)
@@ -462,6 +467,7 @@ def target_xy(status: dict[str, Any], finger: int) -> tuple[float, float]:
     return float(f["target_x_deg"]), float(f["target_y_deg"])
 
 
+@pytest.mark.process
 def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
     daemon.call({"cmd": "reset"})
     enabled = daemon.call({"cmd": "enable"})
@@ -494,6 +500,7 @@ def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
     assert_terminal_restored(stty)
 
 
+@pytest.mark.process
 def test_leaving_holds_a_moving_finger_where_it_is(daemon: RealDaemon) -> None:
     daemon.call({"cmd": "reset"})
     assert daemon.call({"cmd": "enable"})["ok"] is True

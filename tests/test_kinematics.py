@@ -177,6 +177,7 @@ def test_torque_plane_map_is_identity_at_the_centre() -> None:
 
 
 # -- coordinates ---------------------------------------------------------------------------------
+@pytest.mark.slow
 @given(
     alpha=st.floats(min_value=1e-6, max_value=1.5),
     phi=st.floats(min_value=-math.pi + 1e-9, max_value=math.pi),
@@ -212,6 +213,7 @@ def test_tilt_rate_from_polar_is_the_derivative(t: float) -> None:
     np.testing.assert_allclose(rate, (p_plus - p_minus) / (2 * dt), atol=1e-8)
 
 
+@pytest.mark.slow
 @given(
     a=st.floats(min_value=0.0, max_value=1.4),
     f=st.floats(min_value=-math.pi, max_value=math.pi),

@@ -47,6 +47,7 @@ class RecordingClock(SimulatedClock):
 # -- absolute deadlines ------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_no_drift_over_1e5_ticks() -> None:
     n = 100_000
     period = 1.0 / 3000.0  # not representable: an accumulated schedule drifts
@@ -324,6 +325,7 @@ def test_stats_window_bounds_memory_not_counts() -> None:
     assert loop.compute.capacity == 8
 
 
+@pytest.mark.slow
 def test_the_loop_does_not_grow_memory_per_tick() -> None:
     clock = SimulatedClock(T0)
     loop = FixedRateLoop(

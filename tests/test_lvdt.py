@@ -108,6 +108,7 @@ def test_common_mode_displacement_cancels() -> None:
         )
 
 
+@pytest.mark.slow
 @given(
     alpha=st.floats(min_value=0.0, max_value=math.radians(45.0)),
     phi=st.floats(min_value=-math.pi, max_value=math.pi),

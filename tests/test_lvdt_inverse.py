@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -38,6 +39,7 @@ def test_one_pass_is_within_its_documented_error(a: float, f: float) -> None:
     assert math.degrees(angle_between_tips(*p, *q)) < 9e-4
 
 
+@pytest.mark.slow
 @given(st.lists(st.floats(min_value=-1.0, max_value=1.0), min_size=3, max_size=3))
 def test_inverse_is_total_on_garbage(z: list[float]) -> None:
     """Any finite reading, physical or not, gives finite numbers and never raises."""

@@ -648,6 +648,7 @@ def test_the_nodes_envelope_latches_whoever_commands_and_clear_waits_for_the_fin
     assert rig.node.sim.ticks > 0  # not a plant fault: the physics went on
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("level", [1.0, 0.5, 0.3])
 def test_the_nodes_envelope_holds_a_runaway_finger_near_its_limit(level: float) -> None:
     """A sender holding coil 3 on every finger from rest: without a node envelope the
@@ -741,6 +742,7 @@ def test_a_clear_echoing_the_heartbeat_before_the_last_counts_too(rig: Rig) -> N
     assert rig.state() == p.NodeState.IDLE
 
 
+@pytest.mark.slow
 def test_a_random_flood_on_the_estop_identifier_never_releases_the_estop(rig: Rig) -> None:
     """A flood produced a releasing CLEAR by chance (1 in 2304 frames of that id)."""
     gen = random.Random(11)
@@ -829,6 +831,7 @@ def garbage_frame(draw: st.DrawFn) -> can.Message:
     )
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(frames=st.lists(garbage_frame(), max_size=60), layout=st.sampled_from(["classic", "fd"]))
 def test_garbage_never_raises_and_never_moves_the_coils(
@@ -894,6 +897,7 @@ def test_heartbeats_at_the_configured_period() -> None:
     assert [t for t, _ in rig2.heartbeats()] == pytest.approx([0.05 * k for k in range(11)])
 
 
+@pytest.mark.slow
 def test_events_are_logged_for_state_changes_and_summaries_never_per_frame() -> None:
     cfg = base_config()  # log.status_interval_s: 5
     with structlog.testing.capture_logs() as logs:
@@ -1039,6 +1043,7 @@ class VirtualHost:
         self.counter += 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout", ["classic", "fd"])
 def test_closed_loop_over_the_virtual_bus_reproduces_the_sim_backend(layout: str) -> None:
     # generous timeouts: a scheduler hiccup of the test must not trip them
@@ -1115,6 +1120,7 @@ def _parse(*argv: str) -> argparse.Namespace:
     return parser.parse_args(["node", *argv])
 
 
+@pytest.mark.slow
 def test_cli_node_runs_for_duration_on_the_virtual_bus(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -1188,6 +1194,7 @@ _RUN_NODE = (
 )
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_cli_node_stops_cleanly_on_a_signal(tmp_path: Path, signum: int) -> None:
     path = _write_config(tmp_path, unique_channel(), layout="fd")

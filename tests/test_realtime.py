@@ -70,6 +70,7 @@ def _applied_or_skip(report: RealtimeReport, key: str) -> None:
     assert key in report.applied
 
 
+@pytest.mark.slow
 def test_defaults_only_freeze_the_gc() -> None:
     cfg = RealtimeConfig()
     assert cfg.sched_fifo_priority == 0
@@ -111,6 +112,7 @@ def test_cpu_affinity_pins_every_thread_and_is_restored() -> None:
     assert os.sched_getaffinity(0) == before
 
 
+@pytest.mark.slow
 def test_lock_memory_applied_when_permitted() -> None:
     report = apply_realtime(RealtimeConfig(lock_memory=True, gc_freeze=False))
     _applied_or_skip(report, "lock_memory")
@@ -121,6 +123,7 @@ def test_lock_memory_applied_when_permitted() -> None:
     assert _vm_locked_kib() == 0
 
 
+@pytest.mark.slow
 def test_gc_freeze_moves_start_up_objects_out_of_the_collector() -> None:
     report = apply_realtime(RealtimeConfig(gc_freeze=True))
     try:
@@ -234,6 +237,7 @@ def _child_as_unprivileged_user(cfg: RealtimeConfig) -> dict[str, Any]:
     return out
 
 
+@pytest.mark.slow
 def test_unprivileged_process_gets_refusals_with_the_os_reason_and_goes_on() -> None:
     cfg = RealtimeConfig(
         sched_fifo_priority=80,

@@ -55,6 +55,7 @@ def _rows(rec: RecordBuffer, chunk: int = 600) -> list[dict[str, str]]:
     return rows
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk", [1, 7, 600])
 def test_every_tick_comes_out_in_degrees_across_chunks(chunk: int) -> None:
     rec = _recording(80)

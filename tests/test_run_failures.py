@@ -15,9 +15,12 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from tests.daemon_harness import ROOT, e2e_config
+
+pytestmark = pytest.mark.process
 
 _DRIVER = textwrap.dedent(
     """

@@ -45,6 +45,7 @@ def test_a_stop_during_start_up_abandons_it() -> None:
     assert policy.stop_signal == "SIGHUP"
 
 
+@pytest.mark.process
 def test_a_stop_while_running_ends_the_loop_at_its_next_tick() -> None:
     policy, daemon, loop = _policy()
     policy.attach(cast(Any, daemon), cast(Any, loop))
@@ -57,6 +58,7 @@ def test_a_stop_while_running_ends_the_loop_at_its_next_tick() -> None:
     assert policy.stop_signal == "SIGQUIT"
 
 
+@pytest.mark.process
 def test_an_estop_signal_before_the_daemon_exists_is_kept_for_its_first_tick() -> None:
     policy, daemon, loop = _policy()
     policy._handle(signal.SIGUSR1, None)  # during start-up: no exception, no stop
@@ -69,6 +71,7 @@ def test_an_estop_signal_before_the_daemon_exists_is_kept_for_its_first_tick() -
     assert not loop.stopped
 
 
+@pytest.mark.process
 def test_ctrl_z_asks_the_loop_to_drop_the_coils_first() -> None:
     policy, daemon, loop = _policy()
     policy.attach(cast(Any, daemon), cast(Any, loop))

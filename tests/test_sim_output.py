@@ -78,6 +78,7 @@ def centre() -> dict[str, np.ndarray]:
     return columns
 
 
+@pytest.mark.slow
 def test_centre_trace_has_phi_only_where_it_is_defined(centre: dict[str, np.ndarray]) -> None:
     for pose in ("", "_ref", "_target", "_meas"):
         alpha, phi = centre[f"alpha{pose}_deg"], centre[f"phi{pose}_deg"]
@@ -92,6 +93,7 @@ def test_centre_trace_has_phi_only_where_it_is_defined(centre: dict[str, np.ndar
         assert np.allclose(np.hypot(x, y), alpha, atol=1e-4), pose
 
 
+@pytest.mark.slow
 def test_centre_figure_draws_phi_where_defined_and_no_wandering(
     centre: dict[str, np.ndarray],
 ) -> None:

@@ -76,6 +76,7 @@ def _errors(run: Array, ref: Array) -> tuple[float, float, float]:
     return (float(e[:, :2].max()), float(e[:, 2:4].max()), float(e[:, 4:].max()))
 
 
+@pytest.mark.slow
 def test_plant_agrees_with_scipy_under_random_switching(ref_run: Array) -> None:
     """200 ticks (0.1 s) of random full-force one-hot switching at 2 kHz, one RK4 step per
     tick: ``|p - p_ref| < 3e-7``, ``|v - v_ref| < 3e-5 1/s`` (measured 1.1e-7 and 1.1e-5,
@@ -279,6 +280,7 @@ def test_quantisation_rounds_to_whole_counts() -> None:
         assert abs(q - r) <= 0.5 * step * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_noise_is_seeded_reproducible_and_has_the_rms() -> None:
     rms = 2e-6
     plants = _plants_at((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
@@ -304,6 +306,7 @@ def test_noise_is_seeded_reproducible_and_has_the_rms() -> None:
     assert np.abs(corr - np.eye(9)).max() < 0.06  # white across channels too (n > one block)
 
 
+@pytest.mark.slow
 def test_electrical_pickup_is_mains_and_not_common_mode() -> None:
     amp, hz = 1e-6, 50.0
     pickup = ElectricalPickup(amp, hz, 0.3, seed=3)
@@ -357,6 +360,7 @@ def test_straight_finger_at_rest_stays_at_rest() -> None:
     assert out == [0.0] * 9
 
 
+@pytest.mark.slow
 def test_idle_finger_settles_to_exact_zero_without_subnormals() -> None:
     """A coil left off and a finger at rest decay geometrically; the plant flushes them to
     exact zeros (below 1e-75) before their products underflow to slow subnormal floats."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -54,6 +55,7 @@ def test_simplex_contains_origin_and_angles_are_obtuse() -> None:
                 assert math.isclose(dot, -0.5)
 
 
+@pytest.mark.slow
 @given(finite, finite)
 def test_chosen_torque_decreases_v_with_margin_one_half(sx: float, sy: float) -> None:
     coil = select_coil(sx, sy)
@@ -66,6 +68,7 @@ def test_chosen_torque_decreases_v_with_margin_one_half(sx: float, sy: float) ->
     assert sx * tx + sy * ty <= -0.5 * norm + 1e-9 * norm
 
 
+@pytest.mark.slow
 @given(finite, finite, gains, gains, gains)
 def test_margin_holds_with_coil_gain_errors(
     sx: float, sy: float, g1: float, g2: float, g3: float
@@ -79,6 +82,7 @@ def test_margin_holds_with_coil_gain_errors(
     assert sx * tx + sy * ty <= -0.5 * math.hypot(sx, sy) * math.hypot(tx, ty) * (1 - 1e-9)
 
 
+@pytest.mark.slow
 @given(finite, finite)
 def test_choice_is_eq28_region(sx: float, sy: float) -> None:
     """The argmin test equals Eq. 28's cone test (s* in the cone spanned by tau_j, tau_k)."""
@@ -91,6 +95,7 @@ def test_choice_is_eq28_region(sx: float, sy: float) -> None:
         assert math.isclose(sx * tx + sy * ty, sx * rx + sy * ry, rel_tol=1e-9, abs_tol=1e-9)
 
 
+@pytest.mark.slow
 @given(finite, finite)
 def test_one_hot_command(sx: float, sy: float) -> None:
     coil = select_coil(sx, sy)

@@ -19,6 +19,7 @@ _values = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(values=_values, capacity=st.integers(1, 64), q=st.floats(0.0, 100.0))
 def test_percentile_equals_numpy_on_the_window(
@@ -32,6 +33,7 @@ def test_percentile_equals_numpy_on_the_window(
     assert stats.percentile(q) == pytest.approx(np.percentile(window, q), rel=1e-12, abs=1e-18)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(values=_values, capacity=st.integers(1, 64))
 def test_count_and_max_cover_every_value_recorded(values: list[float], capacity: int) -> None:

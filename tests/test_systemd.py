@@ -82,6 +82,7 @@ def _verify(root: Path, unit_text: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.process
 @needs_analyze
 def test_unit_passes_systemd_analyze_verify(tmp_path: Path) -> None:
     result = _verify(_verify_root(tmp_path), UNIT.read_text())
@@ -99,6 +100,7 @@ def test_unit_passes_systemd_analyze_verify(tmp_path: Path) -> None:
         (f"ExecStart={EXEC}", f"ExecStart={EXEC}-missing"),
     ],
 )
+@pytest.mark.process
 def test_verify_is_meaningful(tmp_path: Path, old: str, new: str) -> None:
     """The verify set-up catches broken units: the passing verdict above means something."""
     text = UNIT.read_text()
@@ -191,6 +193,7 @@ def test_unit_hardening() -> None:
     assert "network-online.target" not in " ".join(s.get("Unit.After", []))
 
 
+@pytest.mark.process
 @needs_analyze
 def test_unit_security_exposure_is_low(tmp_path: Path) -> None:
     assert ANALYZE is not None
@@ -224,6 +227,7 @@ def test_sysusers_file() -> None:
     shutil.which("systemd-sysusers") is None,
     reason="systemd-sysusers not installed (Debian: apt-get install systemd)",
 )
+@pytest.mark.process
 def test_sysusers_creates_user_and_groups(tmp_path: Path) -> None:
     (tmp_path / "etc").mkdir()
     result = subprocess.run(

@@ -158,6 +158,7 @@ def test_a_failed_command_write_latches_a_hal_fault_and_the_loop_goes_on(
         assert sup.reset()  # reads succeed again: the HAL cause is gone
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate_hz", [500.0, 1000.0, 2000.0])
 @pytest.mark.parametrize("scenario", ["step", "circle", "centre"])
 def test_the_sensor_checks_raise_no_false_alarm_in_closed_loop(
