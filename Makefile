@@ -38,6 +38,7 @@ lint: venv
 typecheck: venv
 	$(VENV)/bin/mypy
 
+# The optional SocketCAN VM runner of the development and CI machines, outside this repository.
 VCAN_VM ?= ../shared/vcan/run-in-vcan-vm
 
 pytest: venv
@@ -45,7 +46,7 @@ pytest: venv
 	$(MAKE) --no-print-directory hil
 
 ## make hil: the vcan hardware-in-the-loop suite: on this host's vcan0 if it has one,
-## else inside the SocketCAN VM of ../shared/vcan (this kernel has no CAN), else skipped.
+## else inside the SocketCAN VM that VCAN_VM runs (where the kernel has no CAN), else skipped.
 hil: venv
 	@if [ -e /sys/class/net/vcan0 ]; then \
 		echo "hil: on this host's vcan0"; $(PY) -m pytest -q tests/hil tests/test_can_backend.py; \

@@ -27,9 +27,10 @@ LVDT frames are stamped when SYNC is sent, so ``lvdt->cmd`` spans the whole tick
 It prints a markdown table with p50/p99 [us].  vcan and ``virtual`` have no bit timing:
 on a real bus add the frames' time on the wire (the ``bus`` column: SYNC + LVDT at the
 configured bitrate, worst case, from ``hal.can.budget``).  Run on vcan0 inside the
-SocketCAN VM (UML: slow system calls, one CPU; behaviour, not timing figures):
+SocketCAN VM, ``$VCAN_VM`` the runner the Makefile names (UML: slow system calls, one
+CPU; behaviour, not timing figures; ``python -m bench.bench_vcan`` does this for the report):
 
-    ../shared/vcan/run-in-vcan-vm .venv/bin/python -m bench.bench_can_latency \\
+    bash "$VCAN_VM" .venv/bin/python -m bench.bench_can_latency \\
         --interface socketcan --channel vcan0
 """
 

@@ -1,4 +1,4 @@
-"""CAN latency over vcan0 inside the SocketCAN VM (``../shared/vcan/run-in-vcan-vm``).
+"""CAN latency over vcan0 inside the SocketCAN VM (the runner ``$VCAN_VM``, as in the Makefile).
 
     python -m bench.bench_vcan [--seconds 5] [--rate 1000]
 
@@ -83,7 +83,7 @@ def section(quick: bool = False, seconds: float = 5.0, rate_hz: float = 1000.0) 
         why = "skipped: --quick (the VM run takes 15-60 s; `make bench` runs it)"
         return Section("vcan", title, why, {"skipped": why}, skipped=why)
     if not VM.is_file():
-        why = f"skipped: no VM recipe at {VM} (this kernel has no CAN; see ../shared/vcan)"
+        why = f"skipped: no VM recipe at {VM} (this kernel has no CAN; set VCAN_VM)"
         return Section("vcan", title, why, {"skipped": why}, skipped=why)
     status, out, err = run_in_vm(seconds, rate_hz)
     rows = parse_table(out)

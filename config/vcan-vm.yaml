@@ -1,4 +1,4 @@
-# config/vcan.yaml for the User-Mode-Linux VM of ../shared/vcan/run-in-vcan-vm, the bench
+# config/vcan.yaml for the User-Mode-Linux VM that `make hil` uses (VCAN_VM), the bench
 # of this project's development and CI machines (their kernel has no CAN): the HIL suite
 # (tests/hil) runs gripperd and the node on this file, changing only the socket and
 # recording paths, the channel and the log format.  Every key is in config/README.md.

@@ -6,7 +6,7 @@
 #
 # The bench this is for: a Linux machine with SocketCAN and two free cores, one for
 # gripperd (sleep_spin busy-waits the last 500 us of each 1 ms tick) and one for the node.
-# Not the User-Mode-Linux VM of ../shared/vcan (one slow CPU, ~20 us system calls): there
+# Not the User-Mode-Linux VM of `make hil` (one slow CPU, ~20 us system calls): there
 # a tick's round trip to the node takes 1.3-1.9 ms (p99 ~10 ms), so this file latches an
 # overrun fault within a second.  Use config/vcan-vm.yaml there (the HIL suite does).
 

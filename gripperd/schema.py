@@ -209,7 +209,7 @@ def _record_memory_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
 
 
 def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
-    """DESIGN-NOTES' condition ``|tau_i| / 2 > |xi|`` for the worst reference in the envelope.
+    """The reaching condition ``|tau_i| / 2 > |xi|`` (docs/design.md) for the worst reference.
 
     Half a coil torque must cover the elastic load at the envelope's edge, the oil damping
     at full reference speed, the centripetal term and the reference acceleration.

@@ -1,8 +1,8 @@
 """The ``can`` backend on python-can's ``virtual`` bus, against a scripted node.
 
 Every test runs on the ``virtual`` bus (a channel of its own) and again on SocketCAN
-``vcan0`` where there is one (python-can's habit; here, inside the VM:
-``../shared/vcan/run-in-vcan-vm .venv/bin/python -m pytest tests/test_can_backend.py``).
+``vcan0`` where there is one (python-can's habit; here, inside the VM: ``make hil``
+runs this file too).
 The node is a second bus, in a thread (``Node``): it answers each SYNC with the frames
 ``Node.answer(seq)`` builds with the node-side encoders of ``hal.can.codec``, sends
 heartbeats, and records every frame gripperd sends.  Timing figures are in

@@ -122,7 +122,7 @@ def test_fd_64_bytes_at_1_and_5_mbit_s() -> None:
     frame = p.FrameSpec("X", 0x100, 64, True, "NODE")
     worst_us = b.frame_time_s(frame, 1e6, 5e6) * 1e6
     best_us = b.frame_time_s(frame, 1e6, 5e6, stuffing=False) * 1e6
-    assert 140.0 <= worst_us <= 170.0  # DESIGN-NOTES: roughly 140-170 us
+    assert 140.0 <= worst_us <= 170.0  # the figure usually quoted: roughly 140-170 us
     assert worst_us == pytest.approx(33 + 678 / 5)
     assert best_us == pytest.approx(30 + 549 / 5)  # 139.8 us: no dynamic stuff bit
 

@@ -1,7 +1,7 @@
 """Closed loop on the simulated gripper: steps, the centre, gain errors, rate scaling.
 
 Figures of merit are asserted with bounds that follow from the physics (settling of the
-reference, the DESIGN-NOTES offset law), not with the code's own earlier output.
+reference, the offset law of docs/design.md), not with the code's own earlier output.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def test_path_through_centre_stays_accurate_with_tilt(sim_config: GripperdConfig
 
 
 def test_polar_loses_the_centre_where_tilt_does_not(sim_config: GripperdConfig) -> None:
-    """DESIGN-NOTES: at alpha = 0 phi is undefined and J* singular; the paper's form fails."""
+    """docs/design.md: at alpha = 0 phi is undefined and J* singular; the paper's form fails."""
     polar = with_keys(sim_config, control={"coordinates": "polar"})
     tilt_result = run_scenario(sim_config, _centre())
     polar_result = run_scenario(polar, _centre())
@@ -97,7 +97,7 @@ def test_polar_loses_the_centre_where_tilt_does_not(sim_config: GripperdConfig) 
 
 
 def test_offset_shrinks_with_loop_rate(sim_config: GripperdConfig) -> None:
-    """DESIGN-NOTES: the steady offset is of order (dF/I1) Ts / c, so 4x the rate cuts it."""
+    """docs/design.md: the steady offset is of order (dF/I1) Ts / c, so 4x the rate cuts it."""
     ideal = {"sim": {"lvdt_noise_m": 0.0, "coil_gain_error_max": 0.0}}
     slow = run_scenario(with_keys(sim_config, control={"rate_hz": 1000.0}, hal=ideal), _step())
     fast = run_scenario(with_keys(sim_config, control={"rate_hz": 4000.0}, hal=ideal), _step())

@@ -5,7 +5,7 @@ References, each written here from first principles and integrated with scipy (D
 * Euler's equation ``A wdot + w x A w = tau`` in the body frame, projected on the joint
   coordinates ``q = (alpha, phi)`` with the body-frame Jacobian (Eq. 10-11 with the third
   row ``-(1 - cos alpha)``), with the bellows' elastic and damping generalised forces;
-* the Lagrange form of DESIGN-NOTES, ``M = I1 diag(1, sin^2 a)``,
+* the Lagrange form of docs/design.md, ``M = I1 diag(1, sin^2 a)``,
   ``Omega = I1 (sin a cos a phidot^2, -2 sin a cos a alphadot phidot)``;
 * a planar swing through the centre, a rigid rotation about a fixed axis:
   ``I1 theta'' = -k theta``, solved in closed form.
@@ -102,7 +102,7 @@ def euler_rhs(
 def lagrange_rhs(
     torque: Callable[[float], Sequence[float]], *, stiffness: float = K, damping: float = B
 ) -> Rhs:
-    """DESIGN-NOTES' Lagrange form in ``(alpha, phi)``, with ``J*^T tau`` as the torque."""
+    """docs/design.md's Lagrange form in ``(alpha, phi)``, with ``J*^T tau`` as the torque."""
 
     def rhs(t: float, y: Array) -> Array:
         a, f, ad, fd = y
@@ -240,7 +240,7 @@ def test_tilt_model_agrees_with_lagrange() -> None:
 
 
 def test_printed_eq6_jacobian_drifts_from_the_true_motion() -> None:
-    """DESIGN-NOTES: Eq. 10-11 with the inertial Eq. 6 Jacobian in Euler's equation leave
+    """docs/design.md: Eq. 10-11 with the inertial Eq. 6 Jacobian in Euler's equation leave
     the true rigid-body motion by more than a degree within half a second.
 
     Measured for this spin (3.95 rad/s tip speed): 2.2 degrees at t = 0.15 s; slower spins

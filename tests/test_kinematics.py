@@ -33,7 +33,7 @@ def rot_z(a: float) -> Matrix:
 
 
 def r_ref(alpha: float, phi: float) -> Matrix:
-    """DESIGN-NOTES' construction of Eq. 2: ``Rz(phi) Rx(alpha) Rz(-phi)``."""
+    """docs/design.md's construction of Eq. 2: ``Rz(phi) Rx(alpha) Rz(-phi)``."""
     return rot_z(phi) @ rot_x(alpha) @ rot_z(-phi)
 
 

@@ -19,7 +19,7 @@ from hal.model.geometry import BELLOWS_ANGLES_RAD
 from hal.model.kinematics import angle_between_tips, tilt_from_polar
 from hal.sim.sensor import bellows_from_tilt
 
-D, H = 0.015, 0.050  # DESIGN-NOTES' figures: d = 15 mm, joint 50 mm below the plate
+D, H = 0.015, 0.050  # docs/design.md's figures: d = 15 mm, joint 50 mm below the plate
 
 
 def _rot(alpha: float, phi: float) -> np.ndarray:
@@ -75,7 +75,7 @@ def test_linear_forward_is_exact_to_third_order() -> None:
 
 
 def test_closed_form_inverse_error_is_design_notes_figures() -> None:
-    """DESIGN-NOTES: about 0.001 deg at 10 deg and 0.1 deg at 30 deg.
+    """docs/design.md: about 0.001 deg at 10 deg and 0.1 deg at 30 deg.
 
     Measured (worst over phi): 0.00109 deg at 10 deg, 0.112 deg at 30 deg.
     """

@@ -1,4 +1,4 @@
-"""The simplex switching logic against Eq. 28-30 and DESIGN-NOTES' sign check."""
+"""The simplex switching logic against Eq. 28-30 and the sign check of docs/design.md."""
 
 from __future__ import annotations
 

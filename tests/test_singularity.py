@@ -1,4 +1,4 @@
-"""DESIGN-NOTES on alpha = 0: phi's LVDT noise grows as 1/sin(alpha); a straight path makes
+"""docs/design.md on alpha = 0: phi's LVDT noise grows as 1/sin(alpha); a straight path makes
 the naive phi* = atan2(p*) jump by pi, and J* loses rank (det J* = sin alpha)."""
 
 from __future__ import annotations

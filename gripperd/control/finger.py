@@ -3,7 +3,7 @@
 Per tick: (optional) LVDT input filter -> tilt vector from the LVDTs -> reference step ->
 differentiators -> sliding vector -> torque plane -> simplex coil choice.
 
-``tilt`` coordinates (default, DESIGN-NOTES): ``sigma = pdot - pdot* + c (p - p*)``
+``tilt`` coordinates (default, docs/design.md): ``sigma = pdot - pdot* + c (p - p*)``
 [+ ``k_i int(p - p*)``], mapped to the torque plane by ``G(p)``; smooth through alpha = 0.
 
 ``polar`` coordinates (the paper, Eq. 14 and 23): ``s = (alpha_dot - alpha_dot*) +

@@ -2,7 +2,7 @@
 
 Region ``Omega_i`` (the cone spanned by ``tau_j`` and ``tau_k``) is the 120-degree sector
 centred on ``-tau_i``, so ``s* in Omega_i`` is the same as ``i = argmin_j s*^T tau_j``
-(DESIGN-NOTES), and firing coil ``i`` gives ``s*^T tau_i <= -|s*| |tau_i| / 2``.  Coil gain
+(docs/design.md), and firing coil ``i`` gives ``s*^T tau_i <= -|s*| |tau_i| / 2``.  Coil gain
 errors scale the ``tau_i`` but not their directions, so the regions are exact with unit
 directions.
 """

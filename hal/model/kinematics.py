@@ -1,6 +1,6 @@
 """Finger kinematics: Eq. 2 rotation, the Jacobians, tilt-vector and polar coordinates.
 
-Conventions (DESIGN-NOTES, checked in tests/test_kinematics.py):
+Conventions (docs/design.md, checked in tests/test_kinematics.py):
 
 * The tip orientation is a rotation by ``alpha`` about ``n = (cos phi, sin phi, 0)``;
   Eq. 2 equals ``Rz(phi) Rx(alpha) Rz(-phi)``.

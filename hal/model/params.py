@@ -90,7 +90,7 @@ class FingerParams:
     def max_alpha_for_authority_rad(self) -> float:
         """Largest alpha at which the elastic load stays below half a coil torque.
 
-        DESIGN-NOTES: the simplex switching needs ``|tau_i| / 2 > |xi|``; the static part of
+        The simplex switching needs ``|tau_i| / 2 > |xi|`` (docs/design.md); the static part of
         ``xi`` is the restoring torque, so beyond this tilt a held pose cannot be guaranteed.
         """
         if self.bending_stiffness_nm_per_rad <= 0.0:

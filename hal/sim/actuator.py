@@ -1,7 +1,7 @@
 """The simulated voice-coil actuators: dead time, per-coil gain error, first-order lag.
 
-DESIGN-NOTES: real actuators have a gain error per coil (it scales each ``tau_i`` without
-turning it), a first-order lag of about a millisecond and a sample of dead time.  This
+Real actuators have a gain error per coil (it scales each ``tau_i`` without turning it),
+a first-order lag of about a millisecond and a sample of dead time (docs/design.md).  This
 module holds the first two and the lag's constants; the lag itself is integrated exactly
 by the plant (``hal.sim.plant``), inside each step.
 

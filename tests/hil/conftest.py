@@ -1,8 +1,8 @@
 """Hardware-in-the-loop tests on SocketCAN vcan0, with real processes.
 
 They need a kernel with SocketCAN and vcan0 up.  ``make test`` runs them directly where
-the host has vcan0, and otherwise inside ``../shared/vcan/run-in-vcan-vm`` (a small VM
-with SocketCAN).  On a machine with neither they skip, saying why.
+the host has vcan0, and otherwise inside the SocketCAN VM the Makefile's ``VCAN_VM``
+runs (a small VM with SocketCAN).  On a machine with neither they skip, saying why.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ HIL_RATE_HZ = float(_RATE) if _RATE else None
 def _vcan_available() -> str | None:
     """None when vcan0 can be used, else the reason it cannot."""
     if not Path(f"/sys/class/net/{CHANNEL}").exists():
-        return f"no {CHANNEL} here (run `make test`, which uses ../shared/vcan/run-in-vcan-vm)"
+        return f"no {CHANNEL} here (run `make hil`, which uses the SocketCAN VM of VCAN_VM)"
     try:
         s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
         s.bind((CHANNEL,))
