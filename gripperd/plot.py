@@ -1,20 +1,8 @@
 """Figures of a trace or a recording, per finger (needs the ``plot`` extra: matplotlib).
 
-One row of five panels per finger, from columns named as in a recording
-(docs/control-protocol.md, ``record``) or a simulation trace (docs/scenario-format.md):
-
-1. alpha against its reference and target over time (the step response, the paper's
-   Fig. 6-7);
-2. the tilt plane's x and y against theirs: continuous through the straight finger,
-   where phi is not;
-3. phi only where it is defined (alpha >= ``PHI_MIN_ALPHA_DEG``), unwrapped within each
-   stretch where it is, never across a gap (there the direction is noise);
-4. the activity of the three coils (share of the ticks each fired in a 10 ms window),
-   the stretches not enabled shaded (when the columns have ``state``);
-5. the tip path in the tilt plane with its reference, the targets and the start.
-
-Angles in degrees, time in seconds.  ``gripperctl plot`` and ``gripperd simulate`` both
-draw with ``figure_png``.
+One row of five panels per finger (docs/gripperctl.md, ``plot``), from the columns of a
+recording (docs/control-protocol.md) or of a simulation trace (docs/scenario-format.md);
+``gripperctl plot`` and ``gripperd simulate`` both draw with ``figure_png``.
 """
 
 from __future__ import annotations

@@ -154,6 +154,20 @@ def test_the_layer_parser_reads_the_block_after_its_contract() -> None:
     assert _doc_layers(text, "b") == ["y"]
 
 
+#: Lines of a module docstring, at most: what the module is for, and where docs/ says more.
+MAX_MODULE_DOCSTRING_LINES = 12
+
+
+def test_module_docstrings_are_short() -> None:
+    long = []
+    for package in ("gripperd", "hal"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")), clean=False)
+            if doc is not None and len(doc.splitlines()) > MAX_MODULE_DOCSTRING_LINES:
+                long.append(f"{path.relative_to(ROOT)}: {len(doc.splitlines())} lines")
+    assert long == []
+
+
 # What would point outside the repository: the development machines' shared directory
 # (its SocketCAN VM, its notes, the seed paper's text).  Written so that this file does not
 # match itself.

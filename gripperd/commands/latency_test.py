@@ -1,26 +1,8 @@
 """``gripperd latency-test``: how promptly this machine wakes the loop, and the rate it allows.
 
-After LinuxCNC's latency-test: run it on the gripper computer, under its normal load,
-before choosing ``control.rate_hz``.  It applies the configured real-time set-up
-(``realtime.*``: SCHED_FIFO, CPU affinity, mlockall, gc freeze), runs the fixed-rate loop
-with the configured wait strategy (``loop.sleep``, ``loop.spin_s``) at each ``--rate`` for
-``--seconds``, and prints the wake-up lateness (p50/p99/p99.9/max), overruns and the
-tick's compute time.  The tick is the three-finger controller of the configuration on
-replayed LVDT samples (``--tick controller``, the default) or nothing (``--tick empty``:
-then the controller's compute is timed in a separate unpaced run).  No backend is
-opened: nothing is sent to the gripper.
-
-It then states the highest loop rate it considers safe and why (the rule of
-``gripperd.loop.latency``): the highest of 100, 200, 500, 1000, 2000, 5000, 10000 Hz whose
-period is at least twice the max lateness plus the controller's p99 compute time.  With
-the ``can`` backend the bus budget (``hal.can.max_bus_load``, as in ``check-config``)
-caps it too.  The longer the run, the more of the machine's rare late wake-ups it sees:
-10 s is a smoke test, minutes under load are a measurement.
-
-While it measures, progress goes to stderr (``gripperd.progress``: a line updated in place
-on a terminal, a plain line now and then in a log).  A thread started before the
-real-time set-up (so under the normal scheduler) reads the loop's tick count once a
-second; ``--quiet`` leaves the loop alone entirely.
+It runs the fixed-rate loop with the configured real-time set-up and wait, on the
+three-finger controller (or an empty tick), opens no backend, and states the highest safe
+rate by the rule of ``gripperd.loop.latency``.  docs/benchmarks.md, *gripperd latency-test*.
 """
 
 from __future__ import annotations

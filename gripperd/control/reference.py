@@ -1,16 +1,8 @@
 """Reference generation in the tilt plane: targets become feasible, continuous references.
 
-A target tilt vector (with an optional target velocity, for moving targets such as a
-circle) is followed by a second-order reference whose speed never exceeds ``max_speed``
-and whose acceleration never exceeds ``max_accel``.  The commanded speed towards the target
-is ``min(v_max, sqrt(2 a_max d), k d)`` for the remaining distance ``d``: the square-root
-branch is the time-optimal braking curve, the linear branch a smooth exponential arrival at
-rate ``k``.  Each tick the acceleration that reaches that speed within the tick is applied,
-clipped to ``a_max``.  The reference moves on (nearly) straight lines in the tilt plane, so a
-path through the centre (alpha = 0) has no jump of any kind: there is no phi in it.
-
-Sizes are in tilt-vector units; near the workspace (alpha < 30 deg) one unit of ``p`` is
-within 15 % of one radian of tip motion, and limits are applied to ``p`` directly.
+A second-order reference follows each target with bounded speed and acceleration, on
+(nearly) straight lines in the tilt plane, so a path through the centre (alpha = 0) has no
+jump: there is no phi in it.  docs/design.md, *The straight finger*.
 """
 
 from __future__ import annotations

@@ -1,22 +1,8 @@
 """The control process: the control socket, status, recordings, away from the loop.
 
-``gripperd run`` forks it first thing, while it is still a single thread, so that nothing
-an operator's client does (connections, floods, a slow reader, a 60 s recording written
-to disk) takes the loop's interpreter or its time.  It talks to the loop only through
-``gripperd.daemon.shared`` (status, e-stop counter, recording buffer) and the channel's
-pipes (docs/daemon.md):
-
-- ``status`` is built here from the published snapshot;
-- ``estop`` bumps the shared e-stop counter, which the loop reads at the top of every
-  tick, and waits for its acknowledgement (never queued behind other commands);
-- ``record`` is checked here (name, directory, an existing file), its file is opened at
-  once, the loop fills the shared buffer, and this process writes the CSV;
-- every other command goes to the loop through the pipe, with a deadline after which the
-  loop will not apply it.
-
-The process ignores the terminal's signals (Ctrl-C, Ctrl-Z, a hang-up reach the whole
-process group; the loop decides) and stops when the loop says so, or when the loop is
-gone (end of file on its pipe, or the parent-death signal), writing whatever was recorded.
+Forked by ``gripperd run`` first thing, it serves the operators' clients so that nothing
+they do takes the loop's time, and talks to the loop only through
+``gripperd.daemon.shared`` and the channel's pipes.  docs/daemon.md.
 """
 
 from __future__ import annotations

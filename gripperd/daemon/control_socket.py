@@ -1,26 +1,8 @@
 """The control socket's transport: line-delimited JSON over a Unix stream socket (asyncio).
 
-It runs in the control process (``gripperd.daemon.control_process``), never in the loop's,
-so nothing a client does takes the loop's time.  ``ControlServer`` owns the socket:
-
-- ``bind()`` checks the socket's directory (it must be private: owned by this user or
-  root and writable by nobody else, or an impostor could listen there first; the last
-  component is created if missing), replaces a stale socket file, refuses anything else
-  in the way, and sets the mode and group *before* ``listen()``.  Every problem is a
-  ``GripperdError`` that says what to do.
-- ``serve()`` serves every client: one request per line, replies in order.  Limits, each
-  from ``control_socket``: ``max_request_bytes`` per line (longer: an error reply, then
-  the connection is closed); ``request_timeout_s`` to finish a line once begun;
-  ``idle_timeout_s`` without a request; ``max_requests_per_s`` per client (the rest wait:
-  a flooding client slows itself down); ``max_output_bytes`` of replies a client has not
-  read (then it is dropped).  The last line of a client that closes its side without a
-  newline is still answered.
-- **The e-stop cannot be locked out**: beyond ``max_clients`` a connection is still
-  accepted, on one of ``OVERFLOW_SLOTS`` extra slots, for one request within
-  ``request_timeout_s``: an ``estop`` is served, anything else is told the table is full.
-  A newcomer when they are taken closes the oldest extra connection of the client process
-  holding the most, so a flood of connections pushes out its own.  E-stops are never
-  throttled.
+``ControlServer`` binds the socket in a private directory and serves every client within
+the limits of ``control_socket``; an e-stop is served even when the table of clients is
+full.  docs/control-protocol.md (framing, limits), docs/safety.md (the e-stop paths).
 """
 
 from __future__ import annotations

@@ -1,24 +1,9 @@
 """Apply the real-time set-up (``RealtimeConfig``) to this process, setting by setting.
 
-``apply_realtime`` tries each setting on its own and never raises for a refusal: the
-returned ``RealtimeReport`` says what was applied and what the system refused, with the
-OS's reason, and ``warn_refusals`` turns every refusal into ONE warning event, so that
-gripperd starts anyway as a normal user or in a container.
-
-Call it from the thread that will run the loop, after the start-up allocations (config,
-controller, backend opened) and before the first tick:
-
-* ``sched_fifo_priority`` applies to the calling thread (Linux schedules threads, and
-  ``sched_setscheduler(0, ...)`` is the calling thread); threads started afterwards
-  inherit it, so start log or socket threads before, or lower them yourself;
-* ``cpu_affinity`` applies to every thread of the process that exists then (from
-  ``/proc/self/task``) and is inherited by later ones;
-* ``lock_memory`` locks what is mapped now and all future mappings (each new thread's
-  stack too);
-* ``gc_freeze`` collects once, then freezes every object alive: the start-up objects then
-  never take part in a collection again.
-
-``undo_realtime`` puts back what ``apply_realtime`` changed (the tests use it).
+``apply_realtime`` never raises for a refusal: its report says what was applied and what
+the system refused, so gripperd starts as a normal user or in a container too.  Call it
+from the loop's thread after the start-up allocations.  docs/daemon.md, *The real-time
+set-up and systemd's watchdog*.
 """
 
 from __future__ import annotations

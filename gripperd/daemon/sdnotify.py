@@ -1,27 +1,8 @@
 """A small ``sd_notify`` client and the watchdog gate the control loop pings through.
 
-The protocol (``sd_notify(3)``): the service manager puts the address of an ``AF_UNIX``
-datagram socket in ``$NOTIFY_SOCKET``, either a filesystem path (``/run/systemd/notify``)
-or an abstract name written with a leading ``@`` (sent as a leading NUL byte).  The service
-sends it datagrams of newline-separated ``KEY=VALUE`` assignments: ``READY=1``,
-``STATUS=...``, ``WATCHDOG=1``, ``STOPPING=1``, ``EXTEND_TIMEOUT_USEC=...``.  With
-``WatchdogSec=`` set, the manager exports ``$WATCHDOG_USEC`` (the interval, in
-microseconds) and ``$WATCHDOG_PID`` (the process meant to ping) and kills the service
-when no ``WATCHDOG=1`` arrives within the interval; pinging every half interval is the
-usual period.
-
-``Notifier`` never raises once constructed and never blocks: the socket is non-blocking,
-a failed send (systemd gone, socket vanished, queue full) is counted in ``errors`` and
-the datagram is dropped.  The control loop must not die because systemd is unreachable.
-Without ``$NOTIFY_SOCKET`` (a terminal, a test, ``Type=simple``) every call is a no-op.
-
-``WatchdogGate`` is what the loop calls once per tick.  It owns no thread and no timer on
-purpose: a ping can only be the result of the loop's own progress, so a loop that stalls
-(blocked in a read, stuck in a computation, starved of the CPU) stops calling the gate,
-the pings stop, and systemd kills and restarts the service after ``WatchdogSec``.  A
-background thread that pings on a timer would keep a dead loop alive in systemd's eyes.
-The gate also withholds the ping while the caller's health flag is false (overruns,
-stale positions, a fault), so an unhealthy but spinning loop is restarted too.
+``Notifier`` never raises nor blocks (without ``$NOTIFY_SOCKET`` it does nothing);
+``WatchdogGate`` pings only from the loop's own ticks, with no thread or timer, so a loop
+that stalls is restarted.  docs/daemon.md, *The real-time set-up and systemd's watchdog*.
 """
 
 from __future__ import annotations

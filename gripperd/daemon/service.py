@@ -1,16 +1,8 @@
 """The daemon's loop side: its states, the commands it applies, and the tick it runs.
 
-States (``DaemonState``, docs/control-protocol.md): ``starting`` until the backend is open
-and every finger's position has been read; then ``disabled`` (positions read, estimators
-running, coils off) or, with ``daemon.start_enabled``, ``enabled``; ``fault`` whenever the
-supervisor has latched a fault (coils off) until a ``reset`` succeeds, which always lands
-in ``disabled``; ``shutdown`` once the loop has stopped.
-
-This runs in the loop's process, which has no other thread.  The control process
-(``gripperd.daemon.control_process``) serves the socket and talks to it only through the
-shared memory (``gripperd.daemon.shared``: the status this publishes, the e-stop counter,
-the recording buffer) and the channel's pipes (commands in, replies and events out), all
-non-blocking here.  docs/daemon.md has the whole picture.
+It runs in the loop's process, which has no other thread, and talks to the control
+process only through the shared memory and the channel's pipes, never blocking.  The
+states: docs/control-protocol.md; the two processes: docs/daemon.md.
 """
 
 from __future__ import annotations

@@ -1,23 +1,8 @@
 """The memory the control loop shares with the control process (docs/daemon.md).
 
-One anonymous ``MAP_SHARED`` mapping, made before the fork, so both processes see the same
-pages: the loop writes, the control process reads, and neither ever waits for the other.
-
-- ``ints`` (int64): counters one side bumps and the other compares (e-stop requests and
-  their acknowledgement, the request hint, the recording's progress).
-- ``status`` (float64): the snapshot ``status`` is built from, published by the loop
-  under ``lock`` with a non-blocking acquire (a tick that finds it held skips one
-  publication), copied by the control process under the same lock.  The fault's text
-  lives in ``text``, written under the lock on a change only.
-- the lateness and compute windows of the loop's statistics (``LatencyStats`` on shared
-  buffers): the control process computes their percentiles, the loop only stores.
-- the recording buffer (``RECORD_BYTES_PER_TICK`` per tick, ``record.max_seconds`` long),
-  filled by the loop and written to CSV by the control process.
-
-A lock (a POSIX semaphore) rather than a sequence counter, because the two processes may
-run on cores with weaker memory ordering than x86 (aarch64): the semaphore's operations
-order the stores.  A dead loop cannot hold it for long: the control process waits for it
-at most ``LOCK_WAIT_S`` and reads anyway.
+One anonymous ``MAP_SHARED`` mapping made before the fork: counters, the status snapshot
+under a semaphore the loop only tries, the loop's statistics windows and the recording
+buffer.  docs/daemon.md, *What they share*.
 """
 
 from __future__ import annotations

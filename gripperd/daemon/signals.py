@@ -1,21 +1,7 @@
 """What each signal does to ``gripperd run``: every one ends with the coils off.
 
-- **Stop** (SIGTERM, SIGINT/Ctrl-C, SIGHUP (the terminal or SSH session closed), SIGQUIT,
-  SIGPWR, SIGALRM, SIGVTALRM, SIGPROF, SIGXCPU, SIGIO and the real-time signals, whose
-  default would kill the process without a word): during start-up the start is abandoned
-  at once (``StopRequested``: the backend closes with the coils off); while the loop runs
-  it stops at the next tick; the backend is closed (coils off), the recording under way
-  written, the socket removed, exit status 0.
-- **E-stop** (SIGUSR1, SIGUSR2): latched as an e-stop fault at the next tick, exactly like
-  ``gripperctl estop``: a second path that no client can block (``systemctl kill -s USR1
-  --kill-whom=main gripperd``).
-- **Suspend** (SIGTSTP, Ctrl-Z): an e-stop is latched and the coils written off, then the
-  process stops itself; after ``fg`` (SIGCONT) it runs on, latched in fault.
-- SIGTTIN and SIGTTOU are ignored (a daemon in the background must not be stopped for
-  touching its terminal).  SIGPIPE and SIGXFSZ stay ignored, as Python sets them.
-
 A handler only sets flags (or raises during start-up); the loop acts on them and logs the
-signal once.  docs/daemon.md lists them with their exit statuses.
+signal once.  Each signal and its exit status: docs/daemon.md, *Signals*.
 """
 
 from __future__ import annotations

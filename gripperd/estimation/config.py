@@ -1,17 +1,8 @@
 """Configuration of the velocity estimators and of the LVDT input filter.
 
-The differentiated coordinates are the tilt-vector components ``p1, p2`` (dimensionless,
-``|p| < 0.5``), sampled at 1-5 kHz (2 kHz by default).  One coil fires every tick, so
-``pddot`` switches between about +-600 and +-900 1/s^2 from one tick to the next; the
-design bound is ``H = 1000 1/s^2`` and the defaults keep a 30 % margin over it.  LVDT
-noise is 1e-5..1e-4 rms in ``p``.
-
-The defaults were tuned on such signals: two sines, bang-bang ``t^2`` pieces with
-``|y''|`` up to 1000 1/s^2, and a coil-like ``y''`` of +-600..900 1/s^2 switched every
-tick, each without noise and with 1e-5 and 1e-4 rms noise, at 1, 2 and 5 kHz.  The
-figures quoted below are mean RMS rate errors [1/s] over the three signals after a 0.1 s
-transient, "quiet / 1e-4 noise", at 2 kHz unless said otherwise; they come from
-``python -m bench.bench_differentiators --sweep``.
+The defaults are sized for the tilt coordinates' second derivative (docs/design.md,
+*Velocities*) and were tuned with ``python -m bench.bench_differentiators --sweep``, whose
+figures are in docs/benchmarks.md, *Figures behind the defaults and the hot path*.
 """
 
 from __future__ import annotations
@@ -38,17 +29,15 @@ class SosmConfig:
     condition follows from the first; below, it is the binding one.  Sampled, the rate
     error settles in a band of order ``gain_ratio * vm * T / substeps``.
 
-    Defaults ``vm = 1500``, ``gain_ratio = 1.5``: guaranteed up to ``H = 1312.5 1/s^2``.
-    The error grows with both gains (1500/1.5: 0.267 / 0.438; 1500/2: 0.320 / 0.483;
-    1500/3: 0.429 / 0.593; 2000/1.5: 0.334 / 0.524), so they are the smallest that keep the
-    30 % margin; a smaller ``vm`` (1200/1.5: 0.245 / 0.403, guaranteed only to 1050)
-    re-converges more slowly after each jump of ``y''`` (worst max error 3.5 against 2.7).
+    Defaults ``vm = 1500``, ``gain_ratio = 1.5``: guaranteed up to ``H = 1312.5 1/s^2``,
+    30 % over the tilt coordinates' ``|pddot| <= 1000 1/s^2``.  The error grows with both
+    gains, so they are the smallest that keep that margin; a smaller ``vm`` re-converges
+    more slowly after each jump of ``y''``.
 
     ``substeps``: the observer makes that many exact steps per sample against the
     measurement interpolated linearly between samples, so the relay switches between
-    samples.  Mean RMS for 1, 2, 4, 8 sub-steps: 1.104, 0.543, 0.267, 0.190 quiet and
-    1.119, 0.614, 0.438, 0.391 with noise, for about 0.7, 0.8, 1.2, 1.8 us per update
-    (CPython 3.11 on the development machine): 4 is the knee.
+    samples; 4 is the knee of accuracy against cost.  The sweep's figures:
+    docs/benchmarks.md.
     """
 
     vm: float = param(
@@ -86,11 +75,9 @@ class LevantConfig:
     ``lipschitz`` is the bound ``L`` on ``|y''|``: the differentiator is exact for every
     signal with ``|y''| <= L``; sampled with period ``T`` its accuracy is
     ``|z1 - y'| <= mu L T``, and ``O(sqrt(L eps))`` with noise ``eps``.  The error grows
-    linearly with ``L`` (1000: 0.477 / 0.594; 1300: 0.611 / 0.675; 2000: 0.943 / 0.952),
-    but below the signal's ``|y''|`` the signal is lost: ``L = 800`` is worse, not better
-    (0.890 / 0.916, worst max error 6.4 against 4.2), on the 1000 1/s^2 pieces.  The
-    default ``L = 1300`` keeps the SOSM default's 30 % margin.  ``lambda1 = 1.5`` and
-    ``lambda0 = 1.1`` are Levant's gains.
+    linearly with ``L``, but below the signal's ``|y''|`` the signal is lost, so a smaller
+    ``L`` is worse, not better; the default ``L = 1300`` keeps the SOSM default's 30 %
+    margin (docs/benchmarks.md).  ``lambda1 = 1.5`` and ``lambda0 = 1.1`` are Levant's gains.
     """
 
     lipschitz: float = param(
@@ -114,11 +101,9 @@ class FilteredDifferenceConfig:
 
     The error is a lag, at most ``|y''| T (1/2 + (1 - a) / a)`` with
     ``a = 1 - exp(-2 pi fc T)``, plus the difference's noise ``sqrt(2) eps / T`` reduced by
-    ``sqrt(a / (2 - a))``.  Quiet, a higher cut-off is always better; with 1e-4 noise the
-    optimum is 500-600 Hz at 2 kHz and 300-400 Hz at 5 kHz.  The default 400 Hz is within
-    10 % of the best in every case swept (2 kHz: 300 Hz 0.295 / 0.331, 400 Hz
-    0.246 / 0.306, 500 Hz 0.219 / 0.300; 5 kHz with noise: 0.311, 0.304, 0.320; worst
-    max error 1.06, 1.13, 1.22).
+    ``sqrt(a / (2 - a))``.  Quiet, a higher cut-off is always better; with noise the
+    optimum depends on the rate, and the default 400 Hz is within 10 % of the best in every
+    case swept (docs/benchmarks.md).
     """
 
     cutoff_hz: float = param(
@@ -166,9 +151,8 @@ class InputFilterConfig:
     """First-order low-pass on the LVDT signals (the paper's Fig. 7 filter).
 
     Off by default: against white LVDT noise of 1e-5..1e-4 it buys the default SOSM
-    nothing (mean RMS over 1-5 kHz: off 0.306 / 0.458, 500 Hz 0.328 / 0.437, 200 Hz
-    0.417 / 0.466) and it delays the position by ``1 / (2 pi fc)``, lag the sliding loop
-    has to absorb.  Enable it against electrical disturbances above the cut-off; the
+    nothing (docs/benchmarks.md) and it delays the position by ``1 / (2 pi fc)``, lag the
+    sliding loop has to absorb.  Enable it against electrical disturbances above the cut-off; the
     default 500 Hz delays by 0.32 ms, less than a 2 kHz tick.
     """
 

@@ -1,18 +1,9 @@
 """A small synchronous client of gripperd's control socket (docs/control-protocol.md).
 
-One ``AF_UNIX`` stream connection; ``call`` writes one JSON object line and reads one reply
-line.  Sockets are plain blocking sockets with a timeout: every ``recv`` waits at most what
-is left of the request's ``timeout_s``, so a stuck daemon ends in ``NoReplyError``, never in
-a hang and never in a busy loop.  Operating-system errors become the exceptions of
-``gripperd.gripperctl.errors``, each with a sentence that says what to do.
-
-Before anything is sent, the socket's place and its listener are checked
-(``gripperd.gripperctl.trust``: an impostor's socket is refused, exit 7).  A full listen queue
-(``EAGAIN``: more clients connecting at once than the daemon's backlog) is retried until
-the timeout.  A connection the daemon closed since the last reply (it drops idle clients)
-is noticed before the next request, which then goes out on a new connection; a request
-whose connection is lost before its reply is repeated once only by ``command_again``,
-for requests that may be repeated (``status``).
+Blocking sockets with a timeout, so a stuck daemon ends in ``NoReplyError``, never in a
+hang; the socket is checked before anything is sent (``gripperd.gripperctl.trust``), and
+operating-system errors become the exceptions of ``gripperd.gripperctl.errors``.
+docs/gripperctl.md.
 """
 
 from __future__ import annotations

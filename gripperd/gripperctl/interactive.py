@@ -1,18 +1,7 @@
 """``gripperctl jog --interactive``: jog the fingers from the keyboard, with a live status.
 
-Keys: arrows move the selected finger by one step in the tilt plane (a relative jog from
-its target: right +x, left -x, up +y, down -y, with x = alpha cos phi and y = alpha sin
-phi); ``0``-``2`` select the finger; ``+``/``-`` change the step (0.1 .. 5 deg); space is
-the emergency stop; ``e`` enable, ``d`` disable, ``r`` reset; ``q`` (or Ctrl-C, Ctrl-D)
-quits.  The status area is redrawn every ``interval`` seconds and after every key.
-
-Leaving, however it happens (q, Ctrl-C, SIGTERM/SIGHUP, the terminal or the connection
-lost, an error), runs ``hold_in_place``: if gripperd is enabled, every finger is re-targeted
-to its measured pose (absolute jog to the measured alpha/phi), so no finger goes on toward
-a target typed before; a finger that cannot be re-targeted makes it disable instead (every
-coil off).  If the connection is lost, one new connection is tried; when that fails too
-nothing can be sent, the daemon's state is what it is (the fingers keep their last
-targets), and gripperctl says so.  The terminal settings are restored first, always.
+However it ends, every finger is re-targeted to its measured pose (``hold_in_place``) and
+the terminal is restored.  The keys and the way out: docs/gripperctl.md.
 """
 
 from __future__ import annotations

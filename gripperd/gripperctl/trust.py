@@ -1,22 +1,8 @@
 """Trust before talking: is the control socket where only gripperd could have put it?
 
-A command sent to an impostor is obeyed by nobody, and its status is a lie (issue 10: with
-the socket in ``/tmp``, another user who listened first got gripperctl's commands and
-answered them).  So before sending anything gripperctl checks, on the socket's real path
-(symbolic links resolved):
-
-1. its directory is writable by its owner only (not by the group, not by others: a
-   sticky ``/tmp`` is writable by others too);
-2. the socket file belongs to the directory's owner, or to root;
-3. unless the directory belongs to root or to this user, every directory above it
-   belongs to root or to the directory's owner and is writable by its owner only
-   (else someone else could have made the directory first, or swapped it);
-4. after connecting, the listening process (``SO_PEERCRED``) runs as the socket file's
-   owner, or as root.
-
-A failure is ``UntrustedSocketError`` (exit 7), which says what is wrong and what to do.
-A socket that does not exist, or that this user may not look at, is left to ``connect``
-(not running, permission denied).  docs/gripperctl.md, *Trust before talking*.
+Before anything is sent, the socket's directory, its owner, the directories above and the
+listener's credentials are checked; a failure is ``UntrustedSocketError`` (exit 7).
+docs/gripperctl.md, *Trust before talking*.
 """
 
 from __future__ import annotations

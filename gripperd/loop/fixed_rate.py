@@ -1,20 +1,8 @@
 """The fixed-rate loop: one read -> control -> write tick per absolute deadline.
 
-Tick ``k`` is scheduled at ``t0 + k * period_s``, computed from ``k`` each time (never by
-accumulating periods), so the schedule does not drift however late earlier ticks were.
-
-Overrun policy: when the loop reaches the next deadline ``k`` only after deadline ``k + 1``
-has passed too, slot ``k`` is lost.  The loop counts one overrun, skips every deadline
-that has already passed except the latest, ``j``, counts the ``j - k`` skipped (missed)
-deadlines and runs tick ``j`` at once.  It never bursts ticks to catch up: after an
-overrun the schedule is back on ``t0 + k * period_s``.  A tick that merely finishes after
-the next deadline is late, not an overrun: the next tick starts at once.  Lateness is
-always measured from the first deadline that was missed (``k``, not ``j``), so a stall
-shows as long as it was (``lateness_s``, the ``lateness`` statistics).
-
-The tick callable receives the slot index ``k`` and its deadline: after skipped deadlines
-``k`` jumps by ``1 + skipped``, so ``(k - k_prev) * period_s`` is the time the controller
-must integrate over.
+Deadlines are computed, never accumulated, so the schedule cannot drift; after an overrun
+the loop skips the deadlines that have passed rather than bursting ticks.  The policy:
+docs/design.md, *Time within a tick*; lateness and overruns measured: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -28,7 +16,9 @@ from gripperd.loop.config import LoopConfig, SleepStrategy
 from gripperd.loop.stats import LatencyStats
 
 Tick = Callable[[int, float], bool]
-"""``tick(k, deadline_s) -> keep_running``: one read -> control -> write cycle."""
+"""``tick(k, deadline_s) -> keep_running``: one read -> control -> write cycle.
+
+After skipped deadlines ``k`` jumps by one more than their number."""
 
 _STRATEGIES: Final = ("sleep", "sleep_spin")
 _DEFAULTS: Final = LoopConfig()

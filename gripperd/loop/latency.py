@@ -1,20 +1,8 @@
 """Wake-up lateness of the fixed-rate loop on this machine, and the loop rate it allows.
 
 The measurement behind ``gripperd latency-test`` and the loop tables of ``bench/``: the
-real ``FixedRateLoop`` on the real clock runs a tick for a while, and the figures are the
-loop's own (lateness = tick start minus its deadline, compute = the tick's duration).
-
-The rule for a safe loop rate (``recommend``): a tick starts at most ``max lateness``
-after its deadline and then takes its compute time; it ends before the next deadline if
-``max lateness + compute < period``.  A short test has not seen the machine's worst
-wake-up, and the daemon's tick does more than the measured one (supervisor, bus I/O,
-status reports), so the rule asks for a margin of ``SAFETY_FACTOR`` (2) on that sum:
-
-    safe rate = the highest of ``STANDARD_RATES_HZ`` whose period
-                >= 2 x (max lateness + p99 compute of the three-finger controller)
-
-Both figures are rounded to 0.1 us first, as printed, so the rule can be re-checked by
-hand from the output.
+real ``FixedRateLoop`` on the real clock.  ``recommend`` applies the rule for a safe rate,
+with a margin of ``SAFETY_FACTOR``; docs/benchmarks.md, *gripperd latency-test*.
 """
 
 from __future__ import annotations

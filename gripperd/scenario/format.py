@@ -1,17 +1,7 @@
 """Scenario files for ``gripperd simulate``: timed targets (closed loop) or coils (open loop).
 
-A scenario is YAML, validated like the configuration (file:line:key errors)::
-
-    duration_s: 0.6
-    mode: closed_loop            # or open_loop
-    initial_pose_deg: [[10, 0], [10, 0], [10, 0]]   # optional: overrides hal.sim
-    events:
-      - {t_s: 0.1, finger: all, alpha_deg: 20, phi_deg: 60}     # a step target
-      - {t_s: 0.7, finger: 0, circle_alpha_deg: 15, circle_period_s: 1.0}
-      - {t_s: 0.0, finger: 1, coil: 2}                          # open loop: fire coil 2
-
-A circle runs (target and target velocity, on the circle of tilt ``circle_alpha_deg``
-starting at ``phi_deg``) until the finger's next event.  Fingers are numbered 0, 1, 2.
+Validated like the configuration (file:line:key errors).  The format, generated from the
+declarations here: docs/scenario-format.md.
 """
 
 from __future__ import annotations

@@ -1,73 +1,8 @@
 """The ``can`` backend: the gripper's electronics (the node) behind a python-can bus.
 
-One tick (docs/can-protocol.md, ``hal.can.protocol.LayoutSpec``):
-
-- ``read(out, timeout)`` increments the 8-bit ``seq``, sends SYNC(seq) and receives
-  until every LVDT frame of the layout carrying that seq has arrived (classic: LVDT_F0,
-  F1, F2 in any order; fd: LVDT_FD), decoding each in place into ``out.lvdt_m`` [m].
-  Then ``out.seq = seq`` and ``out.t_s`` is the receive timestamp of the last LVDT frame
-  (python-can's ``msg.timestamp``: wall-clock seconds, the kernel's receive time on
-  SocketCAN).  No complete answer within the timeout: ``HalTimeoutError``; a SYNC the
-  send buffer had no room for is one too, at once (``tx_dropped``).  A SYNC the bus
-  failed to send (``bus_error``) does not advance ``seq``: no tick happened.
-- ``write(cmd)`` sends COMMAND(seq, cmd) for the tick's seq; a COMMAND the send buffer
-  had no room for is dropped and counted, not raised (``hal.can.link``).
-
-What counts as the tick's answer: a frame of the right length carrying the tick's seq,
-received after the SYNC was sent (its kernel timestamp against the wall clock read just
-before the send, on SocketCAN and ``virtual``, whose timestamps are that clock: a frame
-queued before the SYNC is no answer, however well it guesses the seq), the first for its
-finger.  A frame flagged invalid is taken, its readings NaN (the supervisor latches
-measurement_invalid).  The worst node state over the tick's frames counts.  Other frames
-are counted in ``counters`` (``CanCounters``) and ignored: unknown or extended
-identifiers, wrong lengths, LVDT frames of another tick, identical copies.
-
-Faults raise ``HalFaultError``; its ``code`` is one of
-
-- ``bus_off``: a SocketCAN bus-off error frame (``hal.can.error_frames`` says what the
-  other error classes do: they are counted);
-- ``bus_error``: the interface failed to send or receive (e.g. it went down);
-- ``estop``: the node sent ESTOP_NODE STOP as an e-stop (a malformed frame on that id is
-  counted and ignored, see ``hal.can.watch``);
-- ``heartbeat_timeout``: no acceptable node heartbeat for ``node_timeout_s`` (after
-  ``startup_grace_s`` at ``open``); a heartbeat whose counter did not advance does not
-  count (``SequenceTracker``);
-- ``node_<fault>``: the node reports FAULT or ESTOP (heartbeat, the LVDT frames' status
-  byte or its ESTOP_NODE STOP), ``<fault>`` its ``FaultCode`` name in lower case
-  (``node_leak``, ``node_sequence``, ``node_estop_local``), or the state's name until a
-  heartbeat has said why;
-- ``node_idle`` / ``node_command_timeout``: the node's LVDT frames say IDLE (or BOOT) for
-  ``IDLE_TICKS`` ticks in a row while gripperd commands it: its commands do not reach
-  it, or are refused (``node_command_timeout`` when the node's heartbeat says so);
-- ``lvdt_conflict``: two different LVDT frames for one finger and one tick (in the same
-  read, or a late copy in the next one): another sender, never silently resolved;
-- ``sequence``: ``sequence_max_errors`` frames within ``sequence_window_ticks`` betray
-  another sender: SYNC, COMMAND, heartbeat or e-stop frames on gripperd's identifiers that
-  it did not send, LVDT frames answering SYNCs it did not send (ahead, or received before
-  the SYNC), the rise of the node's SeqErrors; held until a whole window without one;
-- ``bus_open``: ``open`` could not open the interface.
-
-These are conditions, not latches: a read raises as long as the cause holds (the node
-still FAULT, still silent), and the daemon latches its own fault state.
-
-gripperd's heartbeat (HEARTBEAT_GRIPPERD) goes out every ``heartbeat_period_s`` on an
-absolute schedule, from ``write`` after the COMMAND (so it never delays a SYNC), from
-``read`` only when it is half a period overdue (writes have stopped), and from
-``service``; there is no thread, so a daemon that stops ticking must call ``service`` or
-let the node time it out.  It carries gripperd's ``state``: ESTOP while ``estop`` asserts
-a stop or the daemon reported an e-stop, FAULT while the daemon reports a latched fault
-(``report_fault``, sent at once) or after the backend raised ``heartbeat_timeout`` or
-``bus_off``, else IDLE after ``open`` and ACTIVE from the first ``write``.  The node
-drops its coils and refuses commands while it says FAULT or ESTOP.
-
-E-stop semantics.  The node latches FAULT and ESTOP until gripperd sends ESTOP action
-CLEAR echoing the node's challenge (the counter of its last heartbeat); its command
-timeout only drops the coils.  ``open`` does **not** send CLEAR: a restart of gripperd
-(by systemd, after a crash) must not be the reset edge of a latched stop, which may come
-from a leak or an operator's button.  ``clear_estop`` sends it, for an explicit operator
-request, and repeats it with each of the next ``CLEAR_RETRIES`` node heartbeats that
-still report FAULT or ESTOP (a new challenge, a lost frame).  ``estop`` sends ESTOP STOP
-and repeats it every heartbeat period until ``clear_estop``.
+``read`` sends SYNC and collects the tick's LVDT frames, ``write`` sends the COMMAND; the
+heartbeats, the e-stop and its CLEAR, what counts as a tick's answer and the HAL fault
+codes it raises are those of docs/can-protocol.md.
 """
 
 from __future__ import annotations

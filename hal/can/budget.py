@@ -1,20 +1,8 @@
 """The CAN bus budget: worst-case frame durations, bus load of a layout, highest loop rate.
 
-Frame lengths count every bit on the wire, inter-frame space included, with worst-case
-bit stuffing (docs/can-protocol.md derives them):
-
-- Classic CAN, 11-bit id, ``n`` data bytes: ``47 + 8n`` bits plus at most
-  ``floor((34 + 8n - 1) / 4)`` stuff bits (135 bits for 8 bytes).
-- CAN FD (ISO 11898-1:2015), 11-bit id, bit-rate switching: ``30`` bits plus at most 3
-  stuff bits at the nominal bitrate (SOF to BRS, CRC delimiter, ACK, EOF, IFS), and
-  ``1 + 4 + 8n + 4 + crc + fsb`` bits plus at most ``floor((5 + 8n) / 4)`` stuff bits at
-  the data bitrate (ESI, DLC, data, stuff count, CRC of 17 bits with 6 fixed stuff bits
-  up to 16 bytes, else 21 with 7).  BRS and the CRC delimiter are counted whole at the
-  nominal bitrate: an overestimate of under one bit each.
-
-The load counts the per-tick frames at the loop rate and both heartbeats at their
-period.  E-stops, error frames and retransmissions are not counted: the load limit's
-margin is there for them.
+Every bit on the wire counts, inter-frame space and worst-case bit stuffing included;
+e-stops, error frames and retransmissions are left to the load limit's margin.  The
+derivation: docs/can-protocol.md, *Bus budget*.
 """
 
 from __future__ import annotations

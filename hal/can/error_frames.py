@@ -1,26 +1,7 @@
 """SocketCAN error frames: their classes, and what the ``can`` backend makes of them.
 
-An error frame (``msg.is_error_frame``) carries its error class as bits of the
-identifier (``linux/can/error.h``) and details in its 8 data bytes.  python-can's
-SocketCAN bus enables every class (``CAN_RAW_ERR_FILTER``) and the kernel delivers them
-whatever the identifier filters.  Other interfaces report errors their own way, or not
-at all; python-can's software filter (``virtual`` and other buses without kernel
-filters) even drops error frames, whose identifier matches no filter.
-
-What the backend does with each class:
-
-- ``BUSOFF``: the controller has left the bus, nothing gripperd sends arrives: a fault
-  (``HalFaultError("bus_off")``), whatever the driver does next.
-- ``RESTARTED``: the controller came back from bus-off (``restart-ms`` or a manual
-  restart).  Counted only: the bus-off before it has been reported, and whether to run
-  again is the daemon's decision, not the link's.
-- ``CRTL`` (controller problems): counted, and by detail: error-passive or warning level
-  (``error_passive``), RX/TX buffer overflow (``error_overflow``).  An error-passive
-  controller still sends and receives; what the loop loses shows up as timeouts, stale
-  frames or the heartbeat watchdog, which fault on their own terms.
-- ``ACK`` (nobody acknowledged: no node on the bus), ``PROT``/``BUSERROR`` (protocol
-  violations), ``LOSTARB``, ``TRX``, ``TX_TIMEOUT``, ``CNT``: counted only, for the same
-  reason.
+Every class is counted; only bus-off is a fault.  docs/can-protocol.md, *Error frames and
+full send buffers*.
 """
 
 from __future__ import annotations

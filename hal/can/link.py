@@ -1,21 +1,8 @@
 """gripperd's side of the wire: the open bus and the frames it sends, built once.
 
-``CanLink`` owns one python-can bus and one ``can.Message`` per frame gripperd sends
-(SYNC, COMMAND, HEARTBEAT_GRIPPERD, ESTOP_GRIPPERD).  Sending refills the message's
-payload in place from the precompiled codec, so a send allocates the payload ``bytes`` at
-most (a SYNC not even that).  Reusing the message is safe: every python-can interface
-copies or packs it before ``send`` returns (SocketCAN packs a ``struct can_frame``,
-``virtual`` deep-copies it per receiver).
-
-A full send buffer drops the frame: SocketCAN reports ``ENOBUFS`` when the interface's
-queue is full (``can.CanOperationError`` with ``error_code`` 105, or a bare ``OSError``
-from other interfaces), ``EAGAIN`` or python-can's ``"Transmit buffer full"`` (code
-``None``) when the socket itself is.  The frame is counted (``tx_dropped``) and lost;
-the loop goes on, and the protocol absorbs a lost frame: a SYNC lost is a read without
-an answer, a COMMAND lost is one tick the node holds its previous command (its command
-timeout drops the coils if it lasts).  Only the coils-off COMMAND of ``close`` is
-retried for a moment (``resend_command``).  Any other send error is a ``HalFaultError
-("bus_error")``.
+A frame the send buffer has no room for is dropped and counted, never waited for; any
+other send error is ``bus_error``.  docs/can-protocol.md, *Error frames and full send
+buffers*.
 """
 
 from __future__ import annotations
@@ -72,7 +59,15 @@ def make_message(spec: FrameSpec) -> can.Message:
 
 
 class CanLink:
-    """The bus and gripperd's outgoing frames; see the module's docstring."""
+    """The bus and gripperd's outgoing frames: one ``can.Message`` each, built once.
+
+    SYNC, COMMAND, HEARTBEAT_GRIPPERD and ESTOP_GRIPPERD are refilled in place from the
+    precompiled codec, so a send allocates the payload ``bytes`` at most.  Reusing a
+    message is safe: every python-can interface copies or packs it before ``send``
+    returns (SocketCAN packs a ``struct can_frame``, ``virtual`` deep-copies it per
+    receiver).  A send never blocks: a full buffer drops the frame and counts it
+    (``tx_dropped``); only ``resend_command`` retries, for the coils-off of ``close``.
+    """
 
     __slots__ = ("_command", "_estop", "_heartbeat", "_sync", "bus", "command_dropped", "counters")
 

@@ -1,22 +1,9 @@
 """Rigid-body dynamics of one finger in tilt-vector coordinates (smooth through alpha = 0).
 
-The finger is a thin stick (``A = diag(I1, I1, 0)``) on a cardan joint, so its kinetic energy
-is ``T = I1/2 |u_dot|^2`` with ``u`` the finger's unit vector.  In the tilt vector
-``p = sin(alpha) (cos phi, sin phi)``, ``u = (p2, -p1, cos alpha)`` and
-
-    T = I1/2 (|pdot|^2 + (p . pdot)^2 / cos^2 alpha),   M(p) = I1 (I + p p^T / cos^2 alpha).
-
-Lagrange's equations with ``M(p)^-1 = (I - p p^T) / I1`` give the closed form used below:
-
-    I1 pddot = tau* - p (p . tau*) / (1 + c) - k (alpha / sin alpha) c p - b pdot
-               - I1 p (|pdot|^2 + (p . pdot)^2 / c^2),          c = cos alpha,
-
-where ``tau*`` is the body-frame actuator torque (its generalised force in ``p`` is
-``G(p) tau*``, see ``kinematics.torque_plane_map``), ``k`` the bellows' bending stiffness
-(potential ``k alpha^2 / 2``) and ``b`` the oil damping (Rayleigh function
-``b |u_dot|^2 / 2``).  This is equivalent to Euler's equation (Eq. 1) with the body-frame
-Jacobian, and it is what tests/test_dynamics.py checks against an independent solve of
-Eq. 10-11.
+A thin stick on a cardan joint, with the bellows' restoring torque and the oil's damping;
+``tilt_acceleration`` is the closed form of Lagrange's equations in ``p``, derived in
+docs/design.md (*Frames and signs*, the dynamics) and checked against independent models
+by tests/test_dynamics.py.
 """
 
 from __future__ import annotations

@@ -1,49 +1,8 @@
 """The software gripper node: on the bus, what the gripper's electronics do.
 
-``GripperNode`` wraps a ``SimBackend`` (the same plant, actuators and LVDTs as the
-``sim`` backend) and speaks the wire protocol of ``hal.can``.  It is driven by
-events and an injected clock, so tests can feed it frames and a fake time:
-
-- ``handle(msg, now)``: one received frame.  SYNC(seq) advances the plant exactly one
-  control period (``sim.read``) and answers with the layout's LVDT frame(s) carrying
-  ``seq`` and the node's state; COMMAND(seq) is applied (``sim.write``) when ``seq`` is the
-  last SYNC's and the node accepts commands; ESTOP_GRIPPERD and HEARTBEAT_GRIPPERD feed
-  the safety (``hal.node.safety``).  A frame that cannot be decoded, an unknown id
-  or a stale command is counted and ignored; ``handle`` never raises for a frame.
-- ``poll(now)``: the watchdogs, the node's heartbeat and the periodic summary.
-- ``next_deadline()``: when ``poll`` has work next, so a receive loop can wait until then.
-
-``serve(node, bus, ...)`` is that receive loop.  Plant time advances one period per SYNC,
-so a run over CAN reproduces the ``sim`` backend tick for tick.
-
-The node's rules, beyond ``hal.can.protocol`` (docs/can-protocol.md):
-
-- Every SYNC is answered and advances the plant, stale or repeated ones too (they count
-  in the heartbeat's SeqErrors and as evidence of a foreign sender, with stale COMMANDs).
-- The first valid COMMAND of a SYNC drives the coils and feeds the command watchdog.  A
-  second, identical one is a harmless duplicate; a second, different one betrays another
-  sender: the coils drop for the rest of the tick and it counts as evidence.  An all-off
-  COMMAND is always obeyed, even stale: coils off is the safe state.
-- While gripperd's heartbeat reports FAULT or ESTOP, commands are refused and the coils
-  are off (IDLE, ``HOST_FAULT``), whoever sends them.
-- Its own limits, whoever commands it: a measured tilt beyond ``node_max_alpha_deg``
-  (ENVELOPE) or a coil held on for ``node_max_coil_on_s`` (COIL_DUTY) latches FAULT;
-  ``sequence_max_errors`` pieces of evidence of a foreign sender within
-  ``sequence_window_ticks`` SYNCs latch FAULT (SEQUENCE).  Each sends ESTOP_NODE STOP with its code.
-- Only gripperd's reset edge leaves FAULT or ESTOP: a well-formed ESTOP_GRIPPERD CLEAR
-  with Fault NONE, echoing the counter of one of the node's last two heartbeats (its
-  challenge), with a counter that moves on, the host's heartbeat alive and no foreign
-  sender within the last window, and only once the cause is gone.  Anything else is
-  refused, counted and taken as evidence, and burns the challenges heard so far: the
-  next CLEAR must echo a heartbeat sent after it (one guess per heartbeat).  CLEAR out
-  of a plant fault also resets the plant (a diverged simulation cannot go on); otherwise
-  the plant is reset only at ``start``, so a second gripperd run against the same node
-  continues the physics, as real hardware would.
-- The host's heartbeat feeds its watchdog only when its counter moves on (``SequenceTracker``);
-  after a loss an older counter is accepted too (gripperd restarted), a repeated one never.
-- A plant fault answers with invalid readings (FAULT in the status byte) and, as every
-  fault of the node's own, sends ESTOP_NODE STOP at once and with every heartbeat while
-  latched.
+``GripperNode`` runs the ``sim`` backend's plant behind the wire protocol of ``hal.can``,
+with the node's own safety (``hal.node.safety``); ``serve`` is its receive loop.  Its
+rules, which the real electronics need as well: docs/can-protocol.md.
 """
 
 from __future__ import annotations
@@ -156,7 +115,14 @@ class NodeCounters:
 
 
 class GripperNode:
-    """The gripper's electronics in software: a simulated plant behind the CAN protocol."""
+    """The gripper's electronics in software: a simulated plant behind the CAN protocol.
+
+    Driven by events on an injected clock, so that tests can feed it frames and a fake
+    time: ``handle`` takes one received frame (a frame that cannot be decoded, an unknown
+    id or a stale command is counted and ignored: it never raises for a frame), ``poll``
+    runs the watchdogs, the heartbeat and the periodic summary, and ``next_deadline``
+    says when ``poll`` has work next.
+    """
 
     def __init__(
         self,

@@ -1,21 +1,8 @@
 """The node's own safety: its state, its fault code and its two watchdogs.
 
-Pure logic on an injected clock (``now`` [s], ``time.monotonic`` in the node): no bus,
-no plant.  The node asks ``accepts_commands`` before it applies a COMMAND and turns every
-coil off whenever a method here reports that the coils must drop.
-
-- Command watchdog: while ACTIVE, no valid in-sequence COMMAND for ``command_timeout_s``
-  -> IDLE with ``COMMAND_TIMEOUT``.  Not latched: the next valid command resumes ACTIVE.
-- Host watchdog: no fresh gripperd heartbeat for ``host_timeout_s`` (counted from
-  ``start`` until the first one) -> IDLE with ``HEARTBEAT_TIMEOUT``; commands are refused
-  until a fresh heartbeat arrives.  Not latched either.
-- The host's own state: while gripperd's heartbeat reports FAULT or ESTOP, IDLE with
-  ``HOST_FAULT`` and commands refused, whoever sends them.  Not latched: a heartbeat
-  reporting IDLE or ACTIVE (after gripperd's reset) ends it.
-- ESTOP_GRIPPERD STOP -> ESTOP, latched until CLEAR.  A fault of the node's own (the
-  plant, its envelope, its coil duty limit, a foreign sender) -> FAULT, latched until
-  CLEAR.  CLEAR leaves either for IDLE; which CLEAR counts is the node's business
-  (``hal.node.node``, docs/can-protocol.md).
+Pure logic on an injected clock: no bus, no plant.  The command and host watchdogs and the
+host's state drop the coils without latching; a STOP or a fault of the node's own latches
+until CLEAR.  docs/can-protocol.md, *States, heartbeats, faults*.
 """
 
 from __future__ import annotations

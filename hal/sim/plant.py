@@ -1,25 +1,8 @@
 """One simulated finger: the rigid-body model of ``hal.model.dynamics`` plus coil lags.
 
-State: the tilt vector ``p`` [-], its rate ``v = pdot`` [1/s] and the three lagged coil
-forces ``f_i`` [N].  Over one control period the command is constant, so each force
-relaxes exponentially towards its target (``df/dt = (f_target - f) / lag``); that lag is
-integrated exactly, and the mechanics by the classical fourth-order Runge-Kutta method
-with the exact lagged force at each stage time (``t``, ``t + h/2``, ``t + h``).  The body
-torque of the forces is Eq. 13 with the bellows of ``hal.model.geometry``.
-
-Accuracy (tests/test_sim_plant.py, against scipy's DOP853 at rtol 1e-12 on the same ODE
-with the lag as three more states): at 2 kHz with one step per tick (h = 0.5 ms, lag
-1 ms), 200 ticks of random full-force switching give ``|p - p_ref| < 3e-7`` and
-``|v - v_ref| < 3e-5 1/s`` (measured 1.1e-7 and 1.1e-5, the forces exact to 4e-13 N); the
-error falls 16-fold per halving of ``h`` (fourth order).
-For scale, one LVDT count (0.5 um at the control bellow) is 2.2e-5 in ``p``.
-
-Cost: 3.5-5 us per finger and step on the 2-core development VM, depending on its load
-(``python -m bench.bench_sim``); a bare RK4 of this ODE in Python costs 3.9 us.
-The acceleration is therefore written out inside ``step`` instead of calling
-``hal.model.dynamics.tilt_acceleration`` four times (1.5 us a call); the test
-``test_inlined_rk4_step_equals_rk4_of_the_model`` checks that the inlined copy is the
-model, to rounding.  ``step`` builds no containers (only the floats Python must).
+The lags are integrated exactly, the mechanics by classical RK4 with the acceleration
+written out in ``step`` for speed.  Method and accuracy: docs/design.md, *The simulated
+gripper* (tests/test_sim_plant.py); cost: docs/benchmarks.md.
 """
 
 from __future__ import annotations

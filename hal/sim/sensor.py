@@ -1,24 +1,8 @@
 """The simulated LVDTs: exact bellows geometry, noise, electrical pickup, quantisation.
 
-Each linear motor's LVDT reads the control bellow's displacement, ``area_ratio`` times the
-finger bellow's (closed constant-volume circuit).  The finger bellow's displacement is the
-exact geometry of ``hal.model.lvdt.bellows_from_tilt_exact``, written here in a
-closed form and inlined in ``LvdtArray.measure`` (about 3 us per tick for the nine
-channels, against 4.5 us through three calls of the model's function); tests/test_lvdt.py
-and tests/test_sim_plant.py check that they agree to 1e-15 m:
-
-    z_i = sqrt(h^2 + 2 h d m_i + 2 d^2 m_i^2 / (1 + cos alpha)) - h,    m_i = (B^T p)_i,
-
-because with ``R = I + [p]x + [p]x^2 / (1 + c)`` and the anchor ``a_i`` on the joint's
-plane, ``|R (a_i + h e3) - a_i|^2 = h^2 - 2 h u.a_i + 2 (|p|^2 d^2 - (p.a_i)^2) / (1 + c)``
-and ``u.a_i = -d m_i``, ``|p|^2 d^2 - (p.a_i)^2 = d^2 m_i^2``.
-
-On top of that, per channel: seeded white Gaussian noise, an electrical disturbance like
-the one that made the paper filter its LVDT signals (Fig. 6-7) and rounding to whole counts.
-The disturbance is mains pickup, a fundamental and its third harmonic, with a seeded phase
-and a gain in [0.5, 1] per channel (pickup through different cable runs; a common-mode
-part would cancel in the LVDT inverse), plus an optional crosstalk from each voice coil's
-magnetic field into its own LVDT, proportional to the coil's force.
+``LvdtArray.measure`` writes out the exact geometry of ``hal.model.lvdt`` for speed and
+adds per channel seeded noise, mains pickup, an optional coil crosstalk and the rounding
+to whole counts.  docs/design.md, *The simulated gripper*.
 """
 
 from __future__ import annotations
