@@ -337,7 +337,7 @@ def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
     st = os.fstat(write_end)
     env = {**os.environ, "JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [*GRIPPERD, "run", "--config", str(path), "--duration", "3"],
+        [*GRIPPERD, "run", "--config", str(path), "--duration", "120"],  # ends on SIGTERM
         cwd=ROOT,
         stderr=write_end,
         env=env,
@@ -359,6 +359,8 @@ def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
                 talker, _ = _in_thread(chatter)
                 talker.join(30)
                 proc.send_signal(signal.SIGUSR1)  # an e-stop: a fault at priority 3
+            elif json.loads(line.partition(">")[2]).get("event") == "fault":
+                proc.send_signal(signal.SIGTERM)  # however long the chatter took
         lines += fh.read().splitlines()
     assert proc.wait(30) == 0
     events: list[tuple[int, dict[str, Any]]] = []
