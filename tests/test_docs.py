@@ -179,9 +179,6 @@ _OUTSIDE = re.compile(r"\.\./shared\b|DESIGN-NOTE[S]|sliding-mode-gripper-pape[r
 _ALLOWED = {
     ("Makefile", r"VCAN_VM \?= \.\./shared/vcan/run-in-vcan-vm"),
     ("bench/bench_vcan.py", r'VM = Path\(os\.environ\.get\("VCAN_VM", .*"run-in-vcan-vm"\)\)\)'),
-    # Pending (issue 11): a message in a module other engineers are editing in parallel;
-    # it is to point to docs/design.md, and this entry to go, once their work is merged.
-    ("gripperd/commands/check_config.py", r'"\(sampled switching; DESIGN-NOTE[S]\)",'),
 }
 
 

@@ -51,7 +51,7 @@ def describe(cfg: GripperdConfig) -> list[str]:
         f"{math.degrees(f.max_alpha_for_authority_rad()):.1f} deg)",
         f"reference      <= {r.max_speed_rad_s:g} rad/s, <= {r.max_accel_rad_s2:g} rad/s^2",
         f"expected offset of order (dF/I1) Ts / c = {math.degrees(offset):.3f} deg "
-        "(sampled switching; DESIGN-NOTES)",
+        "(sampled switching; docs/design.md)",
     ]
     if cfg.hal.backend == "can":
         lines += describe_budget(cfg.hal.can, c.rate_hz)
