@@ -51,7 +51,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.common import machine_line, table
+from bench.common import machine_line, percentiles_us, table
 from gripperd.loop import FixedRateLoop
 from gripperd.loop.config import SleepStrategy
 from hal.can import codec
@@ -298,11 +298,6 @@ def _print_counters(what: str, backend: CanBackend, loop: FixedRateLoop) -> None
         f"{int(figures['overruns'])} overruns",
         file=sys.stderr,
     )
-
-
-def percentiles_us(values: NDArray[Any], scale: float) -> tuple[float, float]:
-    us = values.astype(np.float64) * scale
-    return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
 
 def row(bus: str, cfg: CanConfig, rate_hz: float, s: Samples) -> list[object]:

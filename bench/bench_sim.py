@@ -23,7 +23,16 @@ import math
 import time
 from collections.abc import Sequence
 
-from bench.common import ROOT, Section, Stopwatch, base_config, machine_line, table, variant
+from bench.common import (
+    ROOT,
+    Section,
+    Stopwatch,
+    base_config,
+    machine_line,
+    percentiles_us,
+    table,
+    variant,
+)
 from gripperd.batch.simulation import run_scenario
 from gripperd.scenario.format import load_scenario
 from hal.model.geometry import TORQUE_DIRECTIONS
@@ -73,11 +82,6 @@ def record(rate_hz: float, seconds: float) -> Schedule:
     return out
 
 
-def _percentile(values: Sequence[int], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1e3
-
-
 def time_plant(rate_hz: float, schedule: Schedule) -> tuple[float, float, float]:
     """(p50 [us], p99 [us], real-time factor) of the three plants' steps per tick."""
     period = 1.0 / rate_hz
@@ -101,7 +105,7 @@ def time_plant(rate_hz: float, schedule: Schedule) -> tuple[float, float, float]
         s1(c1, force)
         s2(c2, force)
     wall = (clock() - start) / 1e9
-    return (_percentile(ticks, 0.5), _percentile(ticks, 0.99), len(schedule) * period / wall)
+    return (*percentiles_us(ticks), len(schedule) * period / wall)
 
 
 def time_backend(rate_hz: float, schedule: Schedule, sim: SimConfig) -> tuple[float, float, float]:
@@ -125,7 +129,7 @@ def time_backend(rate_hz: float, schedule: Schedule, sim: SimConfig) -> tuple[fl
             write(cmd)
             read(m)
         wall = (clock() - start) / 1e9
-    return (_percentile(ticks, 0.5), _percentile(ticks, 0.99), len(schedule) / rate_hz / wall)
+    return (*percentiles_us(ticks), len(schedule) / rate_hz / wall)
 
 
 def _best(runs: Sequence[tuple[float, float, float]]) -> tuple[float, float, float]:

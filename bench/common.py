@@ -52,9 +52,11 @@ def machine_line() -> str:
     return _machine_line(machine_info())
 
 
-def percentiles_us(values_ns: NDArray[Any] | Sequence[float]) -> tuple[float, float]:
-    """p50 and p99 [us] of durations in nanoseconds."""
-    us = np.asarray(values_ns, dtype=np.float64) / 1e3
+def percentiles_us(
+    values: NDArray[Any] | Sequence[float], to_us: float = 1e-3
+) -> tuple[float, float]:
+    """p50 and p99 [us] of durations; ``to_us`` converts their unit (1e-3: nanoseconds)."""
+    us = np.asarray(values, dtype=np.float64) * to_us
     return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
 

@@ -68,9 +68,3 @@ class ConfigProblem:
 
     def __repr__(self) -> str:
         return f"ConfigProblem({str(self)!r})"
-
-
-class ScenarioError(GripperdError):
-    """An invalid scenario file."""
-
-    exit_code: int = EXIT_CONFIG

@@ -49,7 +49,6 @@ class Backend(ABC):
             raise ValueError(f"read_timeout_s must be > 0, got {read_timeout_s}")
         self.read_timeout_s = read_timeout_s
         self._is_open = False
-        self._was_opened = False
         self._off = CoilCommand()
 
     @classmethod
@@ -69,7 +68,6 @@ class Backend(ABC):
             return
         self._open()
         self._is_open = True
-        self._was_opened = True
 
     def close(self) -> None:
         """Command every coil off, then release the link.  Safe to call more than once."""

@@ -83,10 +83,6 @@ class FingerParams:
         """Angular acceleration ``d F / I1`` [rad/s^2] one coil gives the straight finger."""
         return self.coil_torque_nm / self.inertia_kgm2
 
-    def elastic_torque_nm(self, alpha_rad: float) -> float:
-        """Magnitude of the bellows' restoring torque at tilt ``alpha`` [N m]."""
-        return self.bending_stiffness_nm_per_rad * abs(alpha_rad)
-
     def max_alpha_for_authority_rad(self) -> float:
         """Largest alpha at which the elastic load stays below half a coil torque.
 
