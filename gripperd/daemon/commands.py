@@ -2,8 +2,9 @@
 
 A request is one JSON object with a ``"cmd"`` string; its reply one JSON object with
 ``"ok"`` (docs/control-protocol.md).  ``CommandTable`` maps command names to their
-arguments and types and refuses unknown commands, missing, unexpected or mistyped
-arguments before anything is applied.
+arguments and types (``protocol_table``: those of ``gripperd.protocol.commands``) and
+refuses unknown commands, missing, unexpected or mistyped arguments before anything is
+applied.
 """
 
 from __future__ import annotations
@@ -14,18 +15,36 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from gripperd.errors import GripperdError
+from gripperd.protocol.commands import COMMANDS
+from gripperd.protocol.replies import DaemonState, Reply, Request
 
-Request = dict[str, Any]
-Reply = dict[str, Any]
+__all__ = [
+    "CommandError",
+    "CommandTable",
+    "Reply",
+    "Request",
+    "encode_reply",
+    "error_reply",
+    "parse_request",
+    "protocol_table",
+    "state_reply",
+]
 
 
 class CommandError(GripperdError):
     """A command's own refusal: its message becomes the error reply's ``error``."""
 
 
-def error_reply(message: str) -> Reply:
-    """``{"ok": false, "error": message}``."""
-    return {"ok": False, "error": message}
+def error_reply(message: str, state: DaemonState | None = None) -> Reply:
+    """``{"ok": false, "error": message}``, with ``"state"`` if given."""
+    if state is None:
+        return {"ok": False, "error": message}
+    return {"ok": False, "error": message, "state": str(state)}
+
+
+def state_reply(state: DaemonState) -> Reply:
+    """``{"ok": true, "state": state}``: the reply of a command that changes the state."""
+    return {"ok": True, "state": str(state)}
 
 
 def encode_reply(reply: Reply) -> bytes:
@@ -166,3 +185,11 @@ class CommandTable:
         if "ok" not in reply:
             reply = {"ok": True, **reply}
         return reply
+
+
+def protocol_table() -> CommandTable:
+    """The table of the protocol's commands, checks only: the daemon applies them."""
+    table = CommandTable()
+    for command in COMMANDS:
+        table.add(command.name, required=command.required, optional=command.optional)
+    return table

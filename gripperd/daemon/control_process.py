@@ -39,7 +39,7 @@ import structlog
 
 from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, channel_pair
-from gripperd.daemon.commands import CommandTable, Reply, Request, error_reply
+from gripperd.daemon.commands import Reply, Request, error_reply, protocol_table
 from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.recorder import (
     RecordBuffer,
@@ -62,20 +62,6 @@ from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
     from gripperd.daemon.config import DaemonSetup
-
-#: The commands of the control socket, with their arguments (docs/control-protocol.md).
-COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
-    "status": ({}, {}),
-    "enable": ({}, {}),
-    "disable": ({}, {}),
-    "estop": ({}, {}),
-    "reset": ({}, {}),
-    "jog": (
-        {"finger": int},
-        {"alpha_deg": float, "phi_deg": float, "dx_deg": float, "dy_deg": float},
-    ),
-    "record": ({"seconds": float}, {"name": str}),
-}
 
 #: The control process's niceness: the scheduler prefers the loop when they share a CPU.
 CONTROL_NICENESS: Final = 5
@@ -102,14 +88,6 @@ _PR_SET_PDEATHSIG: Final = 1
 _CHILD_IGNORES: Final = frozenset(
     {*STOP_SIGNALS, *ESTOP_SIGNALS, *SUSPEND_SIGNALS, *IGNORED_SIGNALS} - {signal.SIGTERM}
 )
-
-
-def command_table() -> CommandTable:
-    """The table that checks every request's command and arguments."""
-    table = CommandTable()
-    for name, (required, optional) in COMMANDS.items():
-        table.add(name, required=required, optional=optional)
-    return table
 
 
 def socket_gid(setup: DaemonSetup) -> int:
@@ -308,7 +286,7 @@ class ControlRouter:
         self._parent = parent
         self._clock = clock
         self._log = structlog.get_logger("gripperd.control")
-        self.table = command_table()
+        self.table = protocol_table()
         self.status = StatusBuilder(
             shared,
             backend=setup.backend_name,
