@@ -39,7 +39,7 @@ import structlog
 
 from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, channel_pair
-from gripperd.daemon.commands import Reply, Request, error_reply, protocol_table
+from gripperd.daemon.commands import Reply, Request, error_reply, protocol_table, state_reply
 from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.recorder import (
     RecordBuffer,
@@ -48,13 +48,13 @@ from gripperd.daemon.recorder import (
     write_header,
     write_rows,
 )
-from gripperd.daemon.service import DaemonState
 from gripperd.daemon.signals import (
     ESTOP_SIGNALS,
     IGNORED_SIGNALS,
     STOP_SIGNALS,
     SUSPEND_SIGNALS,
 )
+from gripperd.daemon.states import DaemonState, no_commands
 from gripperd.daemon.status import StatusBuilder
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
@@ -432,14 +432,11 @@ class ControlRouter:
             values, text = await self._snapshot()
             return self.status.build(self._recording_status(), values, text)
         state = self.status.state()
+        refusal = no_commands(state)
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing
-            reply = (
-                {"ok": True, "state": str(state)}
-                if state is DaemonState.SHUTDOWN
-                else await self._estop()
-            )
-        elif state is DaemonState.STARTING or state is DaemonState.SHUTDOWN:
-            reply = error_reply(f"gripperd is {state}: no commands now")
+            reply = state_reply(state) if state is DaemonState.SHUTDOWN else await self._estop()
+        elif refusal is not None:
+            reply = error_reply(refusal.text())
         elif cmd == "record":
             reply = await self._record(request)
         else:
@@ -485,7 +482,7 @@ class ControlRouter:
                     "node drops the coils on its own when commands stop)"
                 )
             await asyncio.sleep(_POLL_S)
-        return {"ok": True, "state": str(DaemonState.FAULT)}
+        return state_reply(DaemonState.FAULT)
 
     async def _forward(self, request: Request, extra_wait_s: float = 0.0) -> Reply:
         """Hand ``request`` to the loop and wait for its reply.

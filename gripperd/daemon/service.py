@@ -1,10 +1,7 @@
-"""The daemon's loop side: its states, the commands it applies, and the tick it runs.
+"""The daemon's loop side: the tick it runs, the commands it applies, what it publishes.
 
-States (``DaemonState``, docs/control-protocol.md): ``starting`` until the backend is open
-and every finger's position has been read; then ``disabled`` (positions read, estimators
-running, coils off) or, with ``daemon.start_enabled``, ``enabled``; ``fault`` whenever the
-supervisor has latched a fault (coils off) until a ``reset`` succeeds, which always lands
-in ``disabled``; ``shutdown`` once the loop has stopped.
+Every change of state goes through the state machine of ``gripperd.daemon.states``
+(docs/control-protocol.md, *States*): this module only says when its events happen.
 
 This runs in the loop's process, which has no other thread.  The control process
 (``gripperd.daemon.control_process``) serves the socket and talks to it only through the
@@ -21,7 +18,6 @@ import os
 import signal
 import time
 from collections import deque
-from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Final
 
 import structlog
@@ -29,9 +25,10 @@ import structlog
 from gripperd.control.gripper import TargetError
 from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, Message
-from gripperd.daemon.commands import CommandError, Reply, error_reply
+from gripperd.daemon.commands import CommandError, Reply, error_reply, state_reply
 from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
+from gripperd.daemon.states import DRIVING_STATES, STATES, DaemonState, Event, Refusal, transition
 from gripperd.display import plane_deg, polar_deg
 from gripperd.safety.supervisor import CAUSE_NAMES, Fault
 from hal.errors import HalError
@@ -45,18 +42,7 @@ if TYPE_CHECKING:
     from gripperd.scenario.driver import ScenarioDriver
 
 
-class DaemonState(StrEnum):
-    """What an operator sees: ``status``'s ``state`` and systemd's STATUS= line."""
-
-    STARTING = "starting"
-    DISABLED = "disabled"
-    ENABLED = "enabled"
-    FAULT = "fault"
-    SHUTDOWN = "shutdown"
-
-
-#: The states in the order their index is published (``shared.STATE``).
-STATES: Final = tuple(DaemonState)
+#: The fault codes in the order their index is published (``shared.FAULT``).
 FAULTS: Final = tuple(Fault)
 
 #: How often the loop looks at the command pipe even without a hint [s].
@@ -141,18 +127,48 @@ class Daemon:
     def started(self) -> None:
         """The backend is open and the first positions are read: leave ``starting``."""
         self._shared.status[sh.STARTED_S] = time.monotonic()
-        self._set_state(DaemonState.ENABLED if self._start_enabled else DaemonState.DISABLED)
+        self._event(Event.STARTED_ENABLED if self._start_enabled else Event.STARTED)
         self._publish(time.monotonic())
 
     def stopped(self) -> None:
         """The loop has stopped (the backend is closed: coils off): tell the control process."""
         if self._recording:  # keep what was recorded: no lost data
             self._recording_done(cut_short=True)
-        self._set_state(DaemonState.SHUTDOWN)
+        self._event(Event.STOP)
         self._publish(time.monotonic())
         self._send_replies()
         if self._channel is not None:
             self._channel.send({"event": "shutdown"})
+
+    # -- the state machine (loop thread) -------------------------------------------------------
+    def _event(self, event: Event, **why: Any) -> None:
+        """The loop's own news (started, a fault latched, stopped): never refused."""
+        outcome = transition(self.state, event)
+        if isinstance(outcome, Refusal):
+            raise RuntimeError(f"{event} in state {self.state}: {outcome.reason}")
+        self._set_state(outcome, **why)
+
+    def _command_state(self) -> DaemonState:
+        """The state a command meets: ``fault`` as soon as the supervisor has latched one,
+        also in the tick that latched it, before its end makes it the state (the fault is
+        logged only after that tick has written its coils)."""
+        return DaemonState.FAULT if self._sup.fault is not None else self.state
+
+    def _command(self, event: Event, **why: Any) -> DaemonState:
+        """A command's event from the state it meets: the state after it (moved to), or
+        ``CommandError`` with the table's refusal."""
+        current = self._command_state()
+        outcome = self._allowed(event)
+        if outcome is not current:
+            self._set_state(outcome, **why)
+        return outcome
+
+    def _allowed(self, event: Event) -> DaemonState:
+        """Where a command's event leads, without moving; ``CommandError`` if refused."""
+        outcome = transition(self._command_state(), event)
+        if isinstance(outcome, Refusal):
+            raise CommandError(outcome.text(fault=self._fault_description()))
+        return outcome
 
     def _set_state(self, state: DaemonState, **why: Any) -> None:
         if state is self.state:
@@ -160,7 +176,7 @@ class Daemon:
         previous = self.state
         self.state = state
         self._state_index = STATES.index(state)
-        self.tick.enabled = state is DaemonState.ENABLED
+        self.tick.enabled = state in DRIVING_STATES
         self._next_publish = 0  # publish at once
         self._log.info("state", state=str(state), previous=str(previous), **why)
         if previous is not DaemonState.STARTING:  # READY=1 carries the first state
@@ -188,7 +204,7 @@ class Daemon:
         t = self.executed * self._dt
         self.executed += 1
         tick = self.tick
-        if self.driver is not None and self.state is DaemonState.ENABLED:
+        if self.driver is not None and tick.enabled:
             self.driver.apply(t, tick.command)
         keep = tick(k, deadline_s)
         if sup.fault is not None and self.state is not DaemonState.FAULT:
@@ -251,7 +267,7 @@ class Daemon:
         sup = self._sup
         self.tick.command.all_off()  # belt and braces: the supervisor forced them off
         self._log.error("fault", code=str(sup.fault), error=sup.message, coils="off")
-        self._set_state(DaemonState.FAULT, code=str(sup.fault))
+        self._event(Event.ESTOP if sup.fault is Fault.ESTOP else Event.FAULT, code=str(sup.fault))
         with contextlib.suppress(HalError):
             self._backend.report_fault(str(sup.fault), estop=sup.fault is Fault.ESTOP)
 
@@ -460,28 +476,26 @@ class Daemon:
         sent = request.get("sent")
         return isinstance(sent, float) and sent < self._signal_estop_s
 
-    def _fault_text(self) -> str:
+    def _fault_description(self) -> str:
         sup = self._sup
-        return f"in fault ({sup.fault}: {sup.message})"
+        return f"{sup.fault}: {sup.message}"
 
     def _enable(self) -> Reply:
-        if self._sup.fault is not None:
-            raise CommandError(f"{self._fault_text()}: reset first")
-        if self.state is not DaemonState.ENABLED:
-            # Hold the pose the fingers are in: nothing moves until a jog.
+        before = self.state
+        state = self._command(Event.ENABLE, by="command")
+        if state is not before:  # hold the pose the fingers are in: nothing moves until a jog
             self._controller.reset(self.tick.measurement)
-            self._set_state(DaemonState.ENABLED, by="command")
-        return {"ok": True, "state": str(self.state)}
+        return state_reply(state)
 
     def _disable(self) -> Reply:
-        if self.state is DaemonState.ENABLED:
-            self._set_state(DaemonState.DISABLED, by="command")
-        return {"ok": True, "state": str(self.state)}
+        return state_reply(self._command(Event.DISABLE, by="command"))
 
     def _reset(self, request: Message) -> Reply | None:
+        current = self._command_state()
+        state = self._allowed(Event.RESET)
+        if state is current:  # no fault latched: nothing done
+            return state_reply(state)
         sup = self._sup
-        if sup.fault is None:
-            return {"ok": True, "state": str(self.state)}
         deadline = request.get("_reset_deadline")
         if deadline is None:  # the first attempt: the operator's reset edge
             sup.release_estop()
@@ -494,17 +508,15 @@ class Daemon:
             with contextlib.suppress(HalError):
                 self._backend.report_fault(None)
             self._log.info("fault_reset", code=fault, error=message)
-            self._set_state(DaemonState.DISABLED, by="reset")
-            return {"ok": True, "state": str(self.state)}
+            self._set_state(state, by="reset")
+            return state_reply(state)
         if time.monotonic() < deadline:
             return None  # try again next tick: e.g. the node's answer to ESTOP CLEAR
         held = ", ".join(sup.causes())
-        return {
-            "ok": False,
-            "error": f"cannot reset: the cause is still present ({held}); "
-            f"latched fault {fault}: {message}",
-            "state": str(self.state),
-        }
+        return error_reply(
+            f"cannot reset: the cause is still present ({held}); latched fault {fault}: {message}",
+            state=current,
+        )
 
     def _jog(self, request: Message) -> Reply:
         finger = request["finger"]
@@ -535,10 +547,7 @@ class Daemon:
             self._controller.check_target_deg(finger, alpha_deg, phi_deg)
         except TargetError as exc:
             raise CommandError(f"jog: {exc}") from None
-        if self._sup.fault is not None:
-            raise CommandError(f"{self._fault_text()}: reset, then enable")
-        if self.state is not DaemonState.ENABLED:
-            raise CommandError("gripper is disabled: enable it first")
+        self._allowed(Event.JOG)
         self._controller.set_target_deg(finger, alpha_deg, phi_deg)
         ref = self._fingers[finger].reference
         ta, tp = polar_deg(ref.target_p1, ref.target_p2)
@@ -554,6 +563,7 @@ class Daemon:
 
     # -- recordings -----------------------------------------------------------------------------
     def _start_recording(self, ticks: int, rid: int) -> Reply:
+        self._allowed(Event.RECORD)
         record = self._record
         if record is None:
             raise CommandError("record: recordings are off (record.max_seconds is 0)")

@@ -14,7 +14,8 @@ from collections.abc import Callable
 from typing import Any, Final
 
 from gripperd.daemon import shared as sh
-from gripperd.daemon.service import FAULTS, STATES, DaemonState, cause_names
+from gripperd.daemon.service import FAULTS, cause_names
+from gripperd.daemon.states import STATES, DaemonState
 from gripperd.display import plane_deg, polar_deg
 from gripperd.loop.stats import shared_max_s, shared_summary
 from hal.model.kinematics import tip_direction_from_tilt
