@@ -162,6 +162,39 @@ def test_malformed_reply_is_a_protocol_error(
     assert fragment in err
 
 
+@pytest.mark.parametrize("argv", [("status",), ("status", "--json")])
+def test_a_reply_with_a_bad_field_is_a_protocol_error_naming_it(
+    capsys: pytest.CaptureFixture[str], sock: Path, fake: FakeGripperd, argv: tuple[str, ...]
+) -> None:
+    def bad_finger() -> dict[str, Any]:
+        status = FakeGripperd.status(fake)
+        status["fingers"][1]["alpha_deg"] = "ten"
+        return status
+
+    fake.status = bad_finger  # type: ignore[method-assign]
+    with FakeServer(sock, fake):
+        code, out, err = run(capsys, sock, *argv)
+    assert (code, out) == (errors.EXIT_PROTOCOL, "")
+    assert "gripperd's reply to status is not the protocol's: fingers[1].alpha_deg: " in err
+    assert "must be a number or null, got 'ten'" in err
+
+
+def test_a_newer_daemons_extra_fields_are_ignored(
+    capsys: pytest.CaptureFixture[str], sock: Path, fake: FakeGripperd
+) -> None:
+    def with_diagnostics() -> dict[str, Any]:
+        return {**FakeGripperd.status(fake), "diagnostics": {"can": {"rx": 1}}, "new": 1}
+
+    fake.status = with_diagnostics  # type: ignore[method-assign]
+    with FakeServer(sock, fake):
+        code, out, _ = run(capsys, sock, "status")
+        assert code == 0
+        assert out.startswith("state      disabled (backend fake")
+        code, out, _ = run(capsys, sock, "status", "--json")
+    assert code == 0
+    assert json.loads(out)["diagnostics"] == {"can": {"rx": 1}}  # passed on as it came
+
+
 def test_reply_without_end_is_a_protocol_error(sock: Path) -> None:
     with (
         FakeServer(sock, always(b"x" * (2 << 20))),
@@ -242,7 +275,7 @@ def test_refused_reply_raises_with_reply(sock: Path) -> None:
         with pytest.raises(errors.RefusedError) as info:
             c.command("reset")
     assert info.value.error == "nope"
-    assert info.value.reply["state"] == "fault"
+    assert info.value.reply.state == "fault"
 
 
 # ----------------------------------------------------------------------------- trust
@@ -612,7 +645,12 @@ def test_fault_is_shown_with_its_message(
     capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
 ) -> None:
     fake.state = "fault"
-    fake.fault = {"code": "measurement_range", "message": "finger 1: LVDT 2", "cause_active": True}
+    fake.fault = {
+        "code": "measurement_range",
+        "message": "finger 1: LVDT 2",
+        "cause_active": True,
+        "causes": ["measurement"],
+    }
     _, out, _ = run(capsys, sock, "status")
     assert "fault      measurement_range: finger 1: LVDT 2 (cause still present" in out
 
@@ -770,14 +808,19 @@ def test_jog_wait_fault_and_other_target(
         calls += 1
         if calls == 2:
             fake.state = "fault"
-            fake.fault = {"code": "coil_duty", "message": "finger 1: coil 2 on too long"}
+            fake.fault = {
+                "code": "coil_duty",
+                "message": "finger 1: coil 2 on too long",
+                "cause_active": False,
+                "causes": [],
+            }
         return original()
 
     fake.status = status_then_fault  # type: ignore[method-assign]
     argv = ("jog", "1", "--dx", "1", "--dy", "0", "--wait", "--interval", "0.01")
     code, _, err = run(capsys, sock, *argv)
     assert code == 1
-    assert "gripperd is in fault (coil_duty: finger 1: coil 2 on too long)" in err
+    assert "gripperd is in fault (coil_duty: finger 1: coil 2 on too long (cause gone" in err
     fake.status = original  # type: ignore[method-assign]
     fake.state, fake.fault = "enabled", None
 

@@ -258,7 +258,8 @@ def test_session_survives_the_daemon_closing_idle_clients(sock: Path) -> None:
         assert "connection was lost before gripperd answered jog: not repeated" in s.message
         assert not s.done
         s.refresh()
-        assert s.status["state"] == "enabled"
+        assert s.status is not None
+        assert s.status.state == "enabled"
         jogs = [r for r in srv.requests() if r["cmd"] == "jog"]
     assert [(r["dx_deg"], r["dy_deg"]) for r in jogs] == [(1.0, 0.0), (0.0, 1.0)]  # once each
     assert fake.target[0] == pytest.approx([11.0, 0.0])  # the lost one was not applied

@@ -236,7 +236,12 @@ class FakeGripperd:
             return {"ok": True, "state": self.state}
         if cmd == "estop":
             self.state = "fault"
-            self.fault = {"code": "estop", "message": "operator e-stop", "cause_active": False}
+            self.fault = {
+                "code": "estop",
+                "message": "operator e-stop",
+                "cause_active": False,
+                "causes": ["estop"],
+            }
             return {"ok": True, "state": "fault"}
         if cmd == "reset":
             if self.state == "fault":
@@ -275,7 +280,14 @@ class FakeGripperd:
             }
         self.target[finger] = [alpha, phi]
         self.pending[finger] = self.settle_after if self.settle_after is not None else -1
-        return {"ok": True, "finger": finger, "target_alpha_deg": alpha, "target_phi_deg": phi}
+        return {
+            "ok": True,
+            "finger": finger,
+            "target_alpha_deg": alpha,
+            "target_phi_deg": self._phi(alpha, phi),
+            "target_x_deg": alpha * math.cos(math.radians(phi)),
+            "target_y_deg": alpha * math.sin(math.radians(phi)),
+        }
 
     def record(self, r: dict[str, Any]) -> dict[str, Any]:
         assert self.record_dir is not None
@@ -304,12 +316,18 @@ class FakeGripperd:
                 path = Path(rec["path"])
                 if self.record_error is None:
                     path.write_text(recording_csv(), encoding="utf-8")
-                    self.recording = {"active": False, "path": rec["path"], "rows": 6}
-                    self.recording["error"] = None
+                    self.recording = {
+                        "active": False,
+                        "path": rec["path"],
+                        "seconds": rec["seconds"],
+                        "rows": 6,
+                        "error": None,
+                    }
                 else:
                     self.recording = {
                         "active": False,
                         "path": rec["path"],
+                        "seconds": rec["seconds"],
                         "rows": 0,
                         "error": self.record_error,
                     }
@@ -340,6 +358,8 @@ class FakeGripperd:
                     "target_phi_deg": self._phi(ta, tp),
                     "x_deg": a * math.cos(math.radians(p)),
                     "y_deg": a * math.sin(math.radians(p)),
+                    "ref_x_deg": ra * math.cos(math.radians(rp)),
+                    "ref_y_deg": ra * math.sin(math.radians(rp)),
                     "target_x_deg": ta * math.cos(math.radians(tp)),
                     "target_y_deg": ta * math.sin(math.radians(tp)),
                     "error_deg": err,
@@ -354,9 +374,22 @@ class FakeGripperd:
             "uptime_s": 1.5,
             "fault": self.fault,
             "fingers": fingers,
-            "loop": {"rate_hz": 500.0, "ticks": 750, "overruns": 0, "skipped": 0},
+            "loop": {
+                "rate_hz": 500.0,
+                "ticks": 750,
+                "overruns": 0,
+                "skipped": 0,
+                **dict.fromkeys(
+                    (f"{what}_{p}_us" for what in ("lateness", "compute") for p in _PERCENTILES),
+                    12.5,
+                ),
+                "age_s": 0.001,
+            },
             "recording": self.recording,
         }
+
+
+_PERCENTILES: Final = ("p50", "p99", "max")
 
 
 def recording_text(rows: Iterable[Mapping[str, float]]) -> str:

@@ -13,6 +13,10 @@ the timeout.  A connection the daemon closed since the last reply (it drops idle
 is noticed before the next request, which then goes out on a new connection; a request
 whose connection is lost before its reply is repeated once only by ``command_again``,
 for requests that may be repeated (``status``).
+
+``status``, ``change_state``, ``jog`` and ``record`` return the typed replies of
+``gripperd.protocol.replies``; a reply that is not the protocol's is a ``ProtocolError``
+that names the bad field.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import stat
 import time
 from collections.abc import Mapping
 from types import TracebackType
-from typing import Any, Final, Self
+from typing import Any, Final, Self, TypeVar
 
 from gripperd.gripperctl.errors import (
     ConnectionLostError,
@@ -42,8 +46,18 @@ from gripperd.gripperctl.errors import (
     UsageError,
 )
 from gripperd.gripperctl.trust import check_peer, check_place
+from gripperd.protocol.replies import (
+    ErrorReply,
+    JogReply,
+    RecordReply,
+    Reply,
+    ReplyError,
+    StateReply,
+    StatusReply,
+    parse_reply,
+)
 
-Reply = dict[str, Any]
+T = TypeVar("T")
 
 DEFAULT_TIMEOUT_S: Final = 5.0
 """Longest wait for a connection or for one reply, in seconds."""
@@ -210,7 +224,7 @@ class ControlClient:
         """``call({"cmd": cmd, **args})``; an ``ok: false`` reply raises ``RefusedError``."""
         reply = self.call({"cmd": cmd, **args})
         if reply["ok"] is not True:
-            raise RefusedError(cmd, reply)
+            raise RefusedError(cmd, typed(ErrorReply, cmd, reply))
         return reply
 
     def command_again(self, cmd: str, **args: Any) -> Reply:
@@ -225,6 +239,27 @@ class ControlClient:
         except ConnectionLostError:
             self.close()
             return self.command(cmd, **args)
+
+    # ------------------------------------------------------------------ typed commands
+
+    def status(self) -> StatusReply:
+        """``status`` (repeated once if its connection is lost: see ``command_again``)."""
+        return typed(StatusReply, "status", self.command_again("status"))
+
+    def change_state(self, cmd: str) -> StateReply:
+        """``enable``, ``disable``, ``estop`` or ``reset``: the state after it."""
+        return typed(StateReply, cmd, self.command(cmd))
+
+    def jog(self, finger: int, **target: float) -> JogReply:
+        """``jog`` with ``alpha_deg`` and ``phi_deg``, or ``dx_deg`` and ``dy_deg``."""
+        return typed(JogReply, "jog", self.command("jog", finger=finger, **target))
+
+    def record(self, seconds: float, name: str | None = None) -> RecordReply:
+        """``record``: where the daemon writes the file (``name``: None for its default)."""
+        args: dict[str, Any] = {"seconds": seconds}
+        if name is not None:
+            args["name"] = name
+        return typed(RecordReply, "record", self.command("record", **args))
 
     def _read_line(self, sock: socket.socket, deadline: float) -> bytes:
         while True:
@@ -277,6 +312,14 @@ class ControlClient:
         if not isinstance(value.get("ok"), bool):
             raise ProtocolError(f'gripperd\'s reply has no boolean "ok": {shown!r}')
         return value
+
+
+def typed(cls: type[T], cmd: str, reply: Reply) -> T:
+    """``reply`` (to ``cmd``) as ``cls``, or ``ProtocolError`` naming its bad field."""
+    try:
+        return parse_reply(cls, reply)
+    except ReplyError as exc:
+        raise ProtocolError(f"gripperd's reply to {cmd} is not the protocol's: {exc}") from None
 
 
 def _hung_up(sock: socket.socket) -> bool:

@@ -8,9 +8,10 @@ traceback.
 
 from __future__ import annotations
 
-from typing import Any, Final
+from typing import Final
 
 from gripperd.errors import GripperdError
+from gripperd.protocol.replies import ErrorReply
 
 EXIT_OK: Final = 0
 """The command was done (``jog --wait``: the finger settled)."""
@@ -28,7 +29,8 @@ EXIT_PERMISSION: Final = 4
 EXIT_WAIT_TIMEOUT: Final = 5
 """A wait ran out of time: ``jog --wait`` (not settled) or ``record`` (file not written)."""
 EXIT_PROTOCOL: Final = 6
-"""The daemon's reply is not the protocol's (not one JSON object line with ``"ok"``)."""
+"""The daemon's reply is not the protocol's: not one JSON object line with ``"ok"``, or a
+field not as ``gripperd.protocol.replies`` declares it."""
 EXIT_UNTRUSTED: Final = 7
 """The control socket is somewhere an impostor could have put it (a directory others can
 write to, an owner that does not match), or another user listens on it: nothing was sent
@@ -45,7 +47,8 @@ exit codes:
   3    cannot reach gripperd: not running, no reply within --timeout, connection lost
   4    permission denied (control socket: join its group; recording file)
   5    wait timed out (jog --wait, record)
-  6    protocol error: a reply that is not one JSON object line with "ok"
+  6    protocol error: a reply that is not one JSON object line with "ok",
+       or a field of it that is not the protocol's (the message names it)
   7    untrusted socket: in a directory others can write to, or owned or served
        by another user than its directory's owner; nothing was sent
   130  interrupted (Ctrl-C)"""
@@ -110,8 +113,8 @@ class RefusedError(CtlError):
 
     exit_code = EXIT_REFUSED
 
-    def __init__(self, cmd: str, reply: dict[str, Any]) -> None:
+    def __init__(self, cmd: str, reply: ErrorReply) -> None:
         self.cmd = cmd
         self.reply = reply
-        self.error = str(reply.get("error") or "no reason given")
+        self.error = reply.error or "no reason given"
         super().__init__(f"gripperd refused {cmd}: {self.error}")

@@ -24,9 +24,9 @@ import sys
 import time
 from collections.abc import Callable
 from types import FrameType
-from typing import Any, Final, TextIO
+from typing import Any, Final, TextIO, TypeVar
 
-from gripperd.gripperctl.client import ControlClient, Reply
+from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.context import Context
 from gripperd.gripperctl.errors import (
     EXIT_INTERRUPTED,
@@ -43,7 +43,10 @@ from gripperd.gripperctl.errors import (
 from gripperd.gripperctl.render import fault_text, num, phi_cell
 from gripperd.gripperctl.terminal import RawTerminal
 from gripperd.gripperctl.tilt import polar_pose, pose_xy
+from gripperd.protocol.replies import DaemonState, FingerStatus, JogReply, StateReply, StatusReply
 from hal.types import N_FINGERS
+
+T = TypeVar("T")
 
 STEPS_DEG: Final = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 """The steps ``+``/``-`` go through, degrees."""
@@ -73,7 +76,7 @@ class JogSession:
         self.client = client
         self.finger = finger
         self.step_deg = step_deg
-        self.status: Reply = {}
+        self.status: StatusReply | None = None
         self.message = "ready"
         self.done = False
         self.exit_code = EXIT_OK
@@ -82,7 +85,7 @@ class JogSession:
     def refresh(self) -> None:
         """Fetch a new status (a refused one, e.g. a loop timeout, keeps the last)."""
         try:
-            self.status = self.client.command_again("status")
+            self.status = self.client.status()
         except RefusedError as exc:
             self.message = f"status refused: {exc.error}"
 
@@ -107,7 +110,11 @@ class JogSession:
             self.estop()
         elif key in ("e", "d", "r"):
             cmd = {"e": "enable", "d": "disable", "r": "reset"}[key]
-            self._command(cmd, lambda reply: f"{cmd}: state {reply.get('state')}")
+
+            def changed(reply: StateReply) -> str:
+                return f"{cmd}: state {reply.state}"
+
+            self._command(cmd, lambda: self.client.change_state(cmd), changed)
         elif key in ("q", "Q", "ctrl-d"):
             self.done = True
         elif key in ("ctrl-c", "ctrl-\\"):
@@ -128,31 +135,31 @@ class JogSession:
     def _jog(self, dx: float, dy: float) -> None:
         f = self.finger
 
-        def done(reply: Reply) -> str:
+        def done(reply: JogReply) -> str:
             self.jogs += 1
             return (
                 f"jog finger {f} dx {dx:+g} dy {dy:+g}: target alpha "
-                f"{num(reply.get('target_alpha_deg'))} phi {phi_cell(reply, 'target_')}"
+                f"{num(reply.target_alpha_deg)} phi {phi_cell(reply.target)}"
             )
 
-        self._command("jog", done, finger=f, dx_deg=dx, dy_deg=dy)
+        self._command("jog", lambda: self.client.jog(f, dx_deg=dx, dy_deg=dy), done)
 
     def estop(self) -> None:
         """Send ``estop``; if the connection is gone, once more on a new connection."""
         try:
             try:
-                reply = self.client.command("estop")
+                reply = self.client.change_state("estop")
             except UnreachableError:
                 self.client.close()
-                reply = self.client.command("estop")  # raises again when the daemon is gone
+                reply = self.client.change_state("estop")  # raises again when it is gone
         except RefusedError as exc:
             self.message = f"E-STOP NOT CONFIRMED: {exc.error}; press space again"
             return
-        self.message = f"E-STOP: state {reply.get('state')}; r resets, then e enables"
+        self.message = f"E-STOP: state {reply.state}; r resets, then e enables"
 
-    def _command(self, cmd: str, describe: Callable[[Reply], str], **args: Any) -> None:
+    def _command(self, cmd: str, send: Callable[[], T], describe: Callable[[T], str]) -> None:
         try:
-            reply = self.client.command(cmd, **args)
+            reply = send()
         except RefusedError as exc:
             self.message = f"{cmd} refused: {exc.error}"
             return
@@ -171,24 +178,29 @@ class JogSession:
         """The status area: state and fault, one row per finger, the last message."""
         s = self.status
         rows = [
-            f"state {s.get('state', '?')}   step {self.step_deg:g} deg   "
-            f"fault: {fault_text(s.get('fault'))}",
+            f"state {s.state if s is not None else '?'}   step {self.step_deg:g} deg   "
+            f"fault: {fault_text(s.fault if s is not None else None)}",
             "   finger   alpha     phi       x       y   tgt x   tgt y  coil  settled",
         ]
-        fingers = s.get("fingers")
+        fingers = s.fingers if s is not None else ()
         for i in range(N_FINGERS):
-            f = fingers[i] if isinstance(fingers, list) and i < len(fingers) else {}
-            f = f if isinstance(f, dict) else {}
             mark = ">" if i == self.finger else " "
-            tx, ty = pose_xy(f, "target_") or (None, None)
-            rows.append(
-                f" {mark} {i:>6} {num(f.get('alpha_deg')):>7} {phi_cell(f):>7}"
-                f" {num(f.get('x_deg')):>7} {num(f.get('y_deg')):>7}"
-                f" {num(tx):>7} {num(ty):>7}"
-                f" {num(f.get('coil'), 'd'):>5}  {'yes' if f.get('settled') is True else 'no'}"
-            )
+            rows.append(f" {mark} {i:>6} " + _finger_cells(fingers[i] if fingers else None))
         rows.append(f"> {self.message}")
         return [r[: max(10, width - 1)] for r in rows]
+
+
+def _finger_cells(f: FingerStatus | None) -> str:
+    """A finger's row of the status area (all ``-`` before the first status)."""
+    if f is None:
+        return " ".join(f"{'-':>7}" for _ in range(6)) + f" {'-':>5}  no"
+    tx, ty = pose_xy(f.target) or (None, None)
+    return (
+        f"{num(f.alpha_deg):>7} {phi_cell(f.measured):>7}"
+        f" {num(f.x_deg):>7} {num(f.y_deg):>7}"
+        f" {num(tx):>7} {num(ty):>7}"
+        f" {num(f.coil, 'd'):>5}  {'yes' if f.settled else 'no'}"
+    )
 
 
 def hold_in_place(client: ControlClient) -> str:
@@ -197,31 +209,29 @@ def hold_in_place(client: ControlClient) -> str:
     Returns what was done, in words.  Raises ``UnreachableError`` / ``ProtocolError`` when
     nothing can be sent.
     """
-    status = client.command_again("status")
-    state = status.get("state")
-    if state == "fault":
+    status = client.status()
+    state = status.state
+    if state is DaemonState.FAULT:
         return "gripperd is in fault: every coil is off, no finger is driven"
-    if state != "enabled":
+    if state is not DaemonState.ENABLED:
         return f"gripperd is {state}: no finger is driven"
     failed: list[str] = []
-    fingers = status.get("fingers")
-    for i in range(N_FINGERS):
-        f = fingers[i] if isinstance(fingers, list) and i < len(fingers) else None
-        pose = polar_pose(f)  # from x/y where phi is not defined (near the centre)
+    for i, f in enumerate(status.fingers):
+        pose = polar_pose(f.measured)  # from x/y where phi is not defined (near the centre)
         if pose is None:
             failed.append(f"finger {i}: its pose is unknown")
             continue
         alpha, phi = pose
         try:
-            client.command("jog", finger=i, alpha_deg=alpha, phi_deg=phi)
+            client.jog(i, alpha_deg=alpha, phi_deg=phi)
         except RefusedError as exc:
             failed.append(f"finger {i}: {exc.error}")
     if not failed:
         return "every finger re-targeted to its measured pose: they hold where they are"
-    reply = client.command("disable")
+    reply = client.change_state("disable")
     return (
         f"could not re-target {'; '.join(failed)}; disabled instead (state "
-        f"{reply.get('state')}, every coil off)"
+        f"{reply.state}, every coil off)"
     )
 
 

@@ -15,17 +15,12 @@ import time
 from typing import Any, Final
 
 from gripperd.gripperctl import argtypes
-from gripperd.gripperctl.client import ControlClient, Reply
+from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.context import Context
-from gripperd.gripperctl.errors import (
-    EXIT_OK,
-    CtlError,
-    ProtocolError,
-    UsageError,
-    WaitTimeoutError,
-)
+from gripperd.gripperctl.errors import EXIT_OK, CtlError, UsageError, WaitTimeoutError
 from gripperd.gripperctl.render import fault_text, num, pose_text
-from gripperd.gripperctl.tilt import Point, distance_at_most_deg, distance_deg, pose_xy
+from gripperd.gripperctl.tilt import distance_at_most_deg, distance_deg, pose_xy
+from gripperd.protocol.replies import DaemonState, FingerStatus, JogReply, StatusReply
 
 SAME_TARGET_DEG: Final = 0.05
 """Two targets closer than this in the tilt plane are the same (the daemon may round)."""
@@ -133,85 +128,72 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
             ctx, first_finger=args.finger or 0, step_deg=args.step, interval_s=args.interval
         )
     request = jog_request(args)
+    finger = int(request.pop("finger"))
+    del request["cmd"]
     with ctx.client() as client:
-        reply = client.command("jog", **{k: v for k, v in request.items() if k != "cmd"})
-        finger = int(request["finger"])
-        ctx.print(f"finger {finger}: target {pose_text(reply, 'target_')}")
+        reply = client.jog(finger, **request)
+        ctx.print(f"finger {finger}: target {pose_text(reply.target)}")
         if not args.wait:
             return EXIT_OK
         status = wait_settled(
             client, finger, reply, args.wait_timeout, args.tolerance, args.interval
         )
-    f = status["fingers"][finger]
-    ctx.print(f"finger {finger}: settled at {pose_text(f)} (error {num(f.get('error_deg'))} deg)")
+    f = status.fingers[finger]
+    ctx.print(f"finger {finger}: settled at {pose_text(f.measured)} (error {num(f.error_deg)} deg)")
     return EXIT_OK
 
 
 def wait_settled(
     client: ControlClient,
     finger: int,
-    jog_reply: Reply,
+    jog_reply: JogReply,
     timeout_s: float,
     tolerance_deg: float | None,
     interval_s: float,
-) -> Reply:
+) -> StatusReply:
     """Poll ``status`` until ``finger`` is settled on the target of ``jog_reply``.
 
     Returns the status reply that showed it settled.  Raises ``WaitTimeoutError`` after
     ``timeout_s`` seconds, ``CtlError`` (exit 1) on a fault, a disable or another target.
     The first poll is one ``interval_s`` after the jog, so it never sees a tick from before.
     """
-    ours = _target_xy(jog_reply)
+    ours = pose_xy(jog_reply.target)
     deadline = time.monotonic() + timeout_s
     while True:
         time.sleep(min(interval_s, max(0.0, deadline - time.monotonic())))
-        status = client.command_again("status")
-        state = status.get("state")
-        if state == "fault":
+        status = client.status()
+        if status.state is DaemonState.FAULT:
             raise CtlError(
                 f"finger {finger} will not settle: gripperd is in fault "
-                f"({fault_text(status.get('fault'))})"
+                f"({fault_text(status.fault)})"
             )
-        if state != "enabled":
-            raise CtlError(f"finger {finger} will not settle: gripperd is {state} now")
-        f = _finger(status, finger)
-        target = pose_xy(f, "target_")
+        if status.state is not DaemonState.ENABLED:
+            raise CtlError(f"finger {finger} will not settle: gripperd is {status.state} now")
+        f = status.fingers[finger]
+        target = pose_xy(f.target)
         if ours is not None and target is not None and distance_deg(ours, target) > SAME_TARGET_DEG:
             raise CtlError(
                 f"finger {finger} was given another target while waiting "
-                f"({pose_text(f, 'target_')}; by another client?)"
+                f"({pose_text(f.target)}; by another client?)"
             )
         if _settled(f, tolerance_deg):
             return status
         if time.monotonic() >= deadline:
             raise WaitTimeoutError(
                 f"finger {finger} did not settle within {timeout_s:g} s: error "
-                f"{num(f.get('error_deg'))} deg (at {pose_text(f)}, target "
-                f"{pose_text(f, 'target_')})"
+                f"{num(f.error_deg)} deg (at {pose_text(f.measured)}, target "
+                f"{pose_text(f.target)})"
             )
 
 
-def _target_xy(jog_reply: Reply) -> Point | None:
-    """The target's point of a jog reply (None: its direction not given, near the centre)."""
-    return pose_xy(jog_reply, "target_")
-
-
-def _finger(status: Reply, finger: int) -> dict[str, Any]:
-    fingers = status.get("fingers")
-    if isinstance(fingers, list) and finger < len(fingers) and isinstance(fingers[finger], dict):
-        item: dict[str, Any] = fingers[finger]
-        return item
-    raise ProtocolError(f"gripperd's status has no finger {finger}")
-
-
-def _settled(f: dict[str, Any], tolerance_deg: float | None) -> bool:
+def _settled(f: FingerStatus, tolerance_deg: float | None) -> bool:
     if tolerance_deg is None:
-        return f.get("settled") is True
-    target = pose_xy(f, "target_")
+        return f.settled
+    target = pose_xy(f.target)
     if target is None:
         return False
-    for prefix in ("", "ref_"):
-        d = distance_at_most_deg(f, prefix, target)
+    for pose in (f.measured, f.ref):
+        d = distance_at_most_deg(pose, target)
         if d is None or d > tolerance_deg:
             return False
     return True

@@ -30,8 +30,7 @@ from gripperd.gripperctl.errors import (
     UsageError,
     WaitTimeoutError,
 )
-from gripperd.gripperctl.render import num
-from gripperd.gripperctl.tilt import is_number
+from gripperd.gripperctl.render import num, recording_text
 from gripperd.progress import Progress
 
 POLL_S: Final = 0.2
@@ -87,15 +86,12 @@ def add_parser(sub: Any) -> None:
 def handle(args: argparse.Namespace, ctx: Context) -> int:
     dest = Path(args.file)
     check_destination(dest)
-    request: dict[str, Any] = {"seconds": args.seconds}
-    if args.name is not None:
-        request["name"] = args.name
     with ctx.client() as client:
-        reply = client.command("record", **request)
-        source = str(reply.get("path") or "")
+        reply = client.record(args.seconds, args.name)
+        source = reply.path
         if not source:
             raise CtlError("gripperd accepted the recording but did not say where it goes")
-        seconds = float(reply.get("seconds") or args.seconds)
+        seconds = reply.seconds or args.seconds
         ctx.print(f"recording {seconds:g} s to {source} ...")
         progress = Progress("record", seconds, stream=ctx.err, enabled=not args.quiet)
         try:
@@ -131,22 +127,22 @@ def wait_written(
     """
     deadline = time.monotonic() + timeout_s
     while True:
-        recording = client.command_again("status").get("recording")
-        if isinstance(recording, dict) and recording.get("path") == path:
-            elapsed = recording.get("elapsed_s")
-            if progress is not None and recording.get("active") and is_number(elapsed):
-                writing = float(elapsed) >= progress.total_s
-                progress.update(float(elapsed), "writing the file" if writing else "")
-            if recording.get("active") is False:
-                if recording.get("error"):
-                    raise CtlError(f"the recording failed: {recording['error']} ({path})")
-                rows = recording.get("rows")
-                return rows if isinstance(rows, int) else None
+        recording = client.status().recording
+        if recording is not None and recording.path == path:
+            elapsed = recording.elapsed_s
+            if progress is not None and recording.active and elapsed is not None:
+                writing = elapsed >= progress.total_s
+                progress.update(elapsed, "writing the file" if writing else "")
+            if not recording.active:
+                if recording.error:
+                    raise CtlError(f"the recording failed: {recording.error} ({path})")
+                return recording.rows
         elif os.path.exists(path):
             return None  # ours was written and another recording has started since
         else:
             raise CtlError(
-                f"gripperd's status no longer shows the recording to {path}: {recording!r}"
+                f"gripperd's status no longer shows the recording to {path}: "
+                f"{recording_text(recording)}"
             )
         if time.monotonic() >= deadline:
             raise WaitTimeoutError(f"gripperd did not write {path} within {timeout_s:g} s")

@@ -1,22 +1,28 @@
 """Text for people: a ``status`` reply as a table, and one-line summaries.
 
-The renderers take the reply as the daemon sent it (angles in degrees, times in seconds)
-and never fail on a missing or ``null`` field: it shows as ``-``.  phi shows only where
-it is defined, from ``gripperd.display.PHI_MIN_ALPHA_DEG`` of tilt up (whatever the daemon
-sent: an older one sends a phi for a straight finger too); x and y say where the finger
-is near the centre.
+The renderers take the typed replies of ``gripperd.protocol.replies`` (angles in
+degrees, times in seconds), checked when they arrived; a ``null`` shows as ``-``.  phi
+shows only where it is defined, from ``gripperd.display.PHI_MIN_ALPHA_DEG`` of tilt up
+(whatever the daemon sent); x and y say where the finger is near the centre.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from typing import Any
+from collections.abc import Callable
 
 from gripperd.display import PHI_MIN_ALPHA_DEG
 from gripperd.gripperctl.tilt import is_number
+from gripperd.protocol.replies import (
+    FaultStatus,
+    FingerStatus,
+    LoopStatus,
+    Pose,
+    RecordingStatus,
+    StatusReply,
+)
 
 
-def num(value: Any, fmt: str = ".2f") -> str:
+def num(value: object, fmt: str = ".2f") -> str:
     """``value`` formatted, or ``-`` when it is null or not a (finite) number; no ``-0.00``."""
     if not is_number(value):
         return "-"
@@ -26,110 +32,94 @@ def num(value: Any, fmt: str = ".2f") -> str:
     return text[1:] if text.startswith("-") and not text.strip("-0.") else text
 
 
-def phi_cell(finger: Mapping[str, Any], prefix: str = "") -> str:
-    """The phi of pose ``prefix`` (``""``, ``"ref_"``, ``"target_"``), ``-`` if undefined."""
-    alpha: Any = finger.get(f"{prefix}alpha_deg")
+def phi_cell(pose: Pose) -> str:
+    """The phi of a pose, ``-`` where it is not defined."""
+    alpha = pose.alpha_deg
     if not (is_number(alpha) and alpha >= PHI_MIN_ALPHA_DEG):
         return "-"
-    return num(finger.get(f"{prefix}phi_deg"), ".1f")
+    return num(pose.phi_deg, ".1f")
 
 
-def pose_text(finger: Mapping[str, Any], prefix: str = "") -> str:
+def pose_text(pose: Pose) -> str:
     """``alpha 20.00 phi 60.0 deg``; near the centre ``alpha 0.40 phi - deg (x 0.28 y 0.28)``."""
-    text = f"alpha {num(finger.get(f'{prefix}alpha_deg'))} phi {phi_cell(finger, prefix)} deg"
-    if phi_cell(finger, prefix) == "-":
-        x, y = finger.get(f"{prefix}x_deg"), finger.get(f"{prefix}y_deg")
+    text = f"alpha {num(pose.alpha_deg)} phi {phi_cell(pose)} deg"
+    if phi_cell(pose) == "-":
+        x, y = pose.x_deg, pose.y_deg
         if is_number(x) and is_number(y):
             text += f" (x {num(x)} y {num(y)})"
     return text
 
 
-def _cell(key: str, fmt: str) -> Callable[[Mapping[str, Any]], str]:
-    return lambda finger: num(finger.get(key), fmt)
+Cell = Callable[[FingerStatus], str]
 
-
-def _phi(prefix: str) -> Callable[[Mapping[str, Any]], str]:
-    return lambda finger: phi_cell(finger, prefix)
-
-
-_COLUMNS = (
-    ("finger", _cell("finger", "d"), 6),
-    ("alpha", _cell("alpha_deg", ".2f"), 7),
-    ("phi", _phi(""), 7),
-    ("ref a", _cell("ref_alpha_deg", ".2f"), 7),
-    ("ref phi", _phi("ref_"), 7),
-    ("tgt a", _cell("target_alpha_deg", ".2f"), 7),
-    ("tgt phi", _phi("target_"), 7),
-    ("x", _cell("x_deg", ".2f"), 7),
-    ("y", _cell("y_deg", ".2f"), 7),
-    ("error", _cell("error_deg", ".2f"), 6),
-    ("coil", _cell("coil", "d"), 4),
+_COLUMNS: tuple[tuple[str, Cell, int], ...] = (
+    ("finger", lambda f: num(f.finger, "d"), 6),
+    ("alpha", lambda f: num(f.alpha_deg), 7),
+    ("phi", lambda f: phi_cell(f.measured), 7),
+    ("ref a", lambda f: num(f.ref_alpha_deg), 7),
+    ("ref phi", lambda f: phi_cell(f.ref), 7),
+    ("tgt a", lambda f: num(f.target_alpha_deg), 7),
+    ("tgt phi", lambda f: phi_cell(f.target), 7),
+    ("x", lambda f: num(f.x_deg), 7),
+    ("y", lambda f: num(f.y_deg), 7),
+    ("error", lambda f: num(f.error_deg), 6),
+    ("coil", lambda f: num(f.coil, "d"), 4),
 )
 
 
-def fault_text(fault: Any) -> str:
+def fault_text(fault: FaultStatus | None) -> str:
     """``none``, or ``code: message`` and whether a reset would be refused now."""
-    if not isinstance(fault, Mapping):
+    if fault is None:
         return "none"
-    text = f"{fault.get('code', '?')}: {fault.get('message', '')}".rstrip(": ")
-    if fault.get("cause_active") is True:
+    text = f"{fault.code}: {fault.message}".rstrip(": ")
+    if fault.cause_active:
         return f"{text} (cause still present: reset would be refused)"
-    if fault.get("cause_active") is False:
-        return f"{text} (cause gone: `gripperctl reset` clears it)"
-    return text
+    return f"{text} (cause gone: `gripperctl reset` clears it)"
 
 
-def recording_text(recording: Any) -> str:
+def recording_text(recording: RecordingStatus | None) -> str:
     """The ``recording`` field of a status reply in words."""
-    if not isinstance(recording, Mapping):
+    if recording is None:
         return "none"
-    path = recording.get("path", "?")
-    if recording.get("active"):
+    path = recording.path
+    if recording.active:
         return (
-            f"recording {num(recording.get('elapsed_s'), '.1f')} / "
-            f"{num(recording.get('seconds'), '.1f')} s to {path}"
+            f"recording {num(recording.elapsed_s, '.1f')} / "
+            f"{num(recording.seconds, '.1f')} s to {path}"
         )
-    if recording.get("error"):
-        return f"last recording failed: {recording['error']} ({path})"
-    return f"last: {path}, {num(recording.get('rows'), 'd')} rows"
+    if recording.error:
+        return f"last recording failed: {recording.error} ({path})"
+    return f"last: {path}, {num(recording.rows, 'd')} rows"
 
 
-def loop_text(loop: Any) -> str:
+def loop_text(loop: LoopStatus) -> str:
     """The ``loop`` figures in one line (rate in Hz, times in microseconds)."""
-    if not isinstance(loop, Mapping):
-        return "-"
-    g = loop.get
     return (
-        f"{num(g('rate_hz'), '.0f')} Hz, {num(g('ticks'), 'd')} ticks, "
-        f"{num(g('overruns'), 'd')} overruns, {num(g('skipped'), 'd')} skipped; "
-        f"lateness p50/p99/max {num(g('lateness_p50_us'), '.1f')}/"
-        f"{num(g('lateness_p99_us'), '.1f')}/{num(g('lateness_max_us'), '.1f')} us; "
-        f"compute p50/p99/max {num(g('compute_p50_us'), '.1f')}/"
-        f"{num(g('compute_p99_us'), '.1f')}/{num(g('compute_max_us'), '.1f')} us"
+        f"{num(loop.rate_hz, '.0f')} Hz, {num(loop.ticks, 'd')} ticks, "
+        f"{num(loop.overruns, 'd')} overruns, {num(loop.skipped, 'd')} skipped; "
+        f"lateness p50/p99/max {num(loop.lateness_p50_us, '.1f')}/"
+        f"{num(loop.lateness_p99_us, '.1f')}/{num(loop.lateness_max_us, '.1f')} us; "
+        f"compute p50/p99/max {num(loop.compute_p50_us, '.1f')}/"
+        f"{num(loop.compute_p99_us, '.1f')}/{num(loop.compute_max_us, '.1f')} us"
     )
 
 
-def status_table(status: Mapping[str, Any]) -> str:
+def status_table(status: StatusReply) -> str:
     """A ``status`` reply as a few lines of text: state, fault, fingers, loop, recording."""
     lines = [
-        f"state      {status.get('state', '?')} (backend {status.get('backend', '?')}, "
-        f"up {num(status.get('uptime_s'), '.1f')} s)",
-        f"fault      {fault_text(status.get('fault'))}",
+        f"state      {status.state} (backend {status.backend}, up {num(status.uptime_s, '.1f')} s)",
+        f"fault      {fault_text(status.fault)}",
         "",
         "  ".join(title.rjust(width) for title, _, width in _COLUMNS) + "  settled",
     ]
-    fingers = status.get("fingers")
-    for finger in fingers if isinstance(fingers, list) else []:
-        if not isinstance(finger, Mapping):
-            continue
+    for finger in status.fingers:
         cells = [cell(finger).rjust(width) for _, cell, width in _COLUMNS]
-        settled = finger.get("settled")
-        cells.append("yes" if settled is True else "no" if settled is False else "-")
+        cells.append("yes" if finger.settled else "no")
         lines.append("  ".join(cells))
     lines += [
         "",
-        f"loop       {loop_text(status.get('loop'))}",
-        f"recording  {recording_text(status.get('recording'))}",
+        f"loop       {loop_text(status.loop)}",
+        f"recording  {recording_text(status.recording)}",
         f"(angles in degrees; x = alpha cos phi, y = alpha sin phi; phi - below "
         f"{PHI_MIN_ALPHA_DEG:g} deg of tilt, where it has no meaning; coil 0: none)",
     ]

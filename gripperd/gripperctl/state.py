@@ -9,6 +9,7 @@ from typing import Any, Final
 from gripperd.gripperctl import argtypes
 from gripperd.gripperctl.context import Context
 from gripperd.gripperctl.errors import EXIT_OK
+from gripperd.protocol.replies import DaemonState
 
 _HELP: Final = {
     "enable": (
@@ -54,21 +55,21 @@ def add_parser(sub: Any) -> None:
 def _handler(cmd: str) -> Callable[[argparse.Namespace, Context], int]:
     def handle(_args: argparse.Namespace, ctx: Context) -> int:
         with ctx.client() as client:
-            reply = client.command(cmd)
-        ctx.print(_outcome(cmd, str(reply.get("state", "?"))))
+            reply = client.change_state(cmd)
+        ctx.print(_outcome(cmd, reply.state))
         return EXIT_OK
 
     return handle
 
 
-def _outcome(cmd: str, state: str) -> str:
+def _outcome(cmd: str, state: DaemonState) -> str:
     if cmd == "estop":
         return (
             f"e-stop latched: state {state}, every coil off; "
             "resume with `gripperctl reset`, then `gripperctl enable`"
         )
-    if cmd == "disable" and state == "fault":
+    if cmd == "disable" and state is DaemonState.FAULT:
         return "state fault (disable does not clear a fault: `gripperctl reset` does)"
-    if cmd == "reset" and state == "disabled":
+    if cmd == "reset" and state is DaemonState.DISABLED:
         return "state disabled, no fault latched; `gripperctl enable` to drive the fingers"
     return f"state {state}"

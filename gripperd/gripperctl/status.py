@@ -8,9 +8,11 @@ import time
 from typing import Any
 
 from gripperd.gripperctl import argtypes
+from gripperd.gripperctl.client import typed
 from gripperd.gripperctl.context import Context
 from gripperd.gripperctl.errors import EXIT_OK
 from gripperd.gripperctl.render import status_table
+from gripperd.protocol.replies import StatusReply
 
 _CLEAR = "\x1b[H\x1b[J"
 
@@ -64,6 +66,7 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
                 if n:
                     time.sleep(args.interval)
                 reply = client.command_again("status")
+                status = typed(StatusReply, "status", reply)  # checked, also for --json
                 n += 1
                 if args.json:
                     ctx.print(json.dumps(reply, separators=(",", ":")))
@@ -72,7 +75,7 @@ def handle(args: argparse.Namespace, ctx: Context) -> int:
                     ctx.out.write(_CLEAR)
                 elif n > 1:
                     ctx.print()
-                ctx.print(status_table(reply))
+                ctx.print(status_table(status))
         except KeyboardInterrupt:
             if not watch:
                 raise
