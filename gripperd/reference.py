@@ -1,17 +1,21 @@
-"""The generated references: config/README.md and docs/scenario-format.md.
+"""The generated references: config/README.md, docs/scenario-format.md, and the tables of
+docs/control-protocol.md.
 
 ``python -m gripperd.reference > config/README.md`` (and ``... scenario >
-docs/scenario-format.md``) regenerate them; a test fails when a committed file is out of
-date, so the documentation always matches the code.
+docs/scenario-format.md``) regenerate them, ``... protocol`` rewrites the generated
+regions of docs/control-protocol.md in place (run from the repository's root); a test
+fails when a committed file is out of date, so the documentation always matches the code.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from gripperd.config.docs import render, section_rows
 from gripperd.config.loader import MAX_TEXT_CHARS
 from gripperd.config.yaml_source import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES
+from gripperd.protocol.docs import render_doc
 from gripperd.scenario.format import Scenario, ScenarioEvent
 from gripperd.schema import GripperdConfig
 
@@ -116,12 +120,25 @@ def render_scenario() -> str:
     )
 
 
+PROTOCOL_DOC = "docs/control-protocol.md"
+
+
+def render_protocol(text: str) -> str:
+    """docs/control-protocol.md (``text``) with its command and reply tables rendered."""
+    return render_doc(text)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Print the configuration reference, or with ``scenario`` the scenario format."""
+    """Print the configuration reference, or with ``scenario`` the scenario format; with
+    ``protocol [FILE]`` rewrite the generated regions of FILE (docs/control-protocol.md)."""
 
     args = sys.argv[1:] if argv is None else argv
     if args == ["scenario"]:
         print(render_scenario(), end="")
+        return
+    if args[:1] == ["protocol"] and len(args) <= 2:
+        path = Path(args[1] if len(args) == 2 else PROTOCOL_DOC)
+        path.write_text(render_protocol(path.read_text(encoding="utf-8")), encoding="utf-8")
         return
     print(render_config(), end="")
 

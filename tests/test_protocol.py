@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import copy
 import json
+import re
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -17,6 +19,7 @@ from gripperd.daemon.commands import protocol_table
 from gripperd.daemon.shared import SharedRegion
 from gripperd.daemon.status import StatusBuilder
 from gripperd.protocol.commands import BY_NAME, COMMANDS
+from gripperd.protocol.docs import BEGIN, END, render_doc
 from gripperd.protocol.replies import (
     DaemonState,
     ErrorReply,
@@ -28,6 +31,9 @@ from gripperd.protocol.replies import (
     describe,
     parse_reply,
 )
+from gripperd.reference import render_protocol
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _finger(i: int) -> dict[str, Any]:
@@ -228,3 +234,41 @@ def test_types_in_words() -> None:
     assert describe(float | None) == "a number or null"
     assert describe(tuple[str, ...]) == "a list of strings"
     assert describe(DaemonState).startswith('one of "starting", ')
+
+
+# ----------------------------------------------------------------------------- the document
+
+
+def test_the_protocol_reference_is_up_to_date() -> None:
+    """docs/control-protocol.md's command table and reply fields are generated."""
+    committed = (ROOT / "docs" / "control-protocol.md").read_text(encoding="utf-8")
+    assert committed == render_protocol(committed), "run: python -m gripperd.reference protocol"
+
+
+def test_the_generated_tables_hold_every_command_argument_and_field() -> None:
+    text = render_protocol((ROOT / "docs" / "control-protocol.md").read_text(encoding="utf-8"))
+    for command in COMMANDS:
+        assert f"| `{command.name}` | {command.doc} |" in text
+        for argument in command.arguments:
+            assert f"`{argument.name}` " in text
+        # ... and the prose around the tables says what each command does.
+        assert re.search(rf"^### .*`{command.name}`", text, re.M), command.name
+    for field in ("`fingers[].ref_y_deg` | a number or null", "`recording.rows`", "`error` |"):
+        assert field in text
+
+
+def test_a_stale_region_is_rendered_again_and_a_missing_one_refused() -> None:
+    stale = "\n".join(
+        f"INTRO\n{BEGIN.format(name=name)}\nold table\n{END}\nOUTRO"
+        for name in ("commands", "replies")
+    )
+    fresh = render_doc(stale)
+    assert "old table" not in fresh
+    assert "| `jog` |" in fresh
+    assert "`fingers[].settled` | true or false |" in fresh
+    assert render_doc(fresh) == fresh
+    assert fresh.count("INTRO") == fresh.count("OUTRO") == 2
+    with pytest.raises(ValueError, match="expected 2 generated regions, found 1"):
+        render_doc(stale.split("OUTRO")[0])
+    with pytest.raises(ValueError, match="unknown generated region 'other'"):
+        render_doc(stale.replace("generated replies", "generated other"))
