@@ -32,6 +32,7 @@ from gripperd.daemon.states import (
     no_commands,
     transition,
 )
+from gripperd.protocol.replies import JogReply, StateReply, parse_reply
 from gripperd.schema import GripperdConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,7 +248,10 @@ def test_the_daemon_moves_as_the_table_says(sim_config: GripperdConfig) -> None:
         assert apply(d, {"cmd": "reset"}) == {"ok": True, "state": "disabled"}  # nothing done
         assert apply(d, {"cmd": "enable"}) == {"ok": True, "state": "enabled"}
         assert d.tick.enabled
-        assert apply(d, jog)["ok"] is True
+        jogged = parse_reply(
+            JogReply, apply(d, jog)
+        )  # the protocol's reply, as gripperctl reads it
+        assert (jogged.finger, jogged.target_alpha_deg) == (0, pytest.approx(12.0))
         _ticks(d, 5)
         shared.ints[sh.ESTOP_REQUESTS] += 1  # the control process's e-stop
         _ticks(d)
@@ -259,7 +263,8 @@ def test_the_daemon_moves_as_the_table_says(sim_config: GripperdConfig) -> None:
         assert refused["error"].endswith("): reset first")
         assert apply(d, {"cmd": "disable"}) == {"ok": True, "state": "fault"}
         assert apply(d, jog)["error"].endswith("): reset, then enable")
-        assert apply(d, {"cmd": "reset"}) == {"ok": True, "state": "disabled"}
+        reset = parse_reply(StateReply, apply(d, {"cmd": "reset"}))
+        assert reset.state is S.DISABLED
         assert state(d) is S.DISABLED
     assert state(d) is S.SHUTDOWN
 
