@@ -25,7 +25,7 @@ import structlog
 
 from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, channel_pair
-from gripperd.daemon.commands import CommandTable, Reply, Request, error_reply
+from gripperd.daemon.commands import Reply, Request, error_reply, protocol_table, state_reply
 from gripperd.daemon.control_socket import ControlServer
 from gripperd.daemon.recorder import (
     RecordBuffer,
@@ -34,13 +34,13 @@ from gripperd.daemon.recorder import (
     write_header,
     write_rows,
 )
-from gripperd.daemon.service import DaemonState
 from gripperd.daemon.signals import (
     ESTOP_SIGNALS,
     IGNORED_SIGNALS,
     STOP_SIGNALS,
     SUSPEND_SIGNALS,
 )
+from gripperd.daemon.states import DaemonState, no_commands
 from gripperd.daemon.status import StatusBuilder
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
@@ -48,20 +48,6 @@ from hal.types import N_FINGERS
 
 if TYPE_CHECKING:
     from gripperd.daemon.config import DaemonSetup
-
-#: The commands of the control socket, with their arguments (docs/control-protocol.md).
-COMMANDS: Final[dict[str, tuple[dict[str, Any], dict[str, Any]]]] = {
-    "status": ({}, {}),
-    "enable": ({}, {}),
-    "disable": ({}, {}),
-    "estop": ({}, {}),
-    "reset": ({}, {}),
-    "jog": (
-        {"finger": int},
-        {"alpha_deg": float, "phi_deg": float, "dx_deg": float, "dy_deg": float},
-    ),
-    "record": ({"seconds": float}, {"name": str}),
-}
 
 #: The control process's niceness: the scheduler prefers the loop when they share a CPU.
 CONTROL_NICENESS: Final = 5
@@ -88,14 +74,6 @@ _PR_SET_PDEATHSIG: Final = 1
 _CHILD_IGNORES: Final = frozenset(
     {*STOP_SIGNALS, *ESTOP_SIGNALS, *SUSPEND_SIGNALS, *IGNORED_SIGNALS} - {signal.SIGTERM}
 )
-
-
-def command_table() -> CommandTable:
-    """The table that checks every request's command and arguments."""
-    table = CommandTable()
-    for name, (required, optional) in COMMANDS.items():
-        table.add(name, required=required, optional=optional)
-    return table
 
 
 def socket_gid(setup: DaemonSetup) -> int:
@@ -294,7 +272,7 @@ class ControlRouter:
         self._parent = parent
         self._clock = clock
         self._log = structlog.get_logger("gripperd.control")
-        self.table = command_table()
+        self.table = protocol_table()
         self.status = StatusBuilder(
             shared,
             backend=setup.backend_name,
@@ -440,14 +418,11 @@ class ControlRouter:
             values, text = await self._snapshot()
             return self.status.build(self._recording_status(), values, text)
         state = self.status.state()
+        refusal = no_commands(state)
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing
-            reply = (
-                {"ok": True, "state": str(state)}
-                if state is DaemonState.SHUTDOWN
-                else await self._estop()
-            )
-        elif state is DaemonState.STARTING or state is DaemonState.SHUTDOWN:
-            reply = error_reply(f"gripperd is {state}: no commands now")
+            reply = state_reply(state) if state is DaemonState.SHUTDOWN else await self._estop()
+        elif refusal is not None:
+            reply = error_reply(refusal.text())
         elif cmd == "record":
             reply = await self._record(request)
         else:
@@ -493,7 +468,7 @@ class ControlRouter:
                     "node drops the coils on its own when commands stop)"
                 )
             await asyncio.sleep(_POLL_S)
-        return {"ok": True, "state": str(DaemonState.FAULT)}
+        return state_reply(DaemonState.FAULT)
 
     async def _forward(self, request: Request, extra_wait_s: float = 0.0) -> Reply:
         """Hand ``request`` to the loop and wait for its reply.

@@ -1,9 +1,8 @@
 """A small synchronous client of gripperd's control socket (docs/control-protocol.md).
 
 Blocking sockets with a timeout, so a stuck daemon ends in ``NoReplyError``, never in a
-hang; the socket is checked before anything is sent (``gripperd.gripperctl.trust``), and
-operating-system errors become the exceptions of ``gripperd.gripperctl.errors``.
-docs/gripperctl.md.
+hang; the socket is checked before anything is sent (``gripperd.gripperctl.trust``); replies
+are the typed ones of ``gripperd.protocol.replies``.  docs/gripperctl.md.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ import stat
 import time
 from collections.abc import Mapping
 from types import TracebackType
-from typing import Any, Final, Self
+from typing import Any, Final, Self, TypeVar
 
 from gripperd.gripperctl.errors import (
     ConnectionLostError,
@@ -33,8 +32,18 @@ from gripperd.gripperctl.errors import (
     UsageError,
 )
 from gripperd.gripperctl.trust import check_peer, check_place
+from gripperd.protocol.replies import (
+    ErrorReply,
+    JogReply,
+    RecordReply,
+    Reply,
+    ReplyError,
+    StateReply,
+    StatusReply,
+    parse_reply,
+)
 
-Reply = dict[str, Any]
+T = TypeVar("T")
 
 DEFAULT_TIMEOUT_S: Final = 5.0
 """Longest wait for a connection or for one reply, in seconds."""
@@ -201,7 +210,7 @@ class ControlClient:
         """``call({"cmd": cmd, **args})``; an ``ok: false`` reply raises ``RefusedError``."""
         reply = self.call({"cmd": cmd, **args})
         if reply["ok"] is not True:
-            raise RefusedError(cmd, reply)
+            raise RefusedError(cmd, typed(ErrorReply, cmd, reply))
         return reply
 
     def command_again(self, cmd: str, **args: Any) -> Reply:
@@ -216,6 +225,27 @@ class ControlClient:
         except ConnectionLostError:
             self.close()
             return self.command(cmd, **args)
+
+    # ------------------------------------------------------------------ typed commands
+
+    def status(self) -> StatusReply:
+        """``status`` (repeated once if its connection is lost: see ``command_again``)."""
+        return typed(StatusReply, "status", self.command_again("status"))
+
+    def change_state(self, cmd: str) -> StateReply:
+        """``enable``, ``disable``, ``estop`` or ``reset``: the state after it."""
+        return typed(StateReply, cmd, self.command(cmd))
+
+    def jog(self, finger: int, **target: float) -> JogReply:
+        """``jog`` with ``alpha_deg`` and ``phi_deg``, or ``dx_deg`` and ``dy_deg``."""
+        return typed(JogReply, "jog", self.command("jog", finger=finger, **target))
+
+    def record(self, seconds: float, name: str | None = None) -> RecordReply:
+        """``record``: where the daemon writes the file (``name``: None for its default)."""
+        args: dict[str, Any] = {"seconds": seconds}
+        if name is not None:
+            args["name"] = name
+        return typed(RecordReply, "record", self.command("record", **args))
 
     def _read_line(self, sock: socket.socket, deadline: float) -> bytes:
         while True:
@@ -268,6 +298,14 @@ class ControlClient:
         if not isinstance(value.get("ok"), bool):
             raise ProtocolError(f'gripperd\'s reply has no boolean "ok": {shown!r}')
         return value
+
+
+def typed(cls: type[T], cmd: str, reply: Reply) -> T:
+    """``reply`` (to ``cmd``) as ``cls``, or ``ProtocolError`` naming its bad field."""
+    try:
+        return parse_reply(cls, reply)
+    except ReplyError as exc:
+        raise ProtocolError(f"gripperd's reply to {cmd} is not the protocol's: {exc}") from None
 
 
 def _hung_up(sock: socket.socket) -> bool:
