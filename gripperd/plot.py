@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.errors import GripperdError
 from gripperd.fileio import atomic_write, umask_mode
 
 Array = NDArray[np.float64]
@@ -38,7 +39,7 @@ POSES: Final = (("", "", "-", 1.2), ("_ref", " ref", "--", 1.0), ("_target", " t
 """Column suffix, legend suffix, line style and width of the pose, reference and target."""
 
 
-class PlotUnavailableError(RuntimeError):
+class PlotUnavailableError(GripperdError, RuntimeError):
     """matplotlib is not installed."""
 
 

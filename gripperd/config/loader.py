@@ -34,7 +34,7 @@ from gripperd.config.yaml_source import (
     read_text,
     scalar_value,
 )
-from gripperd.errors import ConfigError, ConfigProblem
+from gripperd.errors import ConfigError, ConfigProblem, GripperdError
 
 T = TypeVar("T")
 
@@ -50,7 +50,7 @@ MAX_COLLECTED: Final = 1000
 _NONE_TYPE = type(None)
 
 
-class _StopError(Exception):
+class _StopError(GripperdError):
     """The walk stops: too many values or problems to be a configuration."""
 
     def __init__(self, line: int | None, message: str) -> None:

@@ -41,7 +41,7 @@ from yaml.resolver import BaseResolver
 from yaml.scanner import Scanner
 
 from gripperd.config.text import shorten
-from gripperd.errors import ConfigError, ConfigProblem
+from gripperd.errors import ConfigError, ConfigProblem, GripperdError
 
 #: Largest configuration file read [bytes]; a configuration is a few kB.
 MAX_FILE_BYTES: Final = 1 << 20
@@ -213,7 +213,7 @@ def compose(text: str, source: str) -> Node | None:
         loader.dispose()
 
 
-class ScalarError(ValueError):
+class ScalarError(GripperdError, ValueError):
     """A scalar that is no value gripperd reads (a tag, a malformed or huge number)."""
 
 

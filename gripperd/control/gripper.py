@@ -6,6 +6,7 @@ import math
 from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
+from gripperd.errors import GripperdError
 from hal.model.kinematics import tilt_from_polar
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
@@ -15,7 +16,7 @@ if TYPE_CHECKING:
     from hal.model.params import FingerParams
 
 
-class TargetError(ValueError):
+class TargetError(GripperdError, ValueError):
     """A target the gripper must not be sent to (bad finger, outside the envelope)."""
 
 

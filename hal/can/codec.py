@@ -7,8 +7,9 @@ caller's ``Measurement``/``CoilCommand``: they allocate nothing but the payload 
 ``tests/test_can_protocol.py`` checks every layout against cantools on
 ``config/gripper.dbc``; ``python -m bench.bench_can_codec`` measures the cost.
 
-Invalid input raises ``FrameError`` (a ``ValueError``): a payload of the wrong length, a
-coil index outside 0..3, a force fraction outside [0, 1], an unknown state.
+Invalid input raises ``FrameError`` (a ``HalError`` and a ``ValueError``): a payload of
+the wrong length, a coil index outside 0..3, a force fraction outside [0, 1], an unknown
+state.
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ from hal.can.protocol import (
     FaultCode,
     NodeState,
 )
+from hal.errors import HalError
 from hal.types import CoilCommand, Measurement
 
 
-class FrameError(ValueError):
+class FrameError(HalError, ValueError):
     """A payload that does not fit its frame's layout, or a value the layout cannot carry."""
 
 
