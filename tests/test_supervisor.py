@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from gripperd.safety.config import SupervisorConfig
 from gripperd.safety.supervisor import Fault, Supervisor
+from hal.errors import HalFault
 from hal.model.kinematics import tilt_from_polar
 from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
@@ -220,22 +221,22 @@ def test_reset_blocked_ignores_what_the_reset_itself_releases() -> None:
     sup.estop("e-stop from the control socket")
     assert sup.cause_active
     assert not sup.reset_blocked
-    sup.trip_hal("node_estop_remote", "the node is in ESTOP")
+    sup.trip_hal(HalFault.NODE_ESTOP_REMOTE, "the node is in ESTOP")
     assert not sup.reset_blocked  # the reset's ESTOP CLEAR releases the node's
-    sup.trip_hal("node_leak", "the node is in FAULT (LEAK)")
+    sup.trip_hal(HalFault.NODE_LEAK, "the node is in FAULT (LEAK)")
     assert sup.reset_blocked
 
 
 def test_hal_faults_hold_until_a_read_succeeds_and_estops_are_estops() -> None:
     sup = _sup()
-    sup.trip_hal("heartbeat_timeout", "no heartbeat from the node for 0.3 s")
+    sup.trip_hal(HalFault.HEARTBEAT_TIMEOUT, "no heartbeat from the node for 0.3 s")
     assert sup.fault is Fault.HAL
     assert sup.message.startswith("heartbeat_timeout: ")
     assert not sup.reset()
     assert sup.causes() == ["hal"]
     sup.hal_ok()
     assert sup.reset()
-    for code in ("estop", "node_estop_local", "node_estop_remote"):
+    for code in (HalFault.ESTOP, HalFault.NODE_ESTOP_LOCAL, HalFault.NODE_ESTOP_REMOTE):
         sup = _sup()
         sup.trip_hal(code, "stop")
         assert sup.fault is Fault.ESTOP

@@ -13,7 +13,7 @@ from gripperd.safety.supervisor import Fault, Supervisor
 from gripperd.scenario.driver import ScenarioDriver
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import GripperdConfig
-from hal.errors import HalFaultError, HalTimeoutError
+from hal.errors import HalFault, HalFaultError, HalTimeoutError
 from hal.sim.backend import SimBackend
 from hal.types import CoilCommand, Measurement
 
@@ -80,7 +80,7 @@ def test_a_hal_fault_trips_and_the_loop_goes_on_with_coils_off(sim_config: Gripp
         tick.controller.set_target_deg(1, 20.0, 0.0)
         for k in range(10):
             tick(k, 0.0)
-        backend.fail = HalFaultError("bus_off", "the controller went bus-off")
+        backend.fail = HalFaultError(HalFault.BUS_OFF, "the controller went bus-off")
         backend.sent.clear()
         for k in range(5):
             assert tick(10 + k, 0.0)
@@ -100,7 +100,9 @@ def test_an_estop_from_the_backend_is_an_estop_fault(sim_config: GripperdConfig)
     tick, backend, sup = _tick(sim_config)
     with backend:
         tick.start()
-        backend.fail = HalFaultError("node_estop_local", "the node is in ESTOP (ESTOP_LOCAL)")
+        backend.fail = HalFaultError(
+            HalFault.NODE_ESTOP_LOCAL, "the node is in ESTOP (ESTOP_LOCAL)"
+        )
         tick(0, 0.0)
         assert sup.fault is Fault.ESTOP
 
@@ -130,7 +132,9 @@ class WriteFailsBackend(FlakyBackend):
     def _write(self, command: CoilCommand) -> None:
         if self.write_fails:
             self.write_fails -= 1
-            raise HalFaultError("bus_error", "CAN bus failed to send frame 0x020: Network is down")
+            raise HalFaultError(
+                HalFault.BUS_ERROR, "CAN bus failed to send frame 0x020: Network is down"
+            )
         super()._write(command)
 
 

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
 from gripperd.safety.config import SupervisorConfig
+from hal.errors import HalFault
 from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
 from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
@@ -52,11 +53,6 @@ CAUSE_NAMES: tuple[str, ...] = (
     "estop",
     "external",
 )
-
-
-def _is_estop(code: str) -> bool:
-    """Whether a HAL fault code is an emergency stop (the node's own or relayed by it)."""
-    return code == "estop" or code.startswith("node_estop")
 
 
 class Supervisor:
@@ -190,13 +186,13 @@ class Supervisor:
         """The daemon reports that the cause of an external trip has cleared."""
         self._external = False
 
-    def trip_hal(self, code: str, message: str) -> None:
+    def trip_hal(self, code: HalFault, message: str) -> None:
         """The backend raised a fault (``HalFaultError``): ESTOP for an e-stop, else HAL.
 
         The cause holds until ``hal_ok``: backends raise for as long as the condition lasts.
         """
         self._hal_bad = True
-        self._hal_estop = _is_estop(code)
+        self._hal_estop = code.is_estop
         self._latch(Fault.ESTOP if self._hal_estop else Fault.HAL, f"{code}: {message}")
 
     def hal_ok(self) -> None:

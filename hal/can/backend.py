@@ -99,8 +99,8 @@ from hal.can.protocol import (
     FrameId,
     NodeState,
 )
-from hal.can.watch import NodeWatch
-from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.can.watch import RELAYED, NodeWatch
+from hal.errors import HalError, HalFault, HalFaultError, HalTimeoutError
 from hal.types import CoilCommand, Measurement
 
 BusFactory = Callable[[CanConfig, Iterable[int]], can.BusABC]
@@ -143,16 +143,16 @@ SUPERVISOR_FAULT_CODES: Final[dict[str, FaultCode]] = {
     "external": FaultCode.INTERNAL,
 }
 #: The backend's own fault codes as wire codes (``node_*`` relay the node's code).
-HAL_FAULT_CODES: Final[dict[str, FaultCode]] = {
-    "bus_off": FaultCode.BUS_ERROR,
-    "bus_error": FaultCode.BUS_ERROR,
-    "bus_open": FaultCode.BUS_ERROR,
-    "heartbeat_timeout": FaultCode.HEARTBEAT_TIMEOUT,
-    "sequence": FaultCode.SEQUENCE,
-    "lvdt_conflict": FaultCode.SEQUENCE,
-    "node_idle": FaultCode.COMMAND_TIMEOUT,
-    "node_command_timeout": FaultCode.COMMAND_TIMEOUT,
-    "estop": FaultCode.ESTOP_REMOTE,
+HAL_FAULT_CODES: Final[dict[HalFault, FaultCode]] = {
+    HalFault.BUS_OFF: FaultCode.BUS_ERROR,
+    HalFault.BUS_ERROR: FaultCode.BUS_ERROR,
+    HalFault.BUS_OPEN: FaultCode.BUS_ERROR,
+    HalFault.HEARTBEAT_TIMEOUT: FaultCode.HEARTBEAT_TIMEOUT,
+    HalFault.SEQUENCE: FaultCode.SEQUENCE,
+    HalFault.LVDT_CONFLICT: FaultCode.SEQUENCE,
+    HalFault.NODE_IDLE: FaultCode.COMMAND_TIMEOUT,
+    HalFault.NODE_COMMAND_TIMEOUT: FaultCode.COMMAND_TIMEOUT,
+    HalFault.ESTOP: FaultCode.ESTOP_REMOTE,
 }
 
 
@@ -247,7 +247,7 @@ class CanBackend(Backend):
         self._nothing_taken: tuple[None, ...] = (None,) * n_lvdt
         self._tick_states = 0  # bit s set: a frame of this tick said NodeState s
         self._sequence_what = ""
-        self._last_raised = ""
+        self._last_raised: HalFault | None = None
         self._forget_session()
 
     @classmethod
@@ -552,7 +552,7 @@ class CanBackend(Backend):
             return
         self.counters.lvdt_conflicts += 1
         raise HalFaultError(
-            "lvdt_conflict",
+            HalFault.LVDT_CONFLICT,
             f"two different {self.layout.lvdt[finger].name} frames for tick {seq}: "
             f"{bytes(taken.data).hex()} and {bytes(msg.data).hex()}",
         )
@@ -564,7 +564,7 @@ class CanBackend(Backend):
         if msg.is_error_frame:
             if count_error_frame(msg, self.counters):
                 fault = HalFaultError(
-                    "bus_off",
+                    HalFault.BUS_OFF,
                     f"the CAN controller is bus-off (error frame {msg.arbitration_id:#x})",
                 )
                 raise self._own_fault(fault, FaultCode.BUS_ERROR)
@@ -624,7 +624,7 @@ class CanBackend(Backend):
         evidence = self._evidence
         if evidence.tripped and evidence.active(self._syncs):
             raise HalFaultError(
-                "sequence",
+                HalFault.SEQUENCE,
                 f"another sender on the bus: {evidence.max_events} frames within "
                 f"{evidence.window:g} ticks betray it (first: {self._sequence_what})",
             )
@@ -638,7 +638,11 @@ class CanBackend(Backend):
             return
         node = self.node
         said = node.fault_name if node.fault else "no reason yet"
-        code = "node_command_timeout" if node.fault == FaultCode.COMMAND_TIMEOUT else "node_idle"
+        code = (
+            HalFault.NODE_COMMAND_TIMEOUT
+            if node.fault == FaultCode.COMMAND_TIMEOUT
+            else HalFault.NODE_IDLE
+        )
         raise HalFaultError(
             code,
             f"the node answers {NodeState((states & -states).bit_length() - 1).name} for "
@@ -677,16 +681,18 @@ class CanBackend(Backend):
         """The wire code of the daemon's fault ``fault`` (an e-stop if ``estop``)."""
         raised = self._last_raised
         if estop:
-            by_node = raised == "estop" or raised.startswith("node_estop")
+            by_node = raised is not None and raised.is_estop
             if by_node and self._estop_fault is None:
                 return FaultCode.ESTOP_REMOTE
             return FaultCode.ESTOP_LOCAL
         if fault != "hal":
             return SUPERVISOR_FAULT_CODES.get(fault, FaultCode.INTERNAL)
+        if raised is None:
+            return FaultCode.INTERNAL
         code = HAL_FAULT_CODES.get(raised)
         if code is not None:
             return code
-        if raised.startswith("node_") and self.node.fault:
+        if raised in RELAYED and self.node.fault:
             try:
                 return FaultCode(self.node.fault)
             except ValueError:
@@ -730,7 +736,7 @@ class CanBackend(Backend):
         try:
             return self._bus_factory(self.config, ids)
         except BusOpenError as exc:
-            raise HalFaultError("bus_open", str(exc)) from exc
+            raise HalFaultError(HalFault.BUS_OPEN, str(exc)) from exc
 
     def _require_open(self) -> CanLink:
         if self._link is None:

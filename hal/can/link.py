@@ -36,7 +36,7 @@ from hal.can.protocol import (
     LayoutSpec,
     NodeState,
 )
-from hal.errors import HalFaultError
+from hal.errors import HalFault, HalFaultError
 from hal.types import CoilCommand
 
 #: errno values of a send that found no room: dropped, not fatal.
@@ -56,7 +56,7 @@ def is_tx_full(exc: BaseException) -> bool:
 
 def bus_error(exc: BaseException, what: str) -> HalFaultError:
     """The fault for a bus that failed to ``what`` (send ..., receive)."""
-    return HalFaultError("bus_error", f"CAN bus failed to {what}: {exc}")
+    return HalFaultError(HalFault.BUS_ERROR, f"CAN bus failed to {what}: {exc}")
 
 
 def make_message(spec: FrameSpec) -> can.Message:

@@ -12,7 +12,7 @@ back to the backend as evidence of a foreign sender (docs/can-protocol.md).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from hal.can.codec import (
     FrameError,
@@ -29,8 +29,9 @@ from hal.can.protocol import (
     SEQ_MODULUS,
     EStopAction,
     FaultCode,
+    NodeState,
 )
-from hal.errors import HalFaultError
+from hal.errors import HalFault, HalFaultError
 
 if TYPE_CHECKING:
     import can
@@ -40,6 +41,17 @@ if TYPE_CHECKING:
 _MAX_RISE = SEQ_MODULUS // 2
 #: Reasons in an ESTOP_NODE STOP that make it an e-stop; any other is a node fault.
 _STOP_REASONS = frozenset({FaultCode.NONE, FaultCode.ESTOP_LOCAL, FaultCode.ESTOP_REMOTE})
+#: The node's fault codes (``FaultCode``) as the ``HalFault`` raised for them: NODE_<name>.
+NODE_FAULTS: Final[dict[int, HalFault]] = {
+    int(code): HalFault[f"NODE_{code.name}"] for code in FaultCode if code is not FaultCode.NONE
+}
+#: Every code that relays the node's own fault (its wire code is the node's).
+RELAYED: Final = frozenset({*NODE_FAULTS.values(), HalFault.NODE_FAULT, HalFault.NODE_ESTOP})
+
+
+def node_fault_code(fault: int) -> HalFault:
+    """The ``HalFault`` for the node's fault code ``fault`` (``NODE_FAULT``: unknown)."""
+    return NODE_FAULTS.get(fault, HalFault.NODE_FAULT)
 
 
 class NodeWatch:
@@ -139,8 +151,8 @@ class NodeWatch:
             return
         name = fault_name(stop.fault)
         if stop.fault in _STOP_REASONS:
-            raise HalFaultError("estop", f"the node sent an e-stop ({name})")
-        raise HalFaultError(f"node_{name.lower()}", f"the node stopped with a fault ({name})")
+            raise HalFaultError(HalFault.ESTOP, f"the node sent an e-stop ({name})")
+        raise HalFaultError(node_fault_code(stop.fault), f"the node stopped with a fault ({name})")
 
     def timeout_fault(self, now: float) -> HalFaultError:
         """``HalFaultError("heartbeat_timeout")``, saying since when."""
@@ -149,12 +161,16 @@ class NodeWatch:
             text = f"no heartbeat from the node within {self.startup_grace_s:g} s of open"
         else:
             text = f"no heartbeat from the node for {now - last:.3f} s"
-        return HalFaultError("heartbeat_timeout", text)
+        return HalFaultError(HalFault.HEARTBEAT_TIMEOUT, text)
 
     def node_fault(self) -> HalFaultError:
-        """``HalFaultError("node_<fault>")`` for a node in FAULT or ESTOP."""
+        """``HalFaultError(NODE_<fault>)`` for a node in FAULT or ESTOP (``NODE_FAULT`` or
+        ``NODE_ESTOP`` until a heartbeat has said why)."""
         status = self.status
-        name = status.fault_name if status.fault else status.state_name
-        return HalFaultError(
-            f"node_{name.lower()}", f"the node is in {status.state_name} ({status.fault_name})"
-        )
+        if status.fault:
+            code = node_fault_code(status.fault)
+        elif status.worst_state == NodeState.ESTOP:
+            code = HalFault.NODE_ESTOP
+        else:
+            code = HalFault.NODE_FAULT
+        return HalFaultError(code, f"the node is in {status.state_name} ({status.fault_name})")

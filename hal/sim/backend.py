@@ -16,7 +16,7 @@ import math
 from typing import Any, ClassVar
 
 from hal.backend import Backend, BackendContext
-from hal.errors import HalFaultError
+from hal.errors import HalFault, HalFaultError
 from hal.model.kinematics import tilt_from_polar
 from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, check_gain_table, draw_gain_factors
@@ -132,7 +132,8 @@ class SimBackend(Backend):
             plants[2].step(coil[2], force[2])
         except ValueError as exc:  # math domain error: |p| reached 1
             raise HalFaultError(
-                "sim_diverged", f"a simulated finger left the hemisphere at t = {self.time_s:g} s"
+                HalFault.SIM_DIVERGED,
+                f"a simulated finger left the hemisphere at t = {self.time_s:g} s",
             ) from exc
         self._ticks += 1
         t = self._ticks * self.period_s

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from hal.errors import HalFault
 from hal.keys import param
 from hal.types import N_FINGERS
 
@@ -20,6 +21,10 @@ REST_POSE_DEG: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.0), (0.0, 
 
 #: Largest initial tilt accepted [deg]: the bellows' workspace is far smaller than 90 deg.
 MAX_INITIAL_ALPHA_DEG = 80.0
+
+
+_CODES = frozenset(str(code) for code in HalFault)
+_CODES_TEXT = ", ".join(str(code) for code in HalFault)
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,13 +50,13 @@ class SimFault:
     )
     code: str = param(
         "bus_off",
-        doc="hal_fault: the HalFaultError code (as the can backend's: bus_off, "
-        "heartbeat_timeout, estop, node_leak, ...)",
+        doc="hal_fault: the HalFaultError code (a hal.errors.HalFault, as the can "
+        "backend's: bus_off, heartbeat_timeout, estop, node_leak, ...)",
     )
 
     def validate(self) -> list[tuple[str, str]]:
-        if self.kind == "hal_fault" and not self.code:
-            return [("code", "must not be empty")]
+        if self.kind == "hal_fault" and self.code not in _CODES:
+            return [("code", f"{self.code!r} is not a backend fault code: one of {_CODES_TEXT}")]
         return []
 
 

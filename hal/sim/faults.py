@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from hal.errors import HalFaultError
+from hal.errors import HalFault, HalFaultError
 from hal.sim.config import SimFault
 from hal.types import COILS_PER_FINGER, Measurement
 
@@ -19,10 +19,11 @@ from hal.types import COILS_PER_FINGER, Measurement
 class FaultSchedule:
     """Applies the active faults to one tick's measurement; nothing to do when empty."""
 
-    __slots__ = ("_faults",)
+    __slots__ = ("_codes", "_faults")
 
     def __init__(self, faults: tuple[SimFault, ...]) -> None:
         self._faults = faults
+        self._codes = {i: HalFault(f.code) for i, f in enumerate(faults) if f.kind == "hal_fault"}
 
     def __bool__(self) -> bool:
         return bool(self._faults)
@@ -44,6 +45,6 @@ class FaultSchedule:
                     out.lvdt_m[base + j] += fault.offset_m[j]
             else:
                 raise HalFaultError(
-                    fault.code, f"simulated fault hal.sim.faults[{i}] at t = {t_s:.3f} s"
+                    self._codes[i], f"simulated fault hal.sim.faults[{i}] at t = {t_s:.3f} s"
                 )
         return fresh
