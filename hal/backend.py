@@ -13,13 +13,17 @@ from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeAlias
 
 from hal.errors import HalError, HalTimeoutError
 from hal.model.params import FingerParams
 from hal.types import CoilCommand, Measurement
+
+Diagnostics: TypeAlias = Mapping[str, int | float | str | bool]
+"""A backend's diagnostics: flat and JSON-ready (finite numbers, no nesting, no null)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +143,16 @@ class Backend(ABC):
         coils while its host is faulted, whoever else sends it commands.  Called on events
         only (a latch, a reset), never per tick; the default has nobody to tell.
         """
+
+    # -- diagnostics, at the status cadence ----------------------------------------------------
+    def diagnostics(self) -> Diagnostics:
+        """What the backend counts and knows of its hardware, for ``status``.
+
+        Read a few times a second by the daemon's loop, never per tick: it may allocate.
+        It must not raise.  docs/control-protocol.md lists each backend's keys; the
+        default has nothing to report.
+        """
+        return {}
 
     # -- what a backend implements -------------------------------------------------------------
     @abstractmethod

@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import errno
 import functools
+import json
 import math
 import os
 import threading
@@ -42,7 +43,13 @@ from hal.can import protocol as p
 from hal.can.backend import CLEAR_RETRIES, IDLE_TICKS, SUPERVISOR_FAULT_CODES, CanBackend
 from hal.can.bus import open_bus
 from hal.can.config import CanConfig
-from hal.can.error_frames import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE
+from hal.can.counters import CanCounters
+from hal.can.error_frames import (
+    CAN_ERR_BUSOFF,
+    CAN_ERR_CRTL,
+    CAN_ERR_CRTL_ACTIVE,
+    CAN_ERR_CRTL_TX_PASSIVE,
+)
 from hal.can.protocol import (
     CLASSIC,
     FD,
@@ -651,6 +658,45 @@ def test_bus_off_error_frame_is_a_fault(chan: Chan, node: Node) -> None:
         assert backend.fault == FaultCode.BUS_ERROR
     c = backend.counters
     assert (c.error_frames, c.error_controller, c.error_bus_off) == (2, 1, 1)
+
+
+def test_diagnostics_report_the_bus_state_the_node_and_every_counter(
+    chan: Chan, node: Node
+) -> None:
+    backend = make_backend(chan, bus_factory=unfiltered)
+    assert backend.diagnostics()["bus_state"] == "closed"
+    passive = bytes([0, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0])
+    active = bytes([0, CAN_ERR_CRTL_ACTIVE, 0, 0, 0, 0, 0, 0])
+    with backend:
+        first = backend.diagnostics()
+        assert (first["bus_state"], first["node_state"]) == ("error_active", "unknown")
+        while backend.counters.node_heartbeats < 1:
+            backend.read(Measurement())
+        node.answer = lambda seq: [
+            error_frame(CAN_ERR_CRTL, passive),
+            frame(0x123, b"\x01"),  # nobody's identifier
+            frame(FrameId.LVDT_F1, b"\x00\x01"),  # an LVDT frame of the wrong length
+            *lvdt_frames(CLASSIC, seq),
+        ]
+        backend.read(Measurement())
+        d = backend.diagnostics()
+        assert json.loads(json.dumps(d, allow_nan=False)) == d  # flat and JSON-ready
+        assert all(isinstance(v, (int, float, str, bool)) for v in d.values())
+        assert set(CanCounters.__slots__) <= set(d)  # every counter, zero ones too
+        assert (d["bus_state"], d["error_passive"], d["error_frames"]) == ("error_passive", 1, 1)
+        assert (d["unknown_id"], d["wrong_length"], d["lvdt_stale"]) == (1, 1, 0)
+        assert (d["node_state"], d["node_fault"]) == ("active", "none")
+        assert (d["host_state"], d["host_fault"], d["estop_asserted"]) == ("idle", "none", False)
+        assert (d["interface"], d["channel"]) == (chan.interface, chan.name)
+        node.answer = lambda seq: [error_frame(CAN_ERR_CRTL, active), *lvdt_frames(CLASSIC, seq)]
+        backend.read(Measurement())
+        assert backend.diagnostics()["bus_state"] == "error_active"
+        node.answer = lambda seq: lvdt_frames(CLASSIC, seq)
+        node.report(NodeState.FAULT, FaultCode.LEAK)
+        assert read_until_fault(backend).code == "node_leak"
+        d = backend.diagnostics()
+        assert (d["node_state"], d["node_fault"]) == ("fault", "leak")
+    assert backend.diagnostics()["bus_state"] == "closed"
 
 
 def test_error_frame_ids_never_pass_for_lvdt_frames(chan: Chan, node: Node) -> None:

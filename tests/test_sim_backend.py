@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import warnings
@@ -17,7 +18,7 @@ from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
 from hal.registry import backend_class
 from hal.sim.backend import SimBackend
-from hal.sim.config import SimConfig
+from hal.sim.config import SimConfig, SimFault
 from hal.types import CoilCommand, Measurement
 
 PARAMS = FingerParams()
@@ -213,3 +214,32 @@ def test_explicit_gain_factors() -> None:
     gains = ((1.2, 1.0, 1.0), (1.0, 0.8, 1.0), (1.0, 1.0, 1.1))
     backend = make(coil_gain_errors=gains, coil_gain_error_max=0.3)
     assert backend.actuators.gains == gains
+
+
+def test_diagnostics_show_the_scheduled_faults_active_now() -> None:
+    faults = (
+        SimFault(kind="nan", finger=1, start_s=0.005, duration_s=0.005),
+        SimFault(kind="hal_fault", code="node_leak", start_s=0.0075, duration_s=1.0),
+    )
+    backend = make(faults=faults)
+    m = Measurement()
+    seen = []
+    with backend:
+        for _ in range(round(0.012 * RATE_HZ)):
+            with contextlib.suppress(HalFaultError):
+                backend.read(m)
+            d = backend.diagnostics()
+            assert d["time_s"] == pytest.approx(backend.time_s)
+            assert d["faults_scheduled"] == 2
+            seen.append((d["faults_active"], d["active_faults"]))
+    assert seen[0] == (0, "")  # t = 0.5 ms
+    assert seen[round(0.006 * RATE_HZ) - 1] == (1, "faults[0] nan finger 1")
+    assert seen[round(0.008 * RATE_HZ) - 1] == (
+        2,
+        "faults[0] nan finger 1, faults[1] hal_fault node_leak",
+    )
+    assert seen[-1] == (1, "faults[1] hal_fault node_leak")  # the nan is over at 10 ms
+
+
+def test_the_default_diagnostics_are_empty() -> None:
+    assert Backend.diagnostics(make()) == {}  # the base class's, for a backend without any

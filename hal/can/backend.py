@@ -21,6 +21,7 @@ finger.  A frame flagged invalid is taken, its readings NaN (the supervisor latc
 measurement_invalid).  The worst node state over the tick's frames counts.  Other frames
 are counted in ``counters`` (``CanCounters``) and ignored: unknown or extended
 identifiers, wrong lengths, LVDT frames of another tick, identical copies.
+``diagnostics()`` reports the counters with the bus state and the node's, for ``status``.
 
 Faults raise ``HalFaultError``; its ``code`` is one of
 
@@ -80,9 +81,16 @@ from typing import Any, ClassVar, Final, cast
 
 import can
 
-from hal.backend import Backend, BackendContext
+from hal.backend import Backend, BackendContext, Diagnostics
 from hal.can.bus import BusOpenError, open_bus
-from hal.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
+from hal.can.bus_state import BusState, reported_state, state_after, worse
+from hal.can.codec import (
+    EvidenceWindow,
+    decode_lvdt_all,
+    decode_lvdt_finger,
+    fault_name,
+    seq_age,
+)
 from hal.can.config import CanConfig
 from hal.can.counters import CanCounters, NodeStatus
 from hal.can.error_frames import count_error_frame
@@ -248,6 +256,7 @@ class CanBackend(Backend):
         self._tick_states = 0  # bit s set: a frame of this tick said NodeState s
         self._sequence_what = ""
         self._last_raised: HalFault | None = None
+        self._bus_state = BusState.ERROR_ACTIVE  # as the error frames tell it
         self._forget_session()
 
     @classmethod
@@ -275,6 +284,32 @@ class CanBackend(Backend):
     def startup_grace_s(self) -> float:
         """How long after ``open`` the node's first heartbeat may take [s]."""
         return self._watch.startup_grace_s
+
+    @property
+    def bus_state(self) -> BusState | None:
+        """The controller's error state (``hal.can.bus_state``); None while closed."""
+        link = self._link
+        if link is None:
+            return None
+        return worse(self._bus_state, reported_state(link.bus))
+
+    def diagnostics(self) -> Diagnostics:
+        """The link, the bus state, the node as last heard, gripperd's heartbeat, and
+        every counter (``CanCounters``); docs/control-protocol.md, ``diagnostics``."""
+        node = self.node
+        bus_state = self.bus_state
+        out: dict[str, int | float | str | bool] = {
+            "interface": self.config.interface,
+            "channel": self.config.channel,
+            "bus_state": "closed" if bus_state is None else str(bus_state),
+            "node_state": node.state_name.lower(),
+            "node_fault": node.fault_name.lower(),
+            "host_state": self._state.name.lower(),
+            "host_fault": fault_name(self._fault).lower(),
+            "estop_asserted": self.estop_asserted,
+        }
+        out.update(self.counters.as_dict())
+        return out
 
     @property
     def estop_asserted(self) -> bool:
@@ -562,6 +597,7 @@ class CanBackend(Backend):
         """Error frames, the node's heartbeat and e-stop, other senders' frames on
         gripperd's own identifiers; anything else is unknown."""
         if msg.is_error_frame:
+            self._bus_state = state_after(msg, self._bus_state)
             if count_error_frame(msg, self.counters):
                 fault = HalFaultError(
                     HalFault.BUS_OFF,
@@ -747,6 +783,7 @@ class CanBackend(Backend):
         """A fresh link: seq 0, nothing heard, IDLE, the first heartbeat due ``now``."""
         self._forget_session()
         self._heartbeat_due = now
+        self._bus_state = BusState.ERROR_ACTIVE  # until an error frame says otherwise
         self._evidence.reset()
         self._taken[:] = self._nothing_taken
         self._taken_before[:] = self._nothing_taken

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from hal.backend import Backend, BackendContext
+from hal.backend import Backend, BackendContext, Diagnostics
 from hal.errors import HalFault, HalFaultError
 from hal.model.kinematics import tilt_from_polar
 from hal.model.params import FingerParams
@@ -116,6 +116,16 @@ class SimBackend(Backend):
     def coil_forces_n(self, finger: int) -> tuple[float, float, float]:
         """The (lagged) forces [N] of ``finger``'s three coils now."""
         return self.plants[finger].forces_n
+
+    def diagnostics(self) -> Diagnostics:
+        """Simulated time and the scheduled faults (``hal.sim.faults``) active at it."""
+        active = self._faults.active(self.time_s)
+        return {
+            "time_s": round(self.time_s, 6),
+            "faults_scheduled": len(self._faults),
+            "faults_active": len(active),
+            "active_faults": ", ".join(active),
+        }
 
     # -- Backend ---------------------------------------------------------------------------------
     def _open(self) -> None:

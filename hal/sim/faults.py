@@ -28,6 +28,22 @@ class FaultSchedule:
     def __bool__(self) -> bool:
         return bool(self._faults)
 
+    def __len__(self) -> int:
+        return len(self._faults)
+
+    def active(self, t_s: float) -> list[str]:
+        """What the faults active at ``t_s`` do, one text each (``faults[1] nan finger 2``)."""
+        out = []
+        for i, fault in enumerate(self._faults):
+            if fault.start_s <= t_s < fault.start_s + fault.duration_s:
+                what = f"faults[{i}] {fault.kind}"
+                if fault.kind in ("nan", "lvdt_offset"):
+                    what += f" finger {fault.finger}"
+                elif fault.kind == "hal_fault":
+                    what += f" {fault.code}"
+                out.append(what)
+        return out
+
     def apply(self, t_s: float, out: Measurement) -> bool:
         """Corrupt ``out`` as the faults active at ``t_s`` say; False: no measurement."""
         fresh = True
