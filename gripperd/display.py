@@ -7,12 +7,14 @@ sensor noise (a finger held within 0.3 deg of the centre wanders over hundreds o
 of phi).  So phi is shown only from ``PHI_MIN_ALPHA_DEG`` up (below it: not a number,
 ``null`` in JSON, empty in CSV), and the tilt plane ``x = alpha cos phi``,
 ``y = alpha sin phi`` [deg], continuous everywhere, is shown beside it
-(docs/control-protocol.md).  numpy-free: gripperctl imports it at every start.
+(docs/control-protocol.md).  Of a backend's diagnostics, people see what says something
+(``notable``).  numpy-free: gripperctl imports it at every start.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Final
 
 PHI_MIN_ALPHA_DEG: Final = 1.0
@@ -45,3 +47,9 @@ def plane_deg(p1: float, p2: float) -> tuple[float, float]:
         return (0.0, 0.0)
     alpha = alpha_deg(p1, p2)
     return (alpha * p1 / r, alpha * p2 / r)
+
+
+def notable(diagnostics: Mapping[str, object]) -> dict[str, object]:
+    """A backend's diagnostics without what says nothing: zero counts, false flags and
+    empty texts (states always stay: ``bus_state``, ``node_fault none``)."""
+    return {k: v for k, v in diagnostics.items() if v}

@@ -219,6 +219,21 @@ def test_each_fault_trips_keeps_coils_off_latches_and_resets(
     assert faults[0]["code"] == code
 
 
+def test_status_shows_the_scheduled_fault_while_it_is_active(tmp_path: Path) -> None:
+    fault = {"kind": "nan", "finger": 1, "start_s": 3.0, "duration_s": 1.0}
+    with running(tmp_path, e2e_config(tmp_path, hal={"sim": {"faults": [fault]}})) as d:
+        before = d.wait_for(lambda s: bool(s["diagnostics"]))["diagnostics"]  # the first report
+        assert before["time_s"] < 3.0, "the fault is due at 3 s: started too late to see"
+        assert (before["faults_scheduled"], before["faults_active"]) == (1, 0)
+        active = d.wait_for(lambda s: s["diagnostics"]["faults_active"] == 1)["diagnostics"]
+        assert active["active_faults"] == "faults[0] nan finger 1"
+        assert 3.0 <= active["time_s"] < 4.0
+        assert d.status()["fault"]["code"] == "measurement_invalid"
+        after = d.wait_for(lambda s: s["diagnostics"]["faults_active"] == 0)["diagnostics"]
+        assert after["time_s"] >= 4.0
+        assert after["active_faults"] == ""
+
+
 def test_overruns_beyond_the_budget_trip(tmp_path: Path) -> None:
     # 0.2 s window: the cause is gone once 0.2 s pass without a missed deadline, which a
     # loaded machine still gives now and then (a 1 s window might never come).

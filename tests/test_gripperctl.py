@@ -571,6 +571,42 @@ def test_status_table_and_json(
     assert len(reply["fingers"]) == 3
 
 
+def test_status_shows_the_backends_states_and_the_counts_that_are_not_zero(
+    capsys: pytest.CaptureFixture[str], server: FakeServer, sock: Path, fake: FakeGripperd
+) -> None:
+    code, out, _ = run(capsys, sock, "status")
+    assert code == 0
+    assert "diagnostics  none" in out.splitlines()  # an older gripperd sends none
+    fake.diagnostics = {
+        "interface": "socketcan",
+        "channel": "vcan0",
+        "bus_state": "error_passive",
+        "node_state": "active",
+        "node_fault": "none",
+        "estop_asserted": False,
+        "ticks": 750,
+        "lvdt_stale": 0,
+        "wrong_length": 2,
+        "foreign_frames": 1,
+        "time_s": 1.25,
+        "active_faults": "faults[0] nan finger 2, faults[1] hal_fault bus_off",
+    }
+    code, out, _ = run(capsys, sock, "status")
+    assert code == 0
+    shown = out[out.index("diagnostics  ") : out.index("(angles in degrees")]
+    tokens = shown.split()
+    assert tokens[0] == "diagnostics"
+    assert {"bus_state=error_passive", "node_state=active", "node_fault=none"} <= set(tokens)
+    assert {"ticks=750", "wrong_length=2", "foreign_frames=1", "time_s=1.25"} <= set(tokens)
+    assert 'active_faults="faults[0] nan finger 2, faults[1] hal_fault bus_off"' in shown
+    assert "lvdt_stale" not in shown  # zero: not worth a word
+    assert "estop_asserted" not in shown
+    assert shown.index("node_fault") < shown.index("ticks")  # states first
+    assert all(len(line) <= 100 for line in shown.splitlines())
+    code, out, _ = run(capsys, sock, "status", "--json")
+    assert json.loads(out)["diagnostics"] == fake.diagnostics  # passed through, zeros too
+
+
 @pytest.mark.parametrize("null_phi", [True, False])
 def test_status_shows_phi_only_where_it_is_defined(
     capsys: pytest.CaptureFixture[str],

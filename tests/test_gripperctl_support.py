@@ -196,7 +196,8 @@ class FakeGripperd:
     ``settled`` (None: never).  ``record_after``: status requests until a recording is
     written (None: never); ``record_error`` makes the write fail.  ``null_phi``: phi is
     ``null`` below ``PHI_MIN_ALPHA_DEG`` as the protocol says (False: an older gripperd that
-    sends a phi for a straight finger too).
+    sends a phi for a straight finger too).  ``diagnostics``: the backend's (None: an
+    older gripperd, whose reply has no such key).
     """
 
     def __init__(self, record_dir: Path | None = None) -> None:
@@ -213,6 +214,7 @@ class FakeGripperd:
         self.recording: dict[str, Any] | None = None
         self._record_left = 0
         self.null_phi = True
+        self.diagnostics: dict[str, Any] | None = None
         self.lock = threading.Lock()
 
     def __call__(self, line: bytes) -> bytes | None:
@@ -347,7 +349,7 @@ class FakeGripperd:
                     "settled": at_target and err < 0.5,
                 }
             )
-        return {
+        reply = {
             "ok": True,
             "state": self.state,
             "backend": "fake",
@@ -357,6 +359,9 @@ class FakeGripperd:
             "loop": {"rate_hz": 500.0, "ticks": 750, "overruns": 0, "skipped": 0},
             "recording": self.recording,
         }
+        if self.diagnostics is not None:
+            reply["diagnostics"] = self.diagnostics
+        return reply
 
 
 def recording_text(rows: Iterable[Mapping[str, float]]) -> str:

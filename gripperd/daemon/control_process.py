@@ -6,7 +6,8 @@ to disk) takes the loop's interpreter or its time.  It talks to the loop only th
 ``gripperd.daemon.shared`` (status, e-stop counter, recording buffer) and the channel's
 pipes (docs/daemon.md):
 
-- ``status`` is built here from the published snapshot;
+- ``status`` is built here from the published snapshot, with the backend's diagnostics
+  the loop sends a few times a second;
 - ``estop`` bumps the shared e-stop counter, which the loop reads at the top of every
   tick, and waits for its acknowledgement (never queued behind other commands);
 - ``record`` is checked here (name, directory, an existing file), its file is opened at
@@ -56,6 +57,7 @@ from gripperd.daemon.signals import (
     SUSPEND_SIGNALS,
 )
 from gripperd.daemon.status import StatusBuilder
+from gripperd.display import notable
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
 from hal.types import N_FINGERS
@@ -323,6 +325,8 @@ class ControlRouter:
         self._next_id = 1
         self._recording: _Recording | None = None
         self._last_recording: dict[str, Any] | None = None
+        #: The backend's diagnostics, as the loop last sent them (a few times a second).
+        self._diagnostics: dict[str, Any] = {}
         self._writer: asyncio.Task[None] | None = None
         self._stop: asyncio.Event | None = None
         self._loop_gone = False
@@ -381,7 +385,10 @@ class ControlRouter:
             await asyncio.sleep(interval)
             values, _ = await self._snapshot()
             self._log.info(
-                "status", state=str(self.status.state()), **self.status.loop_figures(values)
+                "status",
+                state=str(self.status.state()),
+                **self.status.loop_figures(values),
+                diagnostics=notable(self._diagnostics),
             )
 
     async def _snapshot(self) -> tuple[list[float], str]:
@@ -429,6 +436,10 @@ class ControlRouter:
                     int(message.get("ticks", 0)),
                     bool(message.get("cut_short")),
                 )
+            elif event == "diagnostics":
+                values = message.get("values")
+                if isinstance(values, dict):
+                    self._diagnostics = values
             elif event == "shutdown":
                 self._stopping()
             elif "id" in message:
@@ -452,7 +463,9 @@ class ControlRouter:
         cmd = request["cmd"]
         if cmd == "status":
             values, text = await self._snapshot()
-            return self.status.build(self._recording_status(), values, text)
+            return self.status.build(
+                self._recording_status(), values, text, diagnostics=self._diagnostics
+            )
         state = self.status.state()
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing
             reply = (

@@ -63,6 +63,9 @@ FAULTS: Final = tuple(Fault)
 _POLL_EVERY_S: Final = 0.1
 #: Shortest interval between two publications of the status [s].
 _PUBLISH_EVERY_S: Final = 0.001
+#: How often the backend's diagnostics go to the control process [s] (a few Hz: they
+#: allocate, and ``status`` shows them; never per tick).
+DIAGNOSTICS_EVERY_S: Final = 0.25
 #: Commands read from the pipe and not yet applied, at most (the rest wait in the pipe).
 _MAX_QUEUED: Final = 16
 #: A control process whose heartbeat has not moved for this long is taken as hung [s].
@@ -125,6 +128,9 @@ class Daemon:
         self._status_every = round(setup.status_interval_s * self._rate_hz)
         self._next_publish = 0
         self._published_fault: Fault | None = None
+        self._diagnostics_every = max(1, round(DIAGNOSTICS_EVERY_S * self._rate_hz))
+        self._next_diagnostics = 0
+        self._diagnostics_failed = False
         self._overruns_logged = 0
         self._next_overrun_log = 0
         #: Set from a signal handler: the reason of an e-stop or a suspension (Ctrl-Z).
@@ -219,6 +225,9 @@ class Daemon:
             self._next_publish = k + self._publish_every
             if self._outbox:
                 self._send_replies()
+        if k >= self._next_diagnostics:
+            self._next_diagnostics = k + self._diagnostics_every
+            self._send_diagnostics()
         if loop is None:
             return
         if loop.skipped != self._overruns_logged and self.executed >= self._next_overrun_log:
@@ -297,6 +306,20 @@ class Daemon:
             message = outbox.popleft()
             if channel is not None:
                 channel.send(message)
+
+    def _send_diagnostics(self) -> None:
+        """The backend's diagnostics to the control process, for ``status`` (a few Hz)."""
+        channel = self._channel
+        if channel is None:
+            return
+        try:
+            values = dict(self._backend.diagnostics())
+        except Exception as exc:  # a backend's bug must not stop the loop: said once
+            if not self._diagnostics_failed:
+                self._diagnostics_failed = True
+                self._log.warning("diagnostics_failed", error=repr(exc))
+            return
+        channel.send({"event": "diagnostics", "values": values})
 
     def _publish(self, now_s: float) -> bool:
         """Publish the status; False if the control process held the lock (next time)."""

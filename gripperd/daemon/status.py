@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Final
 
 from gripperd.daemon import shared as sh
@@ -109,9 +109,15 @@ class StatusBuilder:
         return out
 
     def build(
-        self, recording: dict[str, Any] | None, values: list[float], text: str
+        self,
+        recording: dict[str, Any] | None,
+        values: list[float],
+        text: str,
+        *,
+        diagnostics: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
-        """The whole ``status`` reply, from a snapshot (``SharedRegion.snapshot``)."""
+        """The whole ``status`` reply, from a snapshot (``SharedRegion.snapshot``) and the
+        backend's diagnostics as the loop last sent them."""
         state = STATES[int(values[sh.STATE])]
         fault_index = int(values[sh.FAULT])
         fault = None
@@ -132,6 +138,7 @@ class StatusBuilder:
             "fingers": [self._finger(values, f) for f in range(N_FINGERS)],
             "loop": self.loop_figures(values),
             "recording": recording,
+            "diagnostics": dict(diagnostics or {}),
         }
 
     def _finger(self, values: list[float], f: int) -> dict[str, Any]:

@@ -4,15 +4,17 @@ The renderers take the reply as the daemon sent it (angles in degrees, times in 
 and never fail on a missing or ``null`` field: it shows as ``-``.  phi shows only where
 it is defined, from ``gripperd.display.PHI_MIN_ALPHA_DEG`` of tilt up (whatever the daemon
 sent: an older one sends a phi for a straight finger too); x and y say where the finger
-is near the centre.
+is near the centre.  The backend's diagnostics show as ``key=value``, states first, then
+the counts that are not zero.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Final
 
-from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.display import PHI_MIN_ALPHA_DEG, notable
 from gripperd.gripperctl.tilt import is_number
 
 
@@ -109,8 +111,51 @@ def loop_text(loop: Any) -> str:
     )
 
 
+#: The width the diagnostics are wrapped to, and the indent of their continuation lines.
+_WIDTH: Final = 100
+_INDENT: Final = " " * 13
+
+
+def _token(key: str, value: Any) -> str:
+    if isinstance(value, bool):
+        return f"{key}={'yes' if value else 'no'}"
+    if isinstance(value, float):
+        return f"{key}={value:.6g}"
+    if isinstance(value, str) and (not value or any(c.isspace() or c in '"=' for c in value)):
+        return f"{key}={json.dumps(value)}"
+    return f"{key}={value}"
+
+
+def _packed(tokens: list[str], first: str) -> list[str]:
+    """``tokens`` in lines of at most ``_WIDTH`` characters, after ``first`` or the indent."""
+    lines: list[str] = []
+    line = first
+    for token in tokens:
+        if line.strip() and len(line) + 1 + len(token) > _WIDTH:
+            lines.append(line)
+            line = _INDENT
+        line += token if line.endswith(" ") else " " + token
+    lines.append(line)
+    return lines
+
+
+def diagnostics_lines(diagnostics: Any) -> list[str]:
+    """The backend's diagnostics: texts and flags (states) first, then the counts that are
+    not zero; ``none`` when the daemon sent none."""
+    shown = notable(diagnostics) if isinstance(diagnostics, Mapping) else {}
+    if not shown:
+        return ["diagnostics  none"]
+    states = [_token(k, v) for k, v in shown.items() if isinstance(v, (str, bool))]
+    counts = [_token(k, v) for k, v in shown.items() if not isinstance(v, (str, bool))]
+    lines = _packed(states, "diagnostics  ") if states else []
+    if counts:
+        lines += _packed(counts, _INDENT if lines else "diagnostics  ")
+    return lines
+
+
 def status_table(status: Mapping[str, Any]) -> str:
-    """A ``status`` reply as a few lines of text: state, fault, fingers, loop, recording."""
+    """A ``status`` reply as a few lines of text: state, fault, fingers, loop, recording,
+    the backend's diagnostics."""
     lines = [
         f"state      {status.get('state', '?')} (backend {status.get('backend', '?')}, "
         f"up {num(status.get('uptime_s'), '.1f')} s)",
@@ -130,6 +175,7 @@ def status_table(status: Mapping[str, Any]) -> str:
         "",
         f"loop       {loop_text(status.get('loop'))}",
         f"recording  {recording_text(status.get('recording'))}",
+        *diagnostics_lines(status.get("diagnostics")),
         f"(angles in degrees; x = alpha cos phi, y = alpha sin phi; phi - below "
         f"{PHI_MIN_ALPHA_DEG:g} deg of tilt, where it has no meaning; coil 0: none)",
     ]

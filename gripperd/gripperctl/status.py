@@ -1,4 +1,5 @@
-"""``gripperctl status``: the daemon's state, fault, fingers and loop figures, once or live."""
+"""``gripperctl status``: the daemon's state, fault, fingers, loop figures and the backend's
+diagnostics, once or live."""
 
 from __future__ import annotations
 
@@ -18,12 +19,13 @@ _CLEAR = "\x1b[H\x1b[J"
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "status",
-        help="show state, fault, per-finger pose/reference/target/coil and loop figures",
+        help="show state, fault, per-finger pose/reference/target/coil, loop figures, diagnostics",
         description=argtypes.paragraph(
             "Ask gripperd for its status: state (disabled, enabled, fault), the "
             "latched fault with its message, per finger the measured pose, the reference, the "
-            "target and the coil fired at the last tick, the loop figures and the recording.  "
-            "Angles in degrees."
+            "target and the coil fired at the last tick, the loop figures, the recording, and "
+            "the backend's diagnostics (over CAN: bus state, node state and fault, the "
+            "counters that are not zero; --json has them all).  Angles in degrees."
         ),
         epilog="examples:\n"
         "  gripperctl status\n"
