@@ -4,5 +4,5 @@
 ``codec`` (payloads, sequence counters), ``budget`` (worst-case bus load), ``config``
 (the ``hal.can`` section), ``bus`` (opening it); the backend: ``backend`` (the tick
 protocol, gripperd's heartbeat), ``watch`` (the node), ``link`` (the frames gripperd
-sends), ``counters``, ``error_frames``.
+sends), ``counters``, ``error_frames``, ``bus_state`` (the controller's error state).
 """
