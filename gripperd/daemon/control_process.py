@@ -1,7 +1,8 @@
 """The control process: the control socket, status, recordings, away from the loop.
 
 Forked by ``gripperd run`` first thing, it serves the operators' clients so that nothing
-they do takes the loop's time, and talks to the loop only through
+they do takes the loop's time (``status`` carries the backend's diagnostics, which the
+loop sends a few times a second), and talks to the loop only through
 ``gripperd.daemon.shared`` and the channel's pipes.  docs/daemon.md.
 """
 
@@ -42,6 +43,7 @@ from gripperd.daemon.signals import (
 )
 from gripperd.daemon.states import DaemonState, no_commands
 from gripperd.daemon.status import StatusBuilder
+from gripperd.display import notable
 from gripperd.errors import GripperdError
 from gripperd.fileio import PendingFile
 from hal.types import N_FINGERS
@@ -287,6 +289,8 @@ class ControlRouter:
         self._next_id = 1
         self._recording: _Recording | None = None
         self._last_recording: dict[str, Any] | None = None
+        #: The backend's diagnostics, as the loop last sent them (a few times a second).
+        self._diagnostics: dict[str, Any] = {}
         self._writer: asyncio.Task[None] | None = None
         self._stop: asyncio.Event | None = None
         self._loop_gone = False
@@ -345,7 +349,10 @@ class ControlRouter:
             await asyncio.sleep(interval)
             values, _ = await self._snapshot()
             self._log.info(
-                "status", state=str(self.status.state()), **self.status.loop_figures(values)
+                "status",
+                state=str(self.status.state()),
+                **self.status.loop_figures(values),
+                diagnostics=notable(self._diagnostics),
             )
 
     async def _snapshot(self) -> tuple[list[float], str]:
@@ -393,6 +400,10 @@ class ControlRouter:
                     int(message.get("ticks", 0)),
                     bool(message.get("cut_short")),
                 )
+            elif event == "diagnostics":
+                values = message.get("values")
+                if isinstance(values, dict):
+                    self._diagnostics = values
             elif event == "shutdown":
                 self._stopping()
             elif "id" in message:
@@ -416,7 +427,9 @@ class ControlRouter:
         cmd = request["cmd"]
         if cmd == "status":
             values, text = await self._snapshot()
-            return self.status.build(self._recording_status(), values, text)
+            return self.status.build(
+                self._recording_status(), values, text, diagnostics=self._diagnostics
+            )
         state = self.status.state()
         refusal = no_commands(state)
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing

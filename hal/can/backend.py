@@ -2,7 +2,8 @@
 
 ``read`` sends SYNC and collects the tick's LVDT frames, ``write`` sends the COMMAND; the
 heartbeats, the e-stop and its CLEAR, what counts as a tick's answer and the HAL fault
-codes it raises are those of docs/can-protocol.md.
+codes it raises are those of docs/can-protocol.md; ``diagnostics()`` reports its counters
+with the bus state and the node's.
 """
 
 from __future__ import annotations
@@ -15,9 +16,16 @@ from typing import Any, ClassVar, Final, cast
 
 import can
 
-from hal.backend import Backend, BackendContext
+from hal.backend import Backend, BackendContext, Diagnostics
 from hal.can.bus import BusOpenError, open_bus
-from hal.can.codec import EvidenceWindow, decode_lvdt_all, decode_lvdt_finger, seq_age
+from hal.can.bus_state import BusState, reported_state, state_after, worse
+from hal.can.codec import (
+    EvidenceWindow,
+    decode_lvdt_all,
+    decode_lvdt_finger,
+    fault_name,
+    seq_age,
+)
 from hal.can.config import CanConfig
 from hal.can.counters import CanCounters, NodeStatus
 from hal.can.error_frames import count_error_frame
@@ -34,8 +42,8 @@ from hal.can.protocol import (
     FrameId,
     NodeState,
 )
-from hal.can.watch import NodeWatch
-from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.can.watch import RELAYED, NodeWatch
+from hal.errors import HalError, HalFault, HalFaultError, HalTimeoutError
 from hal.types import CoilCommand, Measurement
 
 BusFactory = Callable[[CanConfig, Iterable[int]], can.BusABC]
@@ -78,16 +86,16 @@ SUPERVISOR_FAULT_CODES: Final[dict[str, FaultCode]] = {
     "external": FaultCode.INTERNAL,
 }
 #: The backend's own fault codes as wire codes (``node_*`` relay the node's code).
-HAL_FAULT_CODES: Final[dict[str, FaultCode]] = {
-    "bus_off": FaultCode.BUS_ERROR,
-    "bus_error": FaultCode.BUS_ERROR,
-    "bus_open": FaultCode.BUS_ERROR,
-    "heartbeat_timeout": FaultCode.HEARTBEAT_TIMEOUT,
-    "sequence": FaultCode.SEQUENCE,
-    "lvdt_conflict": FaultCode.SEQUENCE,
-    "node_idle": FaultCode.COMMAND_TIMEOUT,
-    "node_command_timeout": FaultCode.COMMAND_TIMEOUT,
-    "estop": FaultCode.ESTOP_REMOTE,
+HAL_FAULT_CODES: Final[dict[HalFault, FaultCode]] = {
+    HalFault.BUS_OFF: FaultCode.BUS_ERROR,
+    HalFault.BUS_ERROR: FaultCode.BUS_ERROR,
+    HalFault.BUS_OPEN: FaultCode.BUS_ERROR,
+    HalFault.HEARTBEAT_TIMEOUT: FaultCode.HEARTBEAT_TIMEOUT,
+    HalFault.SEQUENCE: FaultCode.SEQUENCE,
+    HalFault.LVDT_CONFLICT: FaultCode.SEQUENCE,
+    HalFault.NODE_IDLE: FaultCode.COMMAND_TIMEOUT,
+    HalFault.NODE_COMMAND_TIMEOUT: FaultCode.COMMAND_TIMEOUT,
+    HalFault.ESTOP: FaultCode.ESTOP_REMOTE,
 }
 
 
@@ -182,7 +190,8 @@ class CanBackend(Backend):
         self._nothing_taken: tuple[None, ...] = (None,) * n_lvdt
         self._tick_states = 0  # bit s set: a frame of this tick said NodeState s
         self._sequence_what = ""
-        self._last_raised = ""
+        self._last_raised: HalFault | None = None
+        self._bus_state = BusState.ERROR_ACTIVE  # as the error frames tell it
         self._forget_session()
 
     @classmethod
@@ -210,6 +219,32 @@ class CanBackend(Backend):
     def startup_grace_s(self) -> float:
         """How long after ``open`` the node's first heartbeat may take [s]."""
         return self._watch.startup_grace_s
+
+    @property
+    def bus_state(self) -> BusState | None:
+        """The controller's error state (``hal.can.bus_state``); None while closed."""
+        link = self._link
+        if link is None:
+            return None
+        return worse(self._bus_state, reported_state(link.bus))
+
+    def diagnostics(self) -> Diagnostics:
+        """The link, the bus state, the node as last heard, gripperd's heartbeat, and
+        every counter (``CanCounters``); docs/control-protocol.md, ``diagnostics``."""
+        node = self.node
+        bus_state = self.bus_state
+        out: dict[str, int | float | str | bool] = {
+            "interface": self.config.interface,
+            "channel": self.config.channel,
+            "bus_state": "closed" if bus_state is None else str(bus_state),
+            "node_state": node.state_name.lower(),
+            "node_fault": node.fault_name.lower(),
+            "host_state": self._state.name.lower(),
+            "host_fault": fault_name(self._fault).lower(),
+            "estop_asserted": self.estop_asserted,
+        }
+        out.update(self.counters.as_dict())
+        return out
 
     @property
     def estop_asserted(self) -> bool:
@@ -487,7 +522,7 @@ class CanBackend(Backend):
             return
         self.counters.lvdt_conflicts += 1
         raise HalFaultError(
-            "lvdt_conflict",
+            HalFault.LVDT_CONFLICT,
             f"two different {self.layout.lvdt[finger].name} frames for tick {seq}: "
             f"{bytes(taken.data).hex()} and {bytes(msg.data).hex()}",
         )
@@ -497,9 +532,10 @@ class CanBackend(Backend):
         """Error frames, the node's heartbeat and e-stop, other senders' frames on
         gripperd's own identifiers; anything else is unknown."""
         if msg.is_error_frame:
+            self._bus_state = state_after(msg, self._bus_state)
             if count_error_frame(msg, self.counters):
                 fault = HalFaultError(
-                    "bus_off",
+                    HalFault.BUS_OFF,
                     f"the CAN controller is bus-off (error frame {msg.arbitration_id:#x})",
                 )
                 raise self._own_fault(fault, FaultCode.BUS_ERROR)
@@ -559,7 +595,7 @@ class CanBackend(Backend):
         evidence = self._evidence
         if evidence.tripped and evidence.active(self._syncs):
             raise HalFaultError(
-                "sequence",
+                HalFault.SEQUENCE,
                 f"another sender on the bus: {evidence.max_events} frames within "
                 f"{evidence.window:g} ticks betray it (first: {self._sequence_what})",
             )
@@ -573,7 +609,11 @@ class CanBackend(Backend):
             return
         node = self.node
         said = node.fault_name if node.fault else "no reason yet"
-        code = "node_command_timeout" if node.fault == FaultCode.COMMAND_TIMEOUT else "node_idle"
+        code = (
+            HalFault.NODE_COMMAND_TIMEOUT
+            if node.fault == FaultCode.COMMAND_TIMEOUT
+            else HalFault.NODE_IDLE
+        )
         raise HalFaultError(
             code,
             f"the node answers {NodeState((states & -states).bit_length() - 1).name} for "
@@ -612,16 +652,18 @@ class CanBackend(Backend):
         """The wire code of the daemon's fault ``fault`` (an e-stop if ``estop``)."""
         raised = self._last_raised
         if estop:
-            by_node = raised == "estop" or raised.startswith("node_estop")
+            by_node = raised is not None and raised.is_estop
             if by_node and self._estop_fault is None:
                 return FaultCode.ESTOP_REMOTE
             return FaultCode.ESTOP_LOCAL
         if fault != "hal":
             return SUPERVISOR_FAULT_CODES.get(fault, FaultCode.INTERNAL)
+        if raised is None:
+            return FaultCode.INTERNAL
         code = HAL_FAULT_CODES.get(raised)
         if code is not None:
             return code
-        if raised.startswith("node_") and self.node.fault:
+        if raised in RELAYED and self.node.fault:
             try:
                 return FaultCode(self.node.fault)
             except ValueError:
@@ -665,7 +707,7 @@ class CanBackend(Backend):
         try:
             return self._bus_factory(self.config, ids)
         except BusOpenError as exc:
-            raise HalFaultError("bus_open", str(exc)) from exc
+            raise HalFaultError(HalFault.BUS_OPEN, str(exc)) from exc
 
     def _require_open(self) -> CanLink:
         if self._link is None:
@@ -676,6 +718,7 @@ class CanBackend(Backend):
         """A fresh link: seq 0, nothing heard, IDLE, the first heartbeat due ``now``."""
         self._forget_session()
         self._heartbeat_due = now
+        self._bus_state = BusState.ERROR_ACTIVE  # until an error frame says otherwise
         self._evidence.reset()
         self._taken[:] = self._nothing_taken
         self._taken_before[:] = self._nothing_taken

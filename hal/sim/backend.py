@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from hal.backend import Backend, BackendContext
-from hal.errors import HalFaultError
+from hal.backend import Backend, BackendContext, Diagnostics
+from hal.errors import HalFault, HalFaultError
 from hal.model.kinematics import tilt_from_polar
 from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, check_gain_table, draw_gain_factors
@@ -117,6 +117,16 @@ class SimBackend(Backend):
         """The (lagged) forces [N] of ``finger``'s three coils now."""
         return self.plants[finger].forces_n
 
+    def diagnostics(self) -> Diagnostics:
+        """Simulated time and the scheduled faults (``hal.sim.faults``) active at it."""
+        active = self._faults.active(self.time_s)
+        return {
+            "time_s": round(self.time_s, 6),
+            "faults_scheduled": len(self._faults),
+            "faults_active": len(active),
+            "active_faults": ", ".join(active),
+        }
+
     # -- Backend ---------------------------------------------------------------------------------
     def _open(self) -> None:
         self.reset()
@@ -132,7 +142,8 @@ class SimBackend(Backend):
             plants[2].step(coil[2], force[2])
         except ValueError as exc:  # math domain error: |p| reached 1
             raise HalFaultError(
-                "sim_diverged", f"a simulated finger left the hemisphere at t = {self.time_s:g} s"
+                HalFault.SIM_DIVERGED,
+                f"a simulated finger left the hemisphere at t = {self.time_s:g} s",
             ) from exc
         self._ticks += 1
         t = self._ticks * self.period_s

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from hal.errors import HalFaultError
+from hal.errors import HalFault, HalFaultError
 from hal.sim.config import SimFault
 from hal.types import COILS_PER_FINGER, Measurement
 
@@ -19,13 +19,30 @@ from hal.types import COILS_PER_FINGER, Measurement
 class FaultSchedule:
     """Applies the active faults to one tick's measurement; nothing to do when empty."""
 
-    __slots__ = ("_faults",)
+    __slots__ = ("_codes", "_faults")
 
     def __init__(self, faults: tuple[SimFault, ...]) -> None:
         self._faults = faults
+        self._codes = {i: HalFault(f.code) for i, f in enumerate(faults) if f.kind == "hal_fault"}
 
     def __bool__(self) -> bool:
         return bool(self._faults)
+
+    def __len__(self) -> int:
+        return len(self._faults)
+
+    def active(self, t_s: float) -> list[str]:
+        """What the faults active at ``t_s`` do, one text each (``faults[1] nan finger 2``)."""
+        out = []
+        for i, fault in enumerate(self._faults):
+            if fault.start_s <= t_s < fault.start_s + fault.duration_s:
+                what = f"faults[{i}] {fault.kind}"
+                if fault.kind in ("nan", "lvdt_offset"):
+                    what += f" finger {fault.finger}"
+                elif fault.kind == "hal_fault":
+                    what += f" {fault.code}"
+                out.append(what)
+        return out
 
     def apply(self, t_s: float, out: Measurement) -> bool:
         """Corrupt ``out`` as the faults active at ``t_s`` say; False: no measurement."""
@@ -44,6 +61,6 @@ class FaultSchedule:
                     out.lvdt_m[base + j] += fault.offset_m[j]
             else:
                 raise HalFaultError(
-                    fault.code, f"simulated fault hal.sim.faults[{i}] at t = {t_s:.3f} s"
+                    self._codes[i], f"simulated fault hal.sim.faults[{i}] at t = {t_s:.3f} s"
                 )
         return fresh
