@@ -2,9 +2,9 @@
 
     python -m bench.bench_quality [--quick] [--workers 2] [--seeds 3] [--out DIR]
 
-Every combination runs ``gripperd.batch.simulation.run_scenario`` (the daemon's tick on the
-simulated gripper, as fast as the machine allows) on ``config/sim.yaml``'s plant (coil
-lag 1 ms, one tick of dead time, LVDT quantisation) with:
+Every combination runs ``gripperd.commands.simulate.run_scenario`` (the daemon's tick and
+supervisor on the simulated gripper and clock, as fast as the machine allows) on
+``config/sim.yaml``'s plant (coil lag 1 ms, one tick of dead time, LVDT quantisation) with:
 
 * scenarios: ``step`` (config/scenarios/step.yaml, (10, 0) -> (20, 60) deg, 0.6 s),
   ``circle`` (config/scenarios/circle.yaml cut to 1.5 s: the move to the start and one
@@ -59,7 +59,7 @@ from bench.common import (
     variant,
 )
 from gripperd.batch.metrics import summarize_finger
-from gripperd.batch.simulation import run_scenario
+from gripperd.commands.simulate import run_scenario
 from gripperd.scenario.format import Scenario, load_scenario
 from gripperd.schema import GripperdConfig
 

@@ -24,7 +24,7 @@ import time
 from collections.abc import Sequence
 
 from bench.common import ROOT, Section, Stopwatch, base_config, machine_line, table, variant
-from gripperd.batch.simulation import run_scenario
+from gripperd.commands.simulate import run_scenario
 from gripperd.scenario.format import load_scenario
 from hal.model.geometry import TORQUE_DIRECTIONS
 from hal.model.kinematics import tilt_from_polar, torque_plane_map

@@ -80,20 +80,28 @@ This file is generated from the code by `python -m gripperd.reference scenario`.
 SCENARIO_OUTPUT = """\
 ## Output
 
-`DIR/trace.csv`: one row per finger per tick, columns by name: `t_s`, `finger`; for the
-plant's true pose (no suffix), the reference (`_ref`), the target (`_target`) and the pose
-the controller measured (`_meas`) each `alpha*_deg`, `phi*_deg`, `x*_deg`, `y*_deg`
+The run is the daemon's: its control tick and safety supervisor in the fixed-rate loop,
+on a simulated clock.  A fault the supervisor latches (docs/safety.md) holds every coil
+off to the end of the run, as the daemon's *fault* state does with nobody to reset it.
+
+`DIR/trace.csv`: one row per finger per tick, columns by name: `t_s` (from the first
+measurement: tick k's row is at (k + 1) periods, when its measurement was taken; the
+times of `hal.sim.faults` count from the backend's start, one period earlier), `finger`;
+for the plant's true pose (no suffix), the reference (`_ref`), the target (`_target`) and
+the pose the controller measured (`_meas`) each `alpha*_deg`, `phi*_deg`, `x*_deg`, `y*_deg`
 (`alpha_deg, phi_deg, x_deg, y_deg, alpha_ref_deg, ..., y_meas_deg`); `coil` (0: none);
 `error_deg` (the tip-direction angle to the target).  x = alpha cos phi, y = alpha sin
 phi, continuous through the centre; phi is empty below 1 deg of tilt
 (`gripperd.display.PHI_MIN_ALPHA_DEG`), where it is noise, as in a recording.
 
 `DIR/summary.json`: per finger the settling time, errors and switching figures; the run's
+`fault` (null, or the supervisor's trip: `code`, `message`, `tick`, `t_s`); its
 `duration_s` (simulated), `wall_s` and `realtime_factor` (the loop alone), and `timing`:
 `load_s`, `loop_s`, `trace_s`, `plot_s` and `command_s` (the whole command after Python's
 start-up) in wall-clock seconds.  `DIR/plot.png`: the figure of `gripperctl plot`
 (docs/gripperctl.md, *record and plot*).  While it runs, progress goes to stderr
-(`--quiet`: none); the last lines printed name each of these times.
+(`--quiet`: none); the last lines printed name each of these times.  After a trip one
+line on stderr names the fault and its tick, and the exit status is 1.
 """
 
 

@@ -141,5 +141,6 @@ def summarize(result: SimResult) -> dict[str, object]:
         else None,
         "settle_band_deg": SETTLE_BAND_DEG,
         "steady_after_settling_s": STEADY_AFTER_TIME_CONSTANTS / result.c_per_s,
+        "fault": None if result.fault is None else result.fault.as_dict(),
         "fingers": fingers,
     }

@@ -28,7 +28,8 @@ _SUBCOMMANDS = (run, node, simulate, check_config, latency_test)
 
 EXIT_CODES_HELP = f"""exit status:
   {EXIT_OK}   done (run: stopped by SIGTERM/SIGINT with the coils off)
-  {EXIT_FAILURE}   failed while running (e.g. the backend or the bus)
+  {EXIT_FAILURE}   failed while running (e.g. the backend or the bus; simulate: the
+       supervisor latched a fault)
   {EXIT_USAGE}   usage error: a bad option or argument
   {EXIT_CONFIG}  configuration or scenario file that cannot run (EX_CONFIG; systemd's
        RestartPreventExitStatus=78 does not restart it)

@@ -1,28 +1,62 @@
 """``gripperd simulate``: a scenario on the simulated gripper, as fast as the machine allows.
 
+``run_scenario`` wires the configuration's components into the batch run
+(``gripperd.batch.simulation``: the daemon's tick and supervisor on the simulated clock).
 Progress goes to stderr while it runs (``gripperd.progress``; ``--quiet`` turns it off).
 The last lines say what each time figure is: the simulated time, the loop's wall time
 (the simulation proper, the realtime factor's denominator) and the whole command's wall
 time with its parts (loading, loop, trace, plot).  ``summary.json`` has them too
-(docs/scenario-format.md).
+(docs/scenario-format.md).  A supervisor trip is printed once and exits with status 1,
+after the trace, summary and plot are written.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from gripperd import compose
 from gripperd.batch.metrics import summarize
 from gripperd.batch.output import trace_columns, write_summary, write_trace
-from gripperd.batch.simulation import run_scenario
+from gripperd.batch.simulation import BatchParts, SimResult, simulate
 from gripperd.errors import GripperdError
 from gripperd.plot import PlotUnavailableError, plot_trace
 from gripperd.progress import Progress
-from gripperd.scenario.format import load_scenario
-from gripperd.schema import load_config
+from gripperd.scenario.format import Scenario, load_scenario
+from gripperd.schema import GripperdConfig, load_config
+
+#: Exit status of a run whose supervisor latched a fault ("failed while running").
+EXIT_FAULT = 1
+
+
+def batch_parts(config: GripperdConfig, scenario: Scenario) -> BatchParts:
+    """The components of ``config`` for a batch run: the sim backend (at the scenario's
+    initial pose if it has one), the controller and the daemon's supervisor."""
+    if scenario.initial_pose_deg is not None:
+        sim = dataclasses.replace(config.hal.sim, initial_pose_deg=scenario.initial_pose_deg)
+        config = dataclasses.replace(config, hal=dataclasses.replace(config.hal, sim=sim))
+    return BatchParts(
+        backend=compose.sim_backend(config),
+        controller=compose.controller(config),
+        supervisor=compose.supervisor(config),
+        rate_hz=config.control.rate_hz,
+        c_per_s=config.control.c_per_s,
+    )
+
+
+def run_scenario(
+    config: GripperdConfig,
+    scenario: Scenario,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Simulate ``scenario`` on the simulated gripper of ``config`` (see ``simulate``)."""
+    return simulate(batch_parts(config, scenario), scenario, progress)
 
 
 def add_parser(sub: Any) -> None:
@@ -31,6 +65,8 @@ def add_parser(sub: Any) -> None:
         help="run a scenario on the simulated gripper (batch, faster than real time)",
         description="Simulate SCENARIO with the controller of CONFIG on the simulated gripper "
         "and write DIR/trace.csv, DIR/summary.json and (with the plot extra) DIR/plot.png.  "
+        "The daemon's safety supervisor watches the run: a fault it latches holds every "
+        "coil off to the end, is printed, and makes the exit status 1.  "
         "Progress on stderr while it runs.",
         epilog="Example: gripperd simulate --config config/sim.yaml "
         "--scenario config/scenarios/step.yaml --out out/step",
@@ -94,4 +130,12 @@ def handle(args: argparse.Namespace) -> int:
         f"wrote {', '.join(written)} to {out}"
     )
     print(json.dumps(summary["fingers"], indent=1))
-    return 0
+    fault = result.fault
+    if fault is None:
+        return 0
+    print(
+        f"fault: the supervisor latched {fault.code} at tick {fault.tick} (t = {fault.t_s:.4f} s): "
+        f"{fault.message}; every coil off from then on",
+        file=sys.stderr,
+    )
+    return EXIT_FAULT

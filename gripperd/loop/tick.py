@@ -1,4 +1,5 @@
-"""One control tick, read -> control -> write, shared by the daemon and its tests."""
+"""One control tick, read -> control -> supervise -> write: what the daemon, ``gripperd
+simulate`` and ``gripperd latency-test`` all run (docs/architecture.md)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,10 @@ class ControlTick:
     ``enabled`` False (the daemon's *disabled* state): positions are read and the
     controller runs (its estimators keep up with the fingers), but every coil is off and
     each finger's reference follows its measured pose.
+
+    ``open_loop`` set (an open-loop scenario's coils, filled by its driver): those coils
+    are written instead of the controller's choice.  The controller still steps, on a
+    command of its own, so that the measured tilts the supervisor checks keep up.
     """
 
     __slots__ = (
@@ -33,6 +38,8 @@ class ControlTick:
         "controller",
         "enabled",
         "measurement",
+        "open_loop",
+        "proposed",
         "supervisor",
         "written",
     )
@@ -53,6 +60,9 @@ class ControlTick:
         self.measurement = Measurement()
         self.command = CoilCommand()
         self.enabled = True
+        self.open_loop: CoilCommand | None = None
+        #: The controller's own choice while ``open_loop`` is set (not written).
+        self.proposed = CoilCommand()
         #: The coils of the last command written (what the status shows: ``command`` is
         #: being filled while a tick runs, so another thread may see it half done).
         self.written = [0] * N_FINGERS
@@ -91,7 +101,12 @@ class ControlTick:
             return True
         sup.hal_ok()
         sup.check_measurement(m, True)
-        self.controller.step(m, cmd)
+        open_loop = self.open_loop
+        if open_loop is None:
+            self.controller.step(m, cmd)
+        else:
+            self.controller.step(m, self.proposed)
+            _copy_command(open_loop, cmd)
         if not self.enabled:
             cmd.all_off()
             self.controller.follow_measured()
@@ -112,3 +127,11 @@ class ControlTick:
         coil, written = cmd.coil, self.written
         written[0], written[1], written[2] = coil[0], coil[1], coil[2]
         return True
+
+
+def _copy_command(src: CoilCommand, dst: CoilCommand) -> None:
+    """``dst`` := ``src``, in place."""
+    coil, ff = dst.coil, dst.force_fraction
+    src_coil, src_ff = src.coil, src.force_fraction
+    coil[0], coil[1], coil[2] = src_coil[0], src_coil[1], src_coil[2]
+    ff[0], ff[1], ff[2] = src_ff[0], src_ff[1], src_ff[2]
