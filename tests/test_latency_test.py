@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
 
 #: The rule, written down independently of gripperd.loop.latency: the highest of these
-#: rates whose period is at least twice (max lateness + p99 controller compute).
+#: rates whose period is at least twice (max lateness + p99 compute of the tick).
 RATES_HZ = (100, 200, 500, 1000, 2000, 5000, 10000)
 FACTOR = 2.0
 
@@ -72,7 +72,7 @@ def test_text_output_states_the_rule_and_follows_it() -> None:
     assert 0 < c50 <= c99
     # the rule is stated, and the recommendation follows it from the printed figures
     assert "rule: " in out
-    assert "2 x (max lateness + p99 compute of the three-finger controller)" in out
+    assert "2 x (max lateness + p99 compute of the control tick)" in out
     m = re.search(r"highest safe loop rate: (\d+) Hz", out)
     expected = _rule(lat[3], c99)
     if expected is None:
@@ -161,7 +161,7 @@ def test_json_several_rates_empty_tick() -> None:
     rec = out["recommendation"]
     worst = max(run["lateness_max_us"] for run in out["runs"])
     assert rec["max_lateness_us"] == pytest.approx(round(worst, 1))
-    assert rec["compute_p99_us"] > 0  # measured in unpaced controller steps
+    assert rec["compute_p99_us"] > 0  # measured in unpaced ticks
     assert rec["safety_factor"] == FACTOR
     assert out["recommended_rate_hz"] == _rule(rec["max_lateness_us"], rec["compute_p99_us"])
     assert math.isclose(

@@ -5,14 +5,15 @@ before choosing ``control.rate_hz``.  It applies the configured real-time set-up
 (``realtime.*``: SCHED_FIFO, CPU affinity, mlockall, gc freeze), runs the fixed-rate loop
 with the configured wait strategy (``loop.sleep``, ``loop.spin_s``) at each ``--rate`` for
 ``--seconds``, and prints the wake-up lateness (p50/p99/p99.9/max), overruns and the
-tick's compute time.  The tick is the three-finger controller of the configuration on
-replayed LVDT samples (``--tick controller``, the default) or nothing (``--tick empty``:
-then the controller's compute is timed in a separate unpaced run).  No backend is
-opened: nothing is sent to the gripper.
+tick's compute time.  The tick is the daemon's (``ControlTick``: read, controller,
+supervisor, write) on LVDT samples recorded from the simulated gripper and replayed by
+``gripperd.loop.replay`` (``--tick controller``, the default), or nothing (``--tick
+empty``: then the tick's compute is timed in a separate unpaced run).  The configured
+backend is not opened: nothing is sent to the gripper.
 
 It then states the highest loop rate it considers safe and why (the rule of
 ``gripperd.loop.latency``): the highest of 100, 200, 500, 1000, 2000, 5000, 10000 Hz whose
-period is at least twice the max lateness plus the controller's p99 compute time.  With
+period is at least twice the max lateness plus the tick's p99 compute time.  With
 the ``can`` backend the bus budget (``hal.can.max_bus_load``, as in ``check-config``)
 caps it too.  The longer the run, the more of the machine's rare late wake-ups it sees:
 10 s is a smoke test, minutes under load are a measurement.
@@ -42,6 +43,7 @@ from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime, warn_refusals
 from gripperd.errors import GripperdError
 from gripperd.logs import configure_logging
+from gripperd.loop.clock import SimulatedClock
 from gripperd.loop.fixed_rate import FixedRateLoop, Tick
 from gripperd.loop.latency import (
     STANDARD_RATES_HZ,
@@ -52,17 +54,18 @@ from gripperd.loop.latency import (
     measure,
     recommend,
 )
+from gripperd.loop.replay import ReplayBackend
+from gripperd.loop.tick import ControlTick
 from gripperd.progress import Progress
 from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import can_budget
-from hal.types import CoilCommand, Measurement
 
 DEFAULT_SECONDS = 10.0
 MAX_RATE_HZ = 100_000.0
-#: LVDT samples recorded for the controller tick (replayed in a cycle).
+#: LVDT samples recorded for the control tick (replayed forward, then backward).
 RECORDED_TICKS = 4000
-#: Unpaced controller steps timed for the compute figure of ``--tick empty``.
-CALIBRATION_STEPS = 5000
+#: Unpaced ticks timed for the compute figure of ``--tick empty``.
+CALIBRATION_TICKS = 5000
 TICK_KINDS = ("controller", "empty")
 
 
@@ -74,7 +77,8 @@ def add_parser(sub: Any) -> None:
         "wait strategy for S seconds per rate, print the wake-up lateness (p50/p99/p99.9/max), "
         "overruns and compute time, and state the highest loop rate considered safe: the "
         "highest standard rate whose period is at least 2 x (max lateness + p99 compute of "
-        "the three-finger controller).  Nothing is sent to the gripper.",
+        "the control tick).  The tick is the daemon's (controller and supervisor) on "
+        "replayed LVDT samples: nothing is sent to the gripper.",
         epilog="Example: gripperd latency-test --config config/sim.yaml --seconds 600 "
         "--rate 1000 2000 5000  (the longer the better: minutes, under the normal load)",
     )
@@ -98,7 +102,8 @@ def add_parser(sub: Any) -> None:
         "--tick",
         choices=TICK_KINDS,
         default="controller",
-        help="what each tick runs: the three-finger controller (default) or nothing",
+        help="what each tick runs: the daemon's control tick on replayed samples (default) "
+        "or nothing",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument(
@@ -114,72 +119,87 @@ def add_parser(sub: Any) -> None:
 
 
 def record_lvdt(config: GripperdConfig, ticks: int) -> list[list[float]]:
-    """LVDT samples of a closed-loop step on the simulated gripper (realistic inputs)."""
+    """LVDT samples of a closed-loop step on the simulated gripper (realistic inputs).
+
+    The daemon's tick on the simulated clock: the first sample is the start measurement,
+    then one per tick, so a tick replaying them sees what this one saw.
+    """
     backend = compose.sim_backend(config)
     ctrl = compose.controller(config)
-    m, cmd = Measurement(), CoilCommand()
+    clock = SimulatedClock()
+    tick = ControlTick(backend, ctrl, compose.supervisor(config), clock.now)
+    lvdt = tick.measurement.lvdt_m
     out: list[list[float]] = []
+
+    def recording(k: int, deadline_s: float) -> bool:
+        keep = tick(k, deadline_s)
+        out.append(list(lvdt))
+        return keep
+
     with backend:
-        backend.read(m)
-        ctrl.reset(m)
-        for f in range(3):
-            ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
-        for _ in range(ticks):
-            ctrl.step(m, cmd)
-            backend.write(cmd)
-            backend.read(m)
-            out.append(list(m.lvdt_m))
+        tick.start()
+        out.append(list(lvdt))
+        _set_targets(ctrl)
+        FixedRateLoop(config.control.period_s, recording, clock, strategy="sleep").run(ticks)
     return out
 
 
-@dataclass
-class ControllerTick:
-    """The three-finger controller's step on recorded LVDT samples, replayed in a cycle.
+def _set_targets(ctrl: GripperController) -> None:
+    for f in range(3):
+        ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
 
-    Per tick: copy one sample into the measurement (in place), ``GripperController.step``.
-    It stands for read -> control -> write without the bus.
+
+@dataclass
+class ReplayedTick:
+    """The daemon's tick (``ControlTick``: read, control, supervise, write) on recorded
+    LVDT samples (``ReplayBackend``: no gripper is touched, commands are dropped).
+
+    Its first pass repeats the recorded run exactly, since controller and supervisor start
+    from the same measurement; ``fault`` says whether the supervisor tripped (later ticks
+    then run with the coils off, a little cheaper).
     """
 
-    controller: GripperController
-    samples: list[list[float]]
-    measurement: Measurement
-    command: CoilCommand
+    tick: ControlTick
+    backend: ReplayBackend
 
     @classmethod
-    def build(cls, config: GripperdConfig, ticks: int = RECORDED_TICKS) -> ControllerTick:
-        samples = record_lvdt(config, ticks)
+    def build(cls, config: GripperdConfig, ticks: int = RECORDED_TICKS) -> ReplayedTick:
+        """Record ``ticks`` samples with ``record_lvdt``, and replay them."""
+        return cls.from_samples(config, record_lvdt(config, ticks))
+
+    @classmethod
+    def from_samples(cls, config: GripperdConfig, samples: list[list[float]]) -> ReplayedTick:
+        """The tick of ``config`` on ``samples``, started (its backend open)."""
+        backend = ReplayBackend(samples, config.control.period_s, config.hal.read_timeout_s)
         ctrl = compose.controller(config)
-        m = Measurement()
-        m.lvdt_m[:] = samples[0]
-        ctrl.reset(m)
-        for f in range(3):
-            ctrl.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
-        return cls(ctrl, samples, m, CoilCommand())
+        tick = ControlTick(backend, ctrl, compose.supervisor(config), time.monotonic)
+        backend.open()
+        tick.start()
+        _set_targets(ctrl)
+        return cls(tick, backend)
+
+    @property
+    def fault(self) -> str | None:
+        """The supervisor's latched fault, as ``code: message``, or None."""
+        sup = self.tick.supervisor
+        return None if sup.fault is None else f"{sup.fault}: {sup.message}"
 
     def as_tick(self) -> Tick:
-        """The loop's tick callable (everything bound to locals)."""
-        samples, n = self.samples, len(self.samples)
-        m, cmd = self.measurement, self.command
-        lvdt, step = m.lvdt_m, self.controller.step
+        """The loop's tick callable."""
+        return self.tick
 
-        def tick(k: int, _deadline: float) -> bool:
-            lvdt[:] = samples[k % n]
-            step(m, cmd)
-            return True
+    def close(self) -> None:
+        self.backend.close()
 
-        return tick
-
-    def time_steps_us(self, steps: int) -> list[float]:
-        """Durations [us] of ``steps`` unpaced ``step`` calls, sorted."""
-        samples, n = self.samples, len(self.samples)
-        m, cmd = self.measurement, self.command
-        lvdt, step = m.lvdt_m, self.controller.step
+    def time_ticks_us(self, ticks: int) -> list[float]:
+        """Durations [us] of ``ticks`` unpaced ticks, sorted."""
+        tick, now = self.tick, time.monotonic
         clock = time.perf_counter_ns
-        out = [0.0] * steps
-        for i in range(steps):
-            lvdt[:] = samples[i % n]
+        out = [0.0] * ticks
+        for i in range(ticks):
+            deadline = now()
             t0 = clock()
-            step(m, cmd)
+            tick(i, deadline)
             out[i] = (clock() - t0) / 1e3
         out.sort()
         return out
@@ -310,23 +330,27 @@ def _measure_all(
     seconds: float,
     kind: str,
     progress: Progress | None = None,
-) -> tuple[list[LatenessRun], RealtimeReport, float, str, bool]:
-    """Every run under the real-time set-up; the controller's compute p99 and its source."""
+) -> tuple[list[LatenessRun], RealtimeReport, float, str, bool, list[str]]:
+    """Every run under the real-time set-up; the tick's compute p99 and its source, and
+    the supervisor's trips (``rate: code: message``) during the replays."""
+    replays: list[tuple[float, ReplayedTick]] = []
     ticks: list[Tick] = []
-    calib: ControllerTick | None = None
+    calib: ReplayedTick | None = None
     for r in rates:
         cfg = with_keys(config, control={"rate_hz": r})
         if kind == "controller":
-            ticks.append(ControllerTick.build(cfg).as_tick())
+            replays.append((r, ReplayedTick.build(cfg)))
+            ticks.append(replays[-1][1].as_tick())
         else:
             ticks.append(empty_tick)
             if calib is None:
-                calib = ControllerTick.build(cfg)
+                calib = ReplayedTick.build(cfg)
+                replays.append((r, calib))
     compute_p99 = math.nan
     source = "measured in the loop"
     if calib is not None:
-        compute_p99 = percentile(calib.time_steps_us(CALIBRATION_STEPS), 99.0)
-        source = f"measured in {CALIBRATION_STEPS} unpaced controller steps"
+        compute_p99 = percentile(calib.time_ticks_us(CALIBRATION_TICKS), 99.0)
+        source = f"measured in {CALIBRATION_TICKS} unpaced ticks"
     stopper = _Stopper()
     previous = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}
     reporter = _ProgressThread(stopper, rates, seconds, progress)
@@ -345,9 +369,12 @@ def _measure_all(
         reporter.stop()
         for s, h in previous.items():
             signal.signal(s, h)
+        for _, replay in replays:
+            replay.close()
     if kind == "controller":
         compute_p99 = max((run.compute_p99_us for run in runs), default=math.nan)
-    return runs, report, compute_p99, source, stopper.interrupted
+    faults = [f"{r:g} Hz: {rt.fault}" for r, rt in replays if rt.fault is not None]
+    return runs, report, compute_p99, source, stopper.interrupted, faults
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -355,7 +382,7 @@ def handle(args: argparse.Namespace) -> int:
     rates = _check_args(args, config)
     configure_logging(config.log.level, config.log.format)
     progress = None if args.quiet else Progress("latency-test", args.seconds * len(rates))
-    runs, report, compute_p99, source, interrupted = _measure_all(
+    runs, report, compute_p99, source, interrupted, faults = _measure_all(
         config, rates, args.seconds, args.tick, progress
     )
     if not runs:
@@ -368,7 +395,7 @@ def handle(args: argparse.Namespace) -> int:
     if bus is not None and final is not None:
         cap = bus["standard_rate_hz"]
         final = None if cap is None else min(final, cap)
-    out = _result(args, config, runs, report, rec, source, bus, final, interrupted)
+    out = _result(args, config, runs, report, rec, source, bus, final, interrupted, faults)
     if args.json:
         print(json.dumps(out, indent=1, allow_nan=False, default=_json_default))
     else:
@@ -385,9 +412,17 @@ def _finite(x: float) -> float | None:
 
 
 def _warnings(
-    config: GripperdConfig, report: RealtimeReport, seconds: float, interrupted: bool
+    config: GripperdConfig,
+    report: RealtimeReport,
+    seconds: float,
+    interrupted: bool,
+    faults: list[str],
 ) -> list[str]:
-    out = []
+    out = [
+        f"the supervisor latched a fault in the replayed tick ({fault}): the ticks after it "
+        "ran with the coils off, so the compute figures may be low"
+        for fault in faults
+    ]
     if report.refused:
         out.append(
             "the real-time set-up was refused in part ("
@@ -418,11 +453,12 @@ def _result(
     bus: dict[str, Any] | None,
     final: int | None,
     interrupted: bool,
+    faults: list[str],
 ) -> dict[str, Any]:
     c = config.control
     tick = (
-        f"the three-finger controller ({c.coordinates}, {config.estimator.kind}) "
-        "on replayed LVDT samples"
+        f"the control tick (read, controller ({c.coordinates}, {config.estimator.kind}), "
+        "supervisor, write) on replayed LVDT samples"
         if args.tick == "controller"
         else "empty (does nothing)"
     )
@@ -450,7 +486,7 @@ def _result(
         },
         "bus": bus,
         "recommended_rate_hz": final,
-        "warnings": _warnings(config, report, args.seconds, interrupted),
+        "warnings": _warnings(config, report, args.seconds, interrupted, faults),
     }
 
 
@@ -485,7 +521,7 @@ def _text(out: dict[str, Any], rec: Recommendation) -> str:
     lines += [
         "",
         f"rule: {rec.rule}",
-        f"max lateness {rec.max_lateness_us:.1f} us + controller compute p99 "
+        f"max lateness {rec.max_lateness_us:.1f} us + tick compute p99 "
         f"{rec.compute_p99_us:.1f} us ({out['compute_source']}) = "
         f"{rec.max_lateness_us + rec.compute_p99_us:.1f} us; x {rec.safety_factor:g} = "
         f"{rec.budget_us:.1f} us: at most {rec.bound_hz:.1f} Hz",

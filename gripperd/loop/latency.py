@@ -7,11 +7,11 @@ loop's own (lateness = tick start minus its deadline, compute = the tick's durat
 The rule for a safe loop rate (``recommend``): a tick starts at most ``max lateness``
 after its deadline and then takes its compute time; it ends before the next deadline if
 ``max lateness + compute < period``.  A short test has not seen the machine's worst
-wake-up, and the daemon's tick does more than the measured one (supervisor, bus I/O,
-status reports), so the rule asks for a margin of ``SAFETY_FACTOR`` (2) on that sum:
+wake-up, and the daemon does more than the measured tick (bus I/O, its commands, status
+reports), so the rule asks for a margin of ``SAFETY_FACTOR`` (2) on that sum:
 
     safe rate = the highest of ``STANDARD_RATES_HZ`` whose period
-                >= 2 x (max lateness + p99 compute of the three-finger controller)
+                >= 2 x (max lateness + p99 compute of the control tick)
 
 Both figures are rounded to 0.1 us first, as printed, so the rule can be re-checked by
 hand from the output.
@@ -44,7 +44,7 @@ WARMUP_S = 0.2
 
 RULE = (
     "the highest standard rate ({rates} Hz) whose period is at least {factor:g} x "
-    "(max lateness + p99 compute of the three-finger controller)"
+    "(max lateness + p99 compute of the control tick)"
 )
 
 
