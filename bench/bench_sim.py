@@ -33,7 +33,7 @@ from bench.common import (
     table,
     variant,
 )
-from gripperd.batch.simulation import run_scenario
+from gripperd.commands.simulate import run_scenario
 from gripperd.scenario.format import load_scenario
 from hal.model.geometry import TORQUE_DIRECTIONS
 from hal.model.kinematics import tilt_from_polar, torque_plane_map

@@ -32,7 +32,7 @@ WARMUP_S = 0.2
 
 RULE = (
     "the highest standard rate ({rates} Hz) whose period is at least {factor:g} x "
-    "(max lateness + p99 compute of the three-finger controller)"
+    "(max lateness + p99 compute of the control tick)"
 )
 
 
