@@ -43,6 +43,11 @@ supervisor:
   max_overruns: 60000
   max_stall_s: 1.0
 
+daemon:
+  # A reset waits for the node's answer to ESTOP CLEAR (its next heartbeat and LVDT
+  # frames): round trips of 10-50 ms here, and a busy host stops the VM for longer.
+  reset_timeout_s: 3.0
+
 control_socket:
   path: /tmp/gripperd-vcan-vm/control.sock   # gripperd makes the directory private (0700)
   group: null

@@ -77,3 +77,17 @@ def test_ctrl_z_asks_the_loop_to_drop_the_coils_first() -> None:
     policy.running()
     policy._handle(signal.SIGTSTP, None)
     assert daemon.suspend_requested
+
+
+def test_on_the_way_out_every_signal_of_the_policy_is_ignored_by_the_kernel() -> None:
+    """The interpreter's finalisation resets Python handlers to SIG_DFL, not SIG_IGN: a
+    second gripperd stopped while it finished its exit died of SIGTERM (exit -15)."""
+    policy, _, _ = _policy()
+    policy.install()
+    try:
+        policy.ignore_from_now()
+        for sig in (*STOP_SIGNALS, *ESTOP_SIGNALS, signal.SIGTSTP):
+            assert signal.getsignal(sig) is signal.SIG_IGN, sig.name
+    finally:
+        policy.restore()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

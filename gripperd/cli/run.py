@@ -151,7 +151,10 @@ def handle(args: argparse.Namespace) -> int:
     signals.install()
     # The handlers stay until the process exits: a stop signal on the way out (while the
     # control process writes its recording, say) is ignored, not a kill by default action.
-    return _Run(config, args, scenario, signals).run()
+    try:
+        return _Run(config, args, scenario, signals).run()
+    finally:
+        signals.ignore_from_now()  # and through the interpreter's finalisation
 
 
 class _Run:

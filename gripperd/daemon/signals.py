@@ -95,6 +95,16 @@ class SignalPolicy:
         for sig in IGNORED_SIGNALS:
             self._previous[sig] = signal.signal(sig, signal.SIG_IGN)
 
+    def ignore_from_now(self) -> None:
+        """Every signal of the policy ignored by the kernel, for the process's last steps.
+
+        The interpreter's finalisation puts SIG_DFL back for every Python handler (not for
+        SIG_IGN), so a stop signal in those last milliseconds would otherwise kill the
+        process (exit -15) after it had stopped cleanly.
+        """
+        for sig in (*STOP_SIGNALS, *ESTOP_SIGNALS, *SUSPEND_SIGNALS):
+            signal.signal(sig, signal.SIG_IGN)
+
     def restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)  # type: ignore[arg-type]  # what signal() returned
