@@ -17,10 +17,9 @@ import numpy as np
 import pytest
 import yaml
 
-pytestmark = pytest.mark.process
+from tests.daemon_harness import GRIPPERD, ROOT, merge_sections
 
-ROOT = Path(__file__).resolve().parent.parent
-GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
+pytestmark = pytest.mark.process
 
 
 def private_sim_config(tmp: Path, **sections: dict[str, object]) -> Path:
@@ -30,16 +29,8 @@ def private_sim_config(tmp: Path, **sections: dict[str, object]) -> Path:
     data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
     data["control_socket"] = {"path": str(tmp / "ctl.sock"), "group": None, "mode": 0o600}
     data["record"] = {"directory": str(tmp / "records")}
-    for name, values in sections.items():
-        merged = dict(data.get(name) or {})
-        for key, value in values.items():
-            if isinstance(value, dict) and isinstance(merged.get(key), dict):
-                merged[key] = {**merged[key], **value}
-            else:
-                merged[key] = value
-        data[name] = merged
     path = tmp / "sim.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path.write_text(yaml.safe_dump(merge_sections(data, sections)))
     return path
 
 

@@ -30,7 +30,7 @@ import yaml
 from gripperd.daemon.control_process import CONTROL_NICENESS
 from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.errors import CtlError
-from tests.daemon_harness import GRIPPERD, ROOT, Client, Daemon, e2e_config, running
+from tests.daemon_harness import GRIPPERD, ROOT, Client, Daemon, daemon_config, running
 
 pytestmark = pytest.mark.process
 
@@ -64,7 +64,7 @@ def _record(d: Daemon, seconds: float, name: str) -> list[dict[str, str]]:
 
 # -- defect 3: clients cannot take the loop's time ---------------------------------------------
 def test_the_loop_runs_alone_in_its_process_and_clients_talk_to_another(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         loop_pid = d.popen.pid
         server_pid = _peer_pid(d.socket)
         assert server_pid != loop_pid  # the socket is served by the control process
@@ -89,7 +89,7 @@ def _rss_kib(pid: int) -> int:
 
 # -- defect 2: a frozen loop latches ----------------------------------------------------------
 def test_a_frozen_loop_latches_a_stall_and_the_recording_shows_it(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path, supervisor={"max_stall_s": 0.5, "max_overruns": 250})
+    config = daemon_config(tmp_path, supervisor={"max_stall_s": 0.5, "max_overruns": 250})
     with running(tmp_path, config) as d:
         assert d("enable")["ok"]
         assert d("jog", finger=0, alpha_deg=20.0, phi_deg=60.0)["ok"]
@@ -120,7 +120,7 @@ def test_a_frozen_loop_latches_a_stall_and_the_recording_shows_it(tmp_path: Path
 
 def test_a_short_stall_moves_the_lateness_figures(tmp_path: Path) -> None:
     """A 50 ms stall used to leave lateness_max_us at a period."""
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         d.signal(signal.SIGSTOP)
         time.sleep(0.05)
         d.signal(signal.SIGCONT)
@@ -130,7 +130,7 @@ def test_a_short_stall_moves_the_lateness_figures(tmp_path: Path) -> None:
 
 # -- defect 1: the e-stop cannot be locked out ------------------------------------------------
 def test_gripperctl_estop_gets_through_sixteen_hostile_clients(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         assert d("enable")["ok"]
         d.client.close()  # the harness's own connection would be the sixteenth
         hostile = []
@@ -157,7 +157,7 @@ def test_gripperctl_estop_gets_through_sixteen_hostile_clients(tmp_path: Path) -
 
 
 def test_sigusr1_is_an_estop_nobody_can_block(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         assert d("enable")["ok"]
         d.signal(signal.SIGUSR1)
         s = d.wait_for(lambda s: s["state"] == "fault")
@@ -172,7 +172,7 @@ def test_sigusr1_is_an_estop_nobody_can_block(tmp_path: Path) -> None:
 def test_signals_that_used_to_kill_stop_cleanly_and_keep_the_recording(
     tmp_path: Path, sig: signal.Signals
 ) -> None:
-    d = Daemon(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True}))
+    d = Daemon(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True}))
     try:
         assert d("jog", finger=1, alpha_deg=25.0, phi_deg=0.0)["ok"]
         reply = d("record", seconds=30.0, name="cut.csv")
@@ -196,7 +196,7 @@ def test_signals_that_used_to_kill_stop_cleanly_and_keep_the_recording(
 def test_ctrl_z_latches_an_estop_and_stops_the_loop_only_after_the_coils(
     tmp_path: Path,
 ) -> None:
-    with running(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True})) as d:
+    with running(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True})) as d:
         assert d("jog", finger=1, alpha_deg=25.0, phi_deg=0.0)["ok"]
         d.wait_for(lambda s: any(f["coil"] for f in s["fingers"]))
         d.signal(signal.SIGTSTP)
@@ -232,7 +232,7 @@ _SLOW_OPEN = textwrap.dedent(
 
 
 def test_sigterm_during_a_long_start_is_obeyed_at_once(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path)
+    config = daemon_config(tmp_path)
     path = tmp_path / "gripperd.yaml"
     path.write_text(yaml.safe_dump(config))
     driver = tmp_path / "driver.py"
@@ -260,7 +260,7 @@ def test_sigterm_during_a_long_start_is_obeyed_at_once(tmp_path: Path) -> None:
 
 # -- the two processes watch each other --------------------------------------------------------
 def test_a_dead_control_process_faults_the_loop_and_ends_it(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True}))
+    d = Daemon(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True}))
     try:
         os.kill(_peer_pid(d.socket), signal.SIGKILL)
         assert d.popen.wait(30) == 1
@@ -273,7 +273,7 @@ def test_a_dead_control_process_faults_the_loop_and_ends_it(tmp_path: Path) -> N
 
 
 def test_a_dead_loop_leaves_its_recording_written_and_no_socket(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True}))
+    d = Daemon(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True}))
     try:
         server = _peer_pid(d.socket)
         reply = d("record", seconds=30.0, name="orphan.csv")
@@ -296,7 +296,7 @@ def test_a_dead_loop_leaves_its_recording_written_and_no_socket(tmp_path: Path) 
 # -- recordings: refused at once, never replacing, true time ----------------------------------
 def test_record_requests_are_checked_before_anything_is_recorded(tmp_path: Path) -> None:
     (tmp_path / "a-file").write_text("not a directory")
-    bad_dir = e2e_config(tmp_path, record={"directory": str(tmp_path / "a-file" / "records")})
+    bad_dir = daemon_config(tmp_path, record={"directory": str(tmp_path / "a-file" / "records")})
     with running(tmp_path, bad_dir) as d:
         refused = d("record", seconds=1.0, name="x.csv")
         assert not refused["ok"]
@@ -307,7 +307,7 @@ def test_record_requests_are_checked_before_anything_is_recorded(tmp_path: Path)
         assert "plain file name" in refused["error"]
     tmp2 = tmp_path / "second"
     tmp2.mkdir()
-    with running(tmp2, e2e_config(tmp2)) as d:
+    with running(tmp2, daemon_config(tmp2)) as d:
         first = _record(d, 0.1, "same.csv")
         again = d("record", seconds=0.1, name="same.csv")
         assert not again["ok"]
@@ -319,7 +319,8 @@ def test_record_requests_are_checked_before_anything_is_recorded(tmp_path: Path)
 
 # -- operator truth ---------------------------------------------------------------------------
 def test_status_shows_no_phi_for_a_straight_finger(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path, hal={"sim": {"initial_pose_deg": [[0, 0], [0, 120], [20, 240]]}})
+    pose_deg = [[0, 0], [0, 120], [20, 240]]
+    config = daemon_config(tmp_path, hal={"sim": {"initial_pose_deg": pose_deg}})
     with running(tmp_path, config) as d:
         fingers = d.status()["fingers"]
         assert fingers[0]["phi_deg"] is None  # straight: phi is not defined
@@ -332,7 +333,7 @@ def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
     """Under systemd every line starts with <N>, so `journalctl -p warning` shows faults;
     and with both processes writing at once (unbuffered, as the unit runs them) no line
     is ever split by the other's."""
-    config = e2e_config(tmp_path)
+    config = daemon_config(tmp_path)
     path = tmp_path / "gripperd.yaml"
     path.write_text(yaml.safe_dump(config))
     read_end, write_end = os.pipe()
@@ -381,7 +382,7 @@ def test_log_lines_carry_their_priority_for_journald(tmp_path: Path) -> None:
 def test_a_differential_lvdt_offset_latches_instead_of_moving_the_finger(tmp_path: Path) -> None:
     offset = {"kind": "lvdt_offset", "finger": 1, "start_s": 1.5, "duration_s": 60.0}
     offset["offset_m"] = [1e-3, -0.5e-3, -0.5e-3]
-    config = e2e_config(tmp_path, hal={"sim": {"faults": [offset]}})
+    config = daemon_config(tmp_path, hal={"sim": {"faults": [offset]}})
     with running(tmp_path, config) as d:
         assert d("enable")["ok"]
         assert d("jog", finger=1, alpha_deg=20.0, phi_deg=0.0)["ok"]
@@ -403,7 +404,7 @@ def _in_thread(fn: Any) -> tuple[threading.Thread, list[Any]]:
 def test_a_reset_sent_before_an_estop_does_not_undo_it(tmp_path: Path) -> None:
     """A reset and an enable waiting in the pipe behind a frozen loop, then an e-stop: the
     e-stop wins, whatever order the loop reads them in."""
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         assert d("enable")["ok"]
         assert d("estop")["ok"]  # a fault to reset
         d.signal(signal.SIGSTOP)
@@ -426,7 +427,7 @@ def test_a_reset_sent_before_an_estop_does_not_undo_it(tmp_path: Path) -> None:
 
 def test_a_command_that_timed_out_is_never_applied(tmp_path: Path) -> None:
     """The client is told "not applied" only if the loop will never apply it."""
-    lenient = e2e_config(tmp_path, supervisor={"max_overruns": 500, "max_stall_s": 1.0})
+    lenient = daemon_config(tmp_path, supervisor={"max_overruns": 500, "max_stall_s": 1.0})
     with running(tmp_path, lenient) as d:  # the freeze below must latch nothing
         assert d("enable")["ok"]
         before = d.status()["fingers"][2]
@@ -457,7 +458,7 @@ def _flood(path: str, stop_after_s: float) -> None:
 def test_an_estop_gets_through_a_connection_flood(tmp_path: Path) -> None:
     """A full table and another process connecting and closing without pause: each
     e-stop still gets its answer (the flood pushes out its own extra connections)."""
-    config = e2e_config(tmp_path, control_socket={"max_clients": 2})
+    config = daemon_config(tmp_path, control_socket={"max_clients": 2})
     with running(tmp_path, config) as d:
         idle = Client(d.socket)  # with the harness's own: the table is full
         flood = multiprocessing.get_context("fork").Process(
@@ -478,7 +479,7 @@ def test_an_estop_gets_through_a_connection_flood(tmp_path: Path) -> None:
 
 
 def test_a_hung_control_process_faults_the_loop(tmp_path: Path) -> None:
-    d = Daemon(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True}))
+    d = Daemon(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True}))
     server = _peer_pid(d.socket)
     try:
         os.kill(server, signal.SIGSTOP)  # alive, but the socket's e-stop is lost
@@ -494,7 +495,7 @@ def test_a_hung_control_process_faults_the_loop(tmp_path: Path) -> None:
 
 def test_signals_to_the_control_process_are_the_loops_to_act_on(tmp_path: Path) -> None:
     """`systemctl kill -s ALRM` reaches every process: the control process ignores it."""
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         server = _peer_pid(d.socket)
         for sig in (signal.SIGALRM, signal.SIGHUP, signal.SIGUSR1, signal.SIGINT, signal.SIGPWR):
             os.kill(server, sig)

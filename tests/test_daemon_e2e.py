@@ -28,7 +28,7 @@ import pytest
 
 from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
-from tests.daemon_harness import Client, Daemon, e2e_config, run_as, running
+from tests.daemon_harness import Client, Daemon, daemon_config, run_as, running
 
 pytestmark = [pytest.mark.process, pytest.mark.timeout(120)]
 
@@ -55,7 +55,7 @@ def _record(daemon: Daemon, seconds: float, name: str) -> list[dict[str, str]]:
 
 
 def test_states_from_start_to_shutdown(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         s = d.status()
         assert s["state"] == "disabled"  # starts disabled: coils off, positions read
         assert s["fault"] is None
@@ -118,14 +118,14 @@ def test_states_from_start_to_shutdown(tmp_path: Path) -> None:
 
 
 def test_start_enabled_from_the_configuration(tmp_path: Path) -> None:
-    config = e2e_config(tmp_path, daemon={"start_enabled": True})
+    config = daemon_config(tmp_path, daemon={"start_enabled": True})
     with running(tmp_path, config) as d:
         assert d.status()["state"] == "enabled"
         assert d("jog", finger=2, dx_deg=2.0, dy_deg=0.0)["ok"]
 
 
 def test_sigterm_leaves_coils_off_and_exits_cleanly(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path, daemon={"start_enabled": True})) as d:
+    with running(tmp_path, daemon_config(tmp_path, daemon={"start_enabled": True})) as d:
         assert d("jog", finger=1, alpha_deg=25.0, phi_deg=0.0)["ok"]
         d.wait_for(lambda s: any(_coils(s)))  # coils are firing
         assert d.stop() == 0
@@ -181,7 +181,7 @@ _CAUSES: list[tuple[str, dict[str, Any], str, bool]] = [
 def test_each_fault_trips_keeps_coils_off_latches_and_resets(
     tmp_path: Path, sections: dict[str, Any], code: str, held: bool
 ) -> None:
-    with running(tmp_path, e2e_config(tmp_path, **sections)) as d:
+    with running(tmp_path, daemon_config(tmp_path, **sections)) as d:
         assert d("enable")["ok"]
         jog = d("jog", finger=0, alpha_deg=25.0, phi_deg=90.0)  # coils firing
         # A 4 ms duty limit may trip while the finger is merely held, before the jog.
@@ -223,7 +223,7 @@ def test_overruns_beyond_the_budget_trip(tmp_path: Path) -> None:
     # 0.2 s window: the cause is gone once 0.2 s pass without a missed deadline, which a
     # loaded machine still gives now and then (a 1 s window might never come).
     budget = {"max_overruns": 30, "overrun_window_s": 0.2, "max_stall_s": 1.0}
-    with running(tmp_path, e2e_config(tmp_path, supervisor=budget)) as d:
+    with running(tmp_path, daemon_config(tmp_path, supervisor=budget)) as d:
         assert d("enable")["ok"]
         for _ in range(3):  # three stalls of the whole process, each misses ~25 deadlines
             d.signal(signal.SIGSTOP)
@@ -244,7 +244,7 @@ def test_overruns_beyond_the_budget_trip(tmp_path: Path) -> None:
 
 # -- requests --------------------------------------------------------------------------------
 def test_bad_requests_get_errors_and_change_nothing(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         assert d("enable")["ok"]
         before = d.status()
         c = d.client
@@ -284,7 +284,7 @@ def test_bad_requests_get_errors_and_change_nothing(tmp_path: Path) -> None:
 
 
 def test_a_client_that_never_reads_delays_nothing(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         stuck = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         stuck.connect(str(d.socket))
         stuck.setblocking(False)
@@ -323,7 +323,7 @@ def test_a_client_that_never_reads_delays_nothing(tmp_path: Path) -> None:
 
 
 def test_many_clients_at_once(tmp_path: Path) -> None:
-    with running(tmp_path, e2e_config(tmp_path)) as d:
+    with running(tmp_path, daemon_config(tmp_path)) as d:
         errors: list[str] = []
 
         def client_thread() -> None:
@@ -352,7 +352,7 @@ def test_socket_permissions_refuse_a_user_outside_the_group(tmp_path: Path) -> N
     # A directory nobody can traverse to (pytest's tmp_path is under a 0700 directory).
     reachable = Path(tempfile.mkdtemp(prefix="gripperd-perm-", dir="/tmp"))
     reachable.chmod(0o755)
-    config = e2e_config(tmp_path, control_socket={"group": "daemon", "mode": 0o660})
+    config = daemon_config(tmp_path, control_socket={"group": "daemon", "mode": 0o660})
     config["control_socket"]["path"] = str(reachable / "ctl.sock")
     with running(tmp_path, config) as d:
         st = os.stat(d.socket)

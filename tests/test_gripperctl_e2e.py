@@ -1,8 +1,8 @@
 """The real ``gripperctl`` entry point against a real ``gripperd run`` on the sim backend.
 
-One daemon for the module (500 Hz, plain sleep: this machine has two cores; the overrun
-budget opened wide, see ``daemon_config``), its socket in a /tmp directory that user
-``nobody`` can traverse.  Every test starts from ``disabled`` without a fault.
+One daemon for the module (``daemon_config`` of tests/daemon_harness.py, the fingers
+straight at start), its socket in a /tmp directory that user ``nobody`` can traverse.
+Every test starts from ``disabled`` without a fault.
 
 These tests check what gripperctl reports (targets, "settled" and its error, refusals,
 exit codes), never the pose of a finger read at one instant: a held finger chatters over
@@ -33,7 +33,8 @@ import pytest
 
 from gripperd.display import PHI_MIN_ALPHA_DEG
 from gripperd.protocol.record_format import RECORD_COLUMNS
-from tests.test_gripperctl_support import RealDaemon, gripperctl_argv, gripperctl_as_nobody
+from tests.daemon_harness import AT_REST, Daemon, daemon_config, running
+from tests.test_gripperctl_support import gripperctl_argv, gripperctl_as_nobody
 
 pytestmark = pytest.mark.process
 
@@ -76,30 +77,31 @@ LOOP_KEYS = {
 
 
 @pytest.fixture(scope="module")
-def daemon() -> Iterator[RealDaemon]:
+def daemon() -> Iterator[Daemon]:
     tmp = Path(tempfile.mkdtemp(prefix="gctl-e2e-", dir="/tmp"))
     tmp.chmod(0o755)  # nobody may reach the socket file (and be refused by its mode)
-    d = RealDaemon(tmp)
+    # One connection of the tests' own for the whole module: never idle long enough to go.
+    config = daemon_config(tmp, hal=AT_REST, control_socket={"idle_timeout_s": 3600})
     try:
-        yield d.start()
+        with running(tmp, config) as d:
+            yield d
     finally:
-        d.stop()
         shutil.rmtree(tmp, ignore_errors=True)
 
 
 @pytest.fixture
-def gd(daemon: RealDaemon) -> RealDaemon:
+def gd(daemon: Daemon) -> Daemon:
     """The daemon, brought to ``disabled`` with no fault (through the test's own socket)."""
     deadline = time.monotonic() + 20
-    while daemon.call({"cmd": "reset"})["ok"] is not True:
+    while daemon("reset")["ok"] is not True:
         assert time.monotonic() < deadline, daemon.status()
         time.sleep(0.2)
-    assert daemon.call({"cmd": "disable"}) == {"ok": True, "state": "disabled"}
+    assert daemon("disable") == {"ok": True, "state": "disabled"}
     return daemon
 
 
 def ctl(
-    d: RealDaemon, *argv: str, timeout_s: float = CMD_TIMEOUT_S
+    d: Daemon, *argv: str, timeout_s: float = CMD_TIMEOUT_S
 ) -> subprocess.CompletedProcess[str]:
     """``gripperctl --socket SOCK ARGV...`` as a process."""
     return subprocess.run(
@@ -111,14 +113,14 @@ def ctl(
     )
 
 
-def ok(d: RealDaemon, *argv: str) -> str:
+def ok(d: Daemon, *argv: str) -> str:
     proc = ctl(d, *argv)
     assert proc.returncode == 0, (proc.stdout, proc.stderr)
     assert proc.stderr == ""
     return proc.stdout
 
 
-def refused(d: RealDaemon, *argv: str, code: int = 1) -> str:
+def refused(d: Daemon, *argv: str, code: int = 1) -> str:
     proc = ctl(d, *argv)
     assert proc.returncode == code, (proc.stdout, proc.stderr)
     assert "Traceback" not in proc.stderr
@@ -126,7 +128,7 @@ def refused(d: RealDaemon, *argv: str, code: int = 1) -> str:
     return proc.stderr
 
 
-def finger(d: RealDaemon, i: int) -> dict[str, Any]:
+def finger(d: Daemon, i: int) -> dict[str, Any]:
     f: dict[str, Any] = d.status()["fingers"][i]
     return f
 
@@ -134,7 +136,7 @@ def finger(d: RealDaemon, i: int) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- status
 
 
-def test_status_matches_the_protocol(gd: RealDaemon) -> None:
+def test_status_matches_the_protocol(gd: Daemon) -> None:
     import json  # noqa: PLC0415
 
     reply = json.loads(ok(gd, "status", "--json"))
@@ -167,7 +169,7 @@ def test_status_matches_the_protocol(gd: RealDaemon) -> None:
     assert "loop       500 Hz" in table
 
 
-def test_status_watch(gd: RealDaemon) -> None:
+def test_status_watch(gd: Daemon) -> None:
     out = ok(gd, "status", "--watch", "--interval", "0.1", "--count", "3")
     assert out.count("state      disabled") == 3
     # Without --count, --watch runs until Ctrl-C, which ends it normally, even when its
@@ -198,7 +200,7 @@ def test_status_watch(gd: RealDaemon) -> None:
 # ----------------------------------------------------------------------------- states
 
 
-def test_enable_disable_estop_reset(gd: RealDaemon) -> None:
+def test_enable_disable_estop_reset(gd: Daemon) -> None:
     assert ok(gd, "enable") == "state enabled\n"
     assert gd.status()["state"] == "enabled"
     assert ok(gd, "disable") == "state disabled\n"
@@ -231,7 +233,7 @@ def settled_report(out: str, finger: int) -> float:
     return float(m.group(4))
 
 
-def test_jog_absolute_with_wait_settles(gd: RealDaemon) -> None:
+def test_jog_absolute_with_wait_settles(gd: Daemon) -> None:
     """What the CLI reported: the target it was given, settled, and the error then (within
     the daemon's tolerance, which is what "settled" means); the daemon keeps the target."""
     ok(gd, "enable")
@@ -242,7 +244,7 @@ def test_jog_absolute_with_wait_settles(gd: RealDaemon) -> None:
     assert (f["target_alpha_deg"], f["target_phi_deg"]) == pytest.approx((20.0, 60.0), abs=0.01)
 
 
-def test_jog_relative_adds_up_in_the_tilt_plane(gd: RealDaemon) -> None:
+def test_jog_relative_adds_up_in_the_tilt_plane(gd: Daemon) -> None:
     """Relative jogs add up on the target (not on the chattering pose), through the centre
     as a straight line; --wait then reports the finger settled there."""
     ok(gd, "enable")
@@ -263,24 +265,23 @@ def test_jog_wait_times_out(tmp_path: Path) -> None:
     """A daemon whose reference moves at 0.1 deg/s: a 10 deg jog cannot settle within the
     0.5 s wait, however late gripperctl's polls come (exit 5); the jog stands."""
     d = Path(tempfile.mkdtemp(prefix="gctl-slow-", dir="/tmp"))
-    slow = RealDaemon(d, reference={"max_speed_rad_s": 0.002})
+    config = daemon_config(d, reference={"max_speed_rad_s": 0.002})
     try:
-        slow.start()
-        ok(slow, "enable")
-        start = finger(slow, 2)
-        proc = ctl(slow, "jog", "2", "--dx", "10", "--dy", "0", "--wait", "--timeout", "0.5")
-        assert proc.returncode == 5, (proc.stdout, proc.stderr)
-        assert "finger 2 did not settle within 0.5 s: error " in proc.stderr
-        assert "Traceback" not in proc.stderr
-        f = finger(slow, 2)
-        assert f["target_x_deg"] == pytest.approx(start["target_x_deg"] + 10.0, abs=0.02)
-        assert f["settled"] is False  # 10 deg at 0.1 deg/s: the reference is on its way
+        with running(d, config) as slow:
+            ok(slow, "enable")
+            start = finger(slow, 2)
+            proc = ctl(slow, "jog", "2", "--dx", "10", "--dy", "0", "--wait", "--timeout", "0.5")
+            assert proc.returncode == 5, (proc.stdout, proc.stderr)
+            assert "finger 2 did not settle within 0.5 s: error " in proc.stderr
+            assert "Traceback" not in proc.stderr
+            f = finger(slow, 2)
+            assert f["target_x_deg"] == pytest.approx(start["target_x_deg"] + 10.0, abs=0.02)
+            assert f["settled"] is False  # 10 deg at 0.1 deg/s: the reference is on its way
     finally:
-        slow.stop()
         shutil.rmtree(d, ignore_errors=True)
 
 
-def test_jog_errors(gd: RealDaemon) -> None:
+def test_jog_errors(gd: Daemon) -> None:
     err = refused(gd, "jog", "0", "--dx", "1", "--dy", "0")
     assert "gripperd refused jog: gripper is disabled: enable it first" in err
     ok(gd, "enable")
@@ -293,7 +294,7 @@ def test_jog_errors(gd: RealDaemon) -> None:
     err = refused(gd, "jog", "3", "--alpha", "10", "--phi", "0", code=2)
     assert "finger 3 is out of range: the gripper has fingers 0, 1 or 2" in err
     # ... and gripperd refuses it too, for any other client.
-    reply = gd.call({"cmd": "jog", "finger": 3, "alpha_deg": 10.0, "phi_deg": 0.0})
+    reply = gd("jog", finger=3, alpha_deg=10.0, phi_deg=0.0)
     assert reply["ok"] is False
     assert "finger" in reply["error"]
     assert "--alpha and --phi go together" in refused(gd, "jog", "1", "--alpha", "3", code=2)
@@ -305,34 +306,33 @@ def test_jog_errors(gd: RealDaemon) -> None:
 def test_not_running_and_stale_socket(tmp_path: Path) -> None:
     d = Path(tempfile.mkdtemp(prefix="gctl-k-", dir="/tmp"))
     try:
-        daemon = RealDaemon(d).start()
-        assert ok(daemon, "status").startswith("state      disabled")
-        assert daemon.proc is not None
-        # SIGKILL both processes, the one serving the socket first (killed alone, the loop's
-        # control process would remove the socket): the file stays behind, nobody listens.
-        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        probe.connect(str(daemon.socket))
-        server, _, _ = struct.unpack(
-            "3i", probe.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12)
-        )
-        probe.close()
-        os.kill(server, signal.SIGKILL)
-        daemon.proc.kill()
-        daemon.proc.wait(timeout=30)
-        assert daemon.socket.exists()
-        err = refused(daemon, "status", code=3)
-        assert f"gripperd is not running: nothing listens on {daemon.socket}" in err
-        assert "systemctl start gripperd" in err
-        daemon.socket.unlink()
-        err = refused(daemon, "enable", code=3)
-        assert f"no control socket at {daemon.socket}" in err
-        assert "gripperd run --config FILE" in err
+        with running(d, daemon_config(d)) as daemon:
+            assert ok(daemon, "status").startswith("state      disabled")
+            # SIGKILL both processes, the one serving the socket first (killed alone, the loop's
+            # control process would remove the socket): the file stays behind, nobody listens.
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            probe.connect(str(daemon.socket))
+            server, _, _ = struct.unpack(
+                "3i", probe.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12)
+            )
+            probe.close()
+            os.kill(server, signal.SIGKILL)
+            daemon.popen.kill()
+            daemon.popen.wait(timeout=30)
+            assert daemon.socket.exists()
+            err = refused(daemon, "status", code=3)
+            assert f"gripperd is not running: nothing listens on {daemon.socket}" in err
+            assert "systemctl start gripperd" in err
+            daemon.socket.unlink()
+            err = refused(daemon, "enable", code=3)
+            assert f"no control socket at {daemon.socket}" in err
+            assert "gripperd run --config FILE" in err
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run gripperctl as nobody")
-def test_permission_denied_as_nobody(gd: RealDaemon) -> None:
+def test_permission_denied_as_nobody(gd: Daemon) -> None:
     group = grp.getgrgid(gd.socket.stat().st_gid).gr_name
     code, err = gripperctl_as_nobody(["--socket", str(gd.socket), "status"])
     assert code == 4, err
@@ -341,7 +341,7 @@ def test_permission_denied_as_nobody(gd: RealDaemon) -> None:
     assert "log in again" in err
 
 
-def test_socket_from_the_daemons_configuration(gd: RealDaemon) -> None:
+def test_socket_from_the_daemons_configuration(gd: Daemon) -> None:
     proc = subprocess.run(
         [*gripperctl_argv(), "--config", str(gd.config_path), "status"],
         capture_output=True,
@@ -366,7 +366,7 @@ def test_socket_from_the_daemons_configuration(gd: RealDaemon) -> None:
 # ----------------------------------------------------------------------------- record, plot
 
 
-def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None:
+def test_record_then_plot_shows_the_step(gd: Daemon, tmp_path: Path) -> None:
     import matplotlib.image  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
@@ -397,7 +397,7 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
             time.sleep(0.05)
         # Straight through the socket: a gripperctl process may take a second to start
         # on a loaded machine, and the step must happen early in the recording.
-        assert gd.call({"cmd": "jog", "finger": 1, "alpha_deg": 20, "phi_deg": 60})["ok"]
+        assert gd("jog", finger=1, alpha_deg=20, phi_deg=60)["ok"]
         out, err = rec.communicate(timeout=CMD_TIMEOUT_S)
     finally:
         if rec.poll() is None:
@@ -434,14 +434,14 @@ def test_record_then_plot_shows_the_step(gd: RealDaemon, tmp_path: Path) -> None
     assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 50
 
 
-def test_recording_is_reported_finished_only_once_its_file_exists(gd: RealDaemon) -> None:
+def test_recording_is_reported_finished_only_once_its_file_exists(gd: Daemon) -> None:
     """The protocol: ``active: false`` with the row count "once its file is written".
 
     gripperctl copies the file as soon as it sees that, so a status that says so before
     the rename would make ``gripperctl record`` fail now and then; here it is checked at
     every 5 ms until the file is there.
     """
-    reply = gd.call({"cmd": "record", "seconds": 0.5, "name": "e2e-order.csv"})
+    reply = gd("record", seconds=0.5, name="e2e-order.csv")
     assert reply["ok"] is True, reply
     path = reply["path"]
     deadline = time.monotonic() + 30
@@ -457,7 +457,7 @@ def test_recording_is_reported_finished_only_once_its_file_exists(gd: RealDaemon
         time.sleep(0.005)
 
 
-def test_record_refusals(gd: RealDaemon, tmp_path: Path) -> None:
+def test_record_refusals(gd: Daemon, tmp_path: Path) -> None:
     err = refused(gd, "record", "--seconds", "100000", str(tmp_path / "r.csv"))
     assert "gripperd refused record:" in err
     err = refused(gd, "record", "--seconds", "1", "--name", "../up.csv", str(tmp_path / "r.csv"))

@@ -27,11 +27,11 @@ from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.interactive import JogSession, hold_in_place, leave
 from gripperd.gripperctl.main import main
 from gripperd.gripperctl.terminal import decode_keys
+from tests.daemon_harness import AT_REST, Daemon, daemon_config, running
 from tests.test_gripperctl_support import (
     CLOSE,
     FakeGripperd,
     FakeServer,
-    RealDaemon,
     always,
     gripperctl_argv,
 )
@@ -437,20 +437,26 @@ def test_pty_sigterm_holds_the_fingers(server: FakeServer, sock: Path, fake: Fak
 
 
 @pytest.fixture(scope="module")
-def daemon() -> Iterator[RealDaemon]:
+def daemon() -> Iterator[Daemon]:
     """gripperd on sim with a very slow reference (0.1 deg/s): a jog of a few degrees is
     still on its way a minute later, whatever the machine's load; the tests look at
-    targets and at what gripperctl reports, not at the chattering pose."""
+    targets and at what gripperctl reports, not at the chattering pose.  The fingers start
+    straight; the tests' own connection is held for the module (no idle hang-up)."""
     tmp = Path(tempfile.mkdtemp(prefix="gctl-i-", dir="/tmp"))
-    d = RealDaemon(tmp, reference={"max_speed_rad_s": 0.002})
+    config = daemon_config(
+        tmp,
+        hal=AT_REST,
+        reference={"max_speed_rad_s": 0.002},
+        control_socket={"idle_timeout_s": 3600},
+    )
     try:
-        yield d.start()
+        with running(tmp, config) as d:
+            yield d
     finally:
-        d.stop()
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def status_json(d: RealDaemon) -> dict[str, Any]:
+def status_json(d: Daemon) -> dict[str, Any]:
     """``gripperctl status --json``, a separate process from the interactive one."""
     proc = subprocess.run(
         [*gripperctl_argv(), "--socket", str(d.socket), "status", "--json"],
@@ -469,10 +475,10 @@ def target_xy(status: dict[str, Any], finger: int) -> tuple[float, float]:
 
 
 @pytest.mark.process
-def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
-    daemon.call({"cmd": "reset"})
-    enabled = daemon.call({"cmd": "enable"})
-    assert enabled["ok"] is True, (enabled, daemon.call({"cmd": "status"})["fault"])
+def test_interactive_against_gripperd(daemon: Daemon) -> None:
+    daemon("reset")
+    enabled = daemon("enable")
+    assert enabled["ok"] is True, (enabled, daemon.status()["fault"])
     start = target_xy(status_json(daemon), 1)
     child = spawn(daemon.socket)
     child.expect("state enabled")
@@ -502,9 +508,9 @@ def test_interactive_against_gripperd(daemon: RealDaemon) -> None:
 
 
 @pytest.mark.process
-def test_leaving_holds_a_moving_finger_where_it_is(daemon: RealDaemon) -> None:
-    daemon.call({"cmd": "reset"})
-    assert daemon.call({"cmd": "enable"})["ok"] is True
+def test_leaving_holds_a_moving_finger_where_it_is(daemon: Daemon) -> None:
+    daemon("reset")
+    assert daemon("enable")["ok"] is True
     start = target_xy(status_json(daemon), 0)
     child = spawn(daemon.socket, "0", "--step", "5")
     child.expect("state enabled")

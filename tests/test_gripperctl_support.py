@@ -1,12 +1,12 @@
-"""Support of the gripperctl tests (this module holds no tests): fakes and a real daemon.
+"""Support of the gripperctl tests (this module holds no tests): a fake daemon, gripperctl.
 
 ``FakeServer`` is a real ``AF_UNIX`` listening socket served by a thread: each request
 line goes to a handler that returns the raw bytes to answer, ``None`` to stay silent, or
 bytes ending in ``CLOSE`` to send the bytes before it and hang up.  ``FakeGripperd`` is
 such a handler that speaks docs/control-protocol.md from an in-memory model (states,
 fault, targets, envelope, recordings), with knobs for how soon a finger settles and a
-recording is written.  ``RealDaemon`` runs ``gripperd run --config CFG`` on the ``sim``
-backend, for the end-to-end tests.
+recording is written.  A real gripperd for the end-to-end tests is
+tests/daemon_harness.py's ``Daemon``.
 """
 
 from __future__ import annotations
@@ -14,20 +14,20 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import signal
+import os
+import pwd
 import socket
-import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, Final, Self
 
-import yaml
-
 from gripperd.display import PHI_MIN_ALPHA_DEG
 from gripperd.protocol.record_format import RECORD_COLUMNS
+from tests.daemon_harness import run_as
 
 CLOSE: Final = b"<close>"
 """The end of a handler's answer that closes the connection after the bytes before it."""
@@ -433,9 +433,8 @@ def recording_csv() -> str:
     return recording_text(rows)
 
 
-# ----------------------------------------------------------------------------- a real gripperd
+# ----------------------------------------------------------------------------- gripperctl itself
 
-DAEMON_READY_FLAG: Final = Path("/tmp/daemon-ready")
 GRIPPERCTL_SCRIPT: Final = Path(sys.executable).parent / "gripperctl"
 
 
@@ -446,118 +445,6 @@ def gripperctl_argv() -> list[str]:
     return [sys.executable, "-m", "gripperd.gripperctl.main"]
 
 
-def daemon_config(tmp: Path, **sections: dict[str, Any]) -> dict[str, Any]:
-    """A light configuration: 500 Hz, plain sleep (2 cores), sim, the socket in ``tmp``.
-
-    The schedule's limits are wide, as in tests/daemon_harness.py (half the deadlines of a
-    second missed, a stall of up to 1 s): on a loaded machine a burst of missed deadlines
-    would otherwise latch a fault, or block a reset for a whole window, in the middle of a
-    test about something else.  Those checks have their own tests.
-    """
-    config: dict[str, Any] = {
-        "control": {"rate_hz": 500},
-        "loop": {"sleep": "sleep"},
-        "hal": {"backend": "sim"},
-        "control_socket": {"path": str(tmp / "ctl.sock"), "group": None, "mode": 0o660},
-        "record": {"directory": str(tmp / "records")},
-        "daemon": {"start_enabled": False},
-        "log": {"status_interval_s": 0},
-        "supervisor": {"max_overruns": 250, "max_stall_s": 1.0},
-    }
-    for name, values in sections.items():
-        config[name] = {**config.get(name, {}), **values}
-    return config
-
-
-class RealDaemon:
-    """``gripperd run --config CFG`` in a subprocess, its output in ``tmp/gripperd.log``."""
-
-    def __init__(self, tmp: Path, **sections: dict[str, Any]) -> None:
-        self.tmp = tmp
-        self.config = daemon_config(tmp, **sections)
-        self.socket = Path(self.config["control_socket"]["path"])
-        self.config_path = tmp / "gripperd.yaml"
-        self.log_path = tmp / "gripperd.log"
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self, timeout_s: float = 60.0) -> Self:
-        self.config_path.write_text(yaml.safe_dump(self.config), encoding="utf-8")
-        with self.log_path.open("wb") as log:
-            self.proc = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "gripperd.commands.main",
-                    "run",
-                    "--config",
-                    str(self.config_path),
-                ],
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                cwd=self.tmp,
-            )
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(
-                    f"gripperd run exited with {self.proc.returncode}:\n{self.log_tail()}"
-                )
-            with contextlib.suppress(OSError, ValueError):
-                reply = self.call({"cmd": "status"})
-                # The socket answers from the start; commands once the loop has started.
-                loop = reply.get("loop") or {}
-                if (
-                    reply.get("ok") is True
-                    and reply.get("state") != "starting"
-                    and loop.get("ticks")
-                ):
-                    return self
-            time.sleep(0.1)
-        self.stop()
-        raise RuntimeError(
-            f"gripperd's socket did not answer status in {timeout_s:g} s:\n{self.log_tail()}"
-        )
-
-    def call(self, request: dict[str, Any], timeout_s: float = 10.0) -> dict[str, Any]:
-        """One request on a fresh connection (the test's own view, not gripperctl's)."""
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            s.settimeout(timeout_s)
-            s.connect(str(self.socket))
-            s.sendall(json.dumps(request).encode() + b"\n")
-            buf = b""
-            while b"\n" not in buf:
-                chunk = s.recv(65536)
-                if not chunk:
-                    raise ConnectionError("gripperd closed the connection")
-                buf += chunk
-        value: dict[str, Any] = json.loads(buf.partition(b"\n")[0])
-        return value
-
-    def status(self) -> dict[str, Any]:
-        reply = self.call({"cmd": "status"})
-        assert reply["ok"] is True, reply
-        return reply
-
-    def log_tail(self, n: int = 40) -> str:
-        try:
-            lines = self.log_path.read_text(errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(lines[-n:])
-
-    def stop(self) -> None:
-        proc = self.proc
-        if proc is None or proc.poll() is not None:
-            return
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=15)
-
-
 def gripperctl_as_nobody(argv: list[str]) -> tuple[int, str]:
     """``gripperctl``'s ``main(argv)`` run as ``nobody`` (no groups): exit code, stderr.
 
@@ -565,33 +452,21 @@ def gripperctl_as_nobody(argv: list[str]) -> tuple[int, str]:
     the checkout lives (a clone under a 0700 directory, which ``nobody`` could not read to
     start a new interpreter from).  Only the socket's permissions are then in the way.
     """
-    import os  # noqa: PLC0415
-    import pwd  # noqa: PLC0415
-
     from gripperd.gripperctl.main import main  # noqa: PLC0415 - loaded before the fork
 
     nobody = pwd.getpwnam("nobody")
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: become nobody, run the command, report through the pipe
-        code = 255
-        try:
-            os.close(r)
-            err = os.fdopen(w, "w")
-            sys.stderr = sys.stdout = err
-            os.setgroups([])
-            os.setgid(nobody.pw_gid)
-            os.setuid(nobody.pw_uid)
+    with tempfile.TemporaryFile("w+", encoding="utf-8") as out:  # opened before setuid
+
+        def child() -> int:
+            sys.stderr = sys.stdout = out
             os.chdir("/")
             try:
                 code = main(argv)
             except SystemExit as exc:
                 code = exc.code if isinstance(exc.code, int) else 1
-            err.flush()
-        finally:
-            os._exit(code)
-    os.close(w)
-    with os.fdopen(r) as out:
-        text = out.read()
-    _, status = os.waitpid(pid, 0)
-    return os.waitstatus_to_exitcode(status), text
+            out.flush()
+            return code
+
+        code = run_as(nobody.pw_uid, nobody.pw_gid, [], child)
+        out.seek(0)
+        return code, out.read()

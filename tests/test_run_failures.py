@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.daemon_harness import ROOT, e2e_config
+from tests.daemon_harness import ROOT, daemon_config
 
 pytestmark = pytest.mark.process
 
@@ -55,7 +55,7 @@ _DRIVER = textwrap.dedent(
 
 
 def _run(tmp_path: Path, *args: str) -> tuple[int, list[dict[str, Any]], Path]:
-    config = e2e_config(tmp_path, daemon={"start_enabled": True})
+    config = daemon_config(tmp_path, daemon={"start_enabled": True})
     path = tmp_path / "gripperd.yaml"
     path.write_text(yaml.safe_dump(config))
     driver = tmp_path / "driver.py"

@@ -7,26 +7,21 @@ runs (a small VM with SocketCAN).  On a machine with neither they skip, saying w
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import shutil
 import signal
 import socket
 import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import pytest
 import yaml
 
-from tests.daemon_harness import Client, connect_when_ready
+from tests.daemon_harness import ROOT, Client, Process, connect_when_ready
 
-ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
 _RATE = os.environ.get("GRIPPERD_HIL_RATE_HZ")
 HIL_RATE_HZ = float(_RATE) if _RATE else None
@@ -59,58 +54,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(skip)
 
 
-class Proc:
-    """A running entry point whose JSON log lines (stderr) are collected by a thread."""
-
-    def __init__(self, name: str, popen: subprocess.Popen[str]) -> None:
-        self.name = name
-        self.popen = popen
-        self.events: list[dict[str, Any]] = []
-        self.raw: list[str] = []
-        self._lock = threading.Lock()
-        assert popen.stderr is not None
-        self._reader = threading.Thread(target=self._read, args=(popen.stderr,), daemon=True)
-        self._reader.start()
-
-    def _read(self, stream: IO[str]) -> None:
-        for raw in stream:
-            line = raw.rstrip("\n")
-            with self._lock:
-                self.raw.append(line)
-                if line.startswith("{"):
-                    with contextlib.suppress(json.JSONDecodeError):
-                        self.events.append(json.loads(line))
-
-    def _find(self, name: str) -> dict[str, Any] | None:
-        with self._lock:
-            return next((e for e in self.events if e.get("event") == name), None)
-
-    def wait_event(self, name: str, timeout: float = 60.0) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            found = self._find(name)
-            if found is not None:
-                return found
-            if self.popen.poll() is not None:
-                self._reader.join(timeout=2)
-                found = self._find(name)
-                if found is not None:
-                    return found
-                break
-            time.sleep(0.02)
-        tail = "\n".join(self.raw[-30:])
-        raise AssertionError(f"{self.name}: no {name!r} event within {timeout} s:\n{tail}")
-
-    def finish(self, timeout: float = 60.0) -> int:
-        self.popen.wait(timeout=timeout)
-        self._reader.join(timeout=5)
-        return self.popen.returncode
-
-    def event_names(self) -> list[str]:
-        with self._lock:
-            return [str(e.get("event")) for e in self.events]
-
-
 @pytest.fixture
 def hil_config(tmp_path: Path) -> Path:
     """config/vcan-vm.yaml as shipped (the VM's profile), with this test's socket and
@@ -129,18 +72,12 @@ def hil_config(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def spawn() -> Iterator[Any]:
-    procs: list[Proc] = []
+    """``spawn(name, *args)``: ``gripperd ARGS`` as a ``Process``, SIGKILLed at the end if
+    it still runs."""
+    procs: list[Process] = []
 
-    def _spawn(name: str, *args: str) -> Proc:
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "gripperd.commands.main", *args],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        proc = Proc(name, popen)
+    def _spawn(name: str, *args: str) -> Process:
+        proc = Process(name, *args)
         procs.append(proc)
         return proc
 
@@ -194,6 +131,6 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
     return frames
 
 
-def connect_socket(path: Path, run: Proc, timeout_s: float = 60.0) -> Client:
+def connect_socket(path: Path, run: Process, timeout_s: float = 60.0) -> Client:
     """A client of ``run``'s control socket, once it answers past ``starting``."""
-    return connect_when_ready(path, run.popen, lambda: "\n".join(run.raw[-20:]), timeout_s)
+    return connect_when_ready(path, run.popen, lambda: run.log_text(20), timeout_s)

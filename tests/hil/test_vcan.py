@@ -24,13 +24,8 @@ from gripperd.schema import load_config
 from hal.can.budget import frame_time_s
 from hal.can.config import can_budget
 from hal.can.protocol import FRAMES, FaultCode, FrameId
-from tests.daemon_harness import wait_status
-from tests.hil.conftest import (
-    CHANNEL,
-    ROOT,
-    connect_socket,
-    read_candump,
-)
+from tests.daemon_harness import ROOT, wait_status
+from tests.hil.conftest import CHANNEL, connect_socket, read_candump
 
 pytestmark = pytest.mark.hil
 
@@ -57,7 +52,7 @@ events:
 
 def _start_pair(spawn: Any, config: Path, *run_args: str) -> tuple[Any, Any]:
     node = spawn("node", "node", "--config", str(config))
-    node.wait_event("node_started", timeout=60)
+    node.wait_event("node_started", timeout_s=60)
     run = spawn("gripperd", "run", "--config", str(config), *run_args)
     return node, run
 
@@ -98,9 +93,9 @@ def test_step_over_can_settles_as_in_sim(
         "--trace",
         str(tmp_path / "can.csv"),
     )
-    assert run.finish(timeout=120) == 0, "\n".join(run.raw[-20:])
+    assert run.finish(timeout_s=120) == 0, run.log_text(20)
     node.popen.send_signal(signal.SIGTERM)
-    assert node.finish(timeout=30) == 0, "\n".join(node.raw[-20:])
+    assert node.finish(timeout_s=30) == 0, node.log_text(20)
     trace = read_trace(tmp_path / "can.csv")
     # The same scenario on the sim backend: the same plant, tick for tick.
     sim_cfg = tmp_path / "sim.yaml"
@@ -117,7 +112,7 @@ def test_step_over_can_settles_as_in_sim(
         "--trace",
         str(tmp_path / "sim.csv"),
     )
-    assert sim.finish(timeout=120) == 0
+    assert sim.finish(timeout_s=120) == 0
     ref = read_trace(tmp_path / "sim.csv")
     for f in range(3):
         assert _final_error_deg(ref, f) < 1.0  # the sim's own figure at this rate
@@ -168,12 +163,12 @@ def test_killing_the_node_faults_gripperd_and_stops_commands(
     time.sleep(0.5)
     node.popen.send_signal(signal.SIGKILL)
     t_kill = time.time()
-    fault = run.wait_event("fault", timeout=30)  # latched, coils off; gripperd keeps running
+    fault = run.wait_event("fault", timeout_s=30)  # latched, coils off; gripperd keeps running
     assert fault["coils"] == "off"
     time.sleep(0.5)
     assert run.popen.poll() is None, "a fault latches; it does not end the daemon"
     run.popen.send_signal(signal.SIGTERM)
-    assert run.finish(timeout=30) == 0
+    assert run.finish(timeout_s=30) == 0
     frames = read_candump(dump)
     last_node = max(
         ts for ts, i, _ in frames if i in (FrameId.LVDT_F0, FrameId.LVDT_F1, FrameId.LVDT_F2)
@@ -190,13 +185,13 @@ def test_node_drops_coils_when_gripperd_stops(hil_config: Path, spawn: Any, cand
     cfg = load_config(hil_config)
     dump = candump()
     node, run = _start_pair(spawn, hil_config)
-    run.wait_event("started", timeout=60)
+    run.wait_event("started", timeout_s=60)
     time.sleep(1.0)
     run.popen.send_signal(signal.SIGKILL)  # no goodbye: the node's own timeout must act
     time.sleep(1.0)
     assert node.popen.poll() is None, "the node must survive gripperd"
     node.popen.send_signal(signal.SIGTERM)
-    assert node.finish(timeout=30) == 0
+    assert node.finish(timeout_s=30) == 0
     frames = read_candump(dump)
     last_cmd = max(ts for ts, i, _ in frames if i == FrameId.COMMAND)
     beats = [
@@ -218,7 +213,7 @@ def test_garbage_flood_crashes_nothing_and_moves_no_finger(
     node, run = _start_pair(
         spawn, hil_config, "--duration", "4", "--trace", str(tmp_path / "t.csv")
     )
-    run.wait_event("started", timeout=60)
+    run.wait_event("started", timeout_s=60)
     time.sleep(0.5)
     gen = subprocess.run(
         ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", "2000"],
@@ -227,10 +222,10 @@ def test_garbage_flood_crashes_nothing_and_moves_no_finger(
         capture_output=True,
     )
     assert gen.returncode == 0, gen.stderr
-    assert run.finish(timeout=60) == 0, "\n".join(run.raw[-20:])
+    assert run.finish(timeout_s=60) == 0, run.log_text(20)
     assert node.popen.poll() is None, "the node crashed"
     node.popen.send_signal(signal.SIGTERM)
-    assert node.finish(timeout=30) == 0
+    assert node.finish(timeout_s=30) == 0
     trace = read_trace(tmp_path / "t.csv")
     for f in range(3):
         sel = trace["finger"] == f

@@ -26,8 +26,8 @@ import yaml
 
 from gripperd.schema import load_config
 from hal.can.protocol import FaultCode, FrameId, NodeState
-from tests.daemon_harness import Client, wait_status
-from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
+from tests.daemon_harness import ROOT, Client, wait_status
+from tests.hil.conftest import CHANNEL, connect_socket, read_candump
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(240)]
 
@@ -125,7 +125,7 @@ def configure(hil_config: Path, **sections: dict[str, Any]) -> dict[str, Any]:
 def start_pair(spawn: Any, hil_config: Path) -> tuple[Any, Any, Client]:
     data = yaml.safe_load(hil_config.read_text())
     node = spawn("node", "node", "--config", str(hil_config))
-    node.wait_event("node_started", timeout=60)
+    node.wait_event("node_started", timeout_s=60)
     run = spawn("gripperd", "run", "--config", str(hil_config))
     return node, run, connect_socket(Path(data["control_socket"]["path"]), run)
 
@@ -148,9 +148,9 @@ def reset_and_move(client: Client, timeout_s: float = 30.0) -> None:
 
 def stop(run: Any, node: Any) -> None:
     run.popen.send_signal(signal.SIGTERM)
-    assert run.finish(timeout=30) == 0, "\n".join(run.raw[-20:])
+    assert run.finish(timeout_s=30) == 0, run.log_text(20)
     node.popen.send_signal(signal.SIGTERM)
-    assert node.finish(timeout=30) == 0, "\n".join(node.raw[-20:])
+    assert node.finish(timeout_s=30) == 0, node.log_text(20)
 
 
 def tilts_deg(frames: list[Frame], hil_config: Path, t0: float, t1: float) -> list[float]:
@@ -290,7 +290,7 @@ def test_the_nodes_own_envelope_stops_a_rogue_master(
     cfg = load_config(hil_config)
     dump = candump()
     node = spawn("node", "node", "--config", str(hil_config))
-    node.wait_event("node_started", timeout=60)
+    node.wait_event("node_started", timeout_s=60)
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
         t_end = time.monotonic() + 3.0
         seq, counter, next_beat = 0, 0, 0.0
@@ -317,7 +317,7 @@ def test_the_nodes_own_envelope_stops_a_rogue_master(
             time.sleep(0.001)
     time.sleep(0.3)
     node.popen.send_signal(signal.SIGTERM)
-    assert node.finish(timeout=30) == 0
+    assert node.finish(timeout_s=30) == 0
     frames = read_candump(dump)
     tilts = tilts_deg(frames, hil_config, -math.inf, math.inf)
     assert max(tilts) > 30.0  # it drove them far ...
@@ -325,7 +325,7 @@ def test_the_nodes_own_envelope_stops_a_rogue_master(
     stops = of(frames, FrameId.ESTOP_NODE)
     assert stops
     assert {s["Fault"] for s in stops} == {FaultCode.ENVELOPE}
-    fault = node.wait_event("node_fault", timeout=5)
+    fault = node.wait_event("node_fault", timeout_s=5)
     assert fault["fault"] == "ENVELOPE"
 
 
@@ -355,7 +355,7 @@ def test_a_link_down_latches_a_fault_gripperd_lives_and_reset_works(
     reset_and_move(client)
     client.close()
     stop(run, node)
-    assert "Traceback" not in "\n".join(run.raw + node.raw)
+    assert "Traceback" not in run.log_text() + "\n" + node.log_text()
 
 
 def test_ten_short_link_downs_in_a_row(hil_config: Path, spawn: Any) -> None:
@@ -500,7 +500,7 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
     # Either way the evidence must add up within the window the node counts it over.
     can_config = load_config(hil_config).hal.can
     assert k + 1 - first <= can_config.sequence_window_ticks
-    node_fault = node.wait_event("node_fault", timeout=5)
+    node_fault = node.wait_event("node_fault", timeout_s=5)
     assert node_fault["fault"] == "SEQUENCE"
 
 
@@ -524,18 +524,18 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     kinds = ("sequence", "node_sequence", "lvdt_conflict")
     s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
     assert s["fault"]["message"].startswith(kinds), s["fault"]
-    fault = second.wait_event("fault", timeout=60)
+    fault = second.wait_event("fault", timeout_s=60)
     assert any(k in str(fault.get("error", "")) for k in kinds), fault
     time.sleep(1.5)
     kept_running = second.popen.poll() is None
     if kept_running:
         second.popen.send_signal(signal.SIGTERM)
-    second.finish(timeout=30)
+    second.finish(timeout_s=30)
     assert second.popen.returncode in (0, 1)
-    assert "Traceback" not in "\n".join(second.raw)
+    assert "Traceback" not in second.log_text()
     t1 = time.time()
     if kept_running:  # both streamed: the node saw it too
-        assert node.wait_event("node_fault", timeout=5)["fault"] == "SEQUENCE"
+        assert node.wait_event("node_fault", timeout_s=5)["fault"] == "SEQUENCE"
     time.sleep(0.3)
     reset_and_move(client)  # the second one is gone: the first one resets and runs
     client.close()

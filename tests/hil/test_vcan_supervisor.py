@@ -18,8 +18,8 @@ import yaml
 
 from hal.can.error_frames import CAN_ERR_BUSOFF
 from hal.can.protocol import FrameId
-from tests.daemon_harness import Client, wait_status
-from tests.hil.conftest import CHANNEL, ROOT, connect_socket, read_candump
+from tests.daemon_harness import ROOT, Client, wait_status
+from tests.hil.conftest import CHANNEL, connect_socket, read_candump
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(180)]
 
@@ -39,7 +39,7 @@ def _pair(spawn: Any, hil_config: Path, **supervisor: Any) -> tuple[Any, Any, Cl
     data["supervisor"] = {**data.get("supervisor", {}), **supervisor}
     hil_config.write_text(yaml.safe_dump(data))
     node = spawn("node", "node", "--config", str(hil_config))
-    node.wait_event("node_started", timeout=60)
+    node.wait_event("node_started", timeout_s=60)
     run = spawn("gripperd", "run", "--config", str(hil_config))
     client = connect_socket(Path(data["control_socket"]["path"]), run)
     return node, run, client
@@ -87,7 +87,7 @@ def test_the_nodes_estop_button_trips_latches_and_resets(
     _enable_and_move(client)
     client.close()
     run.popen.send_signal(signal.SIGTERM)
-    assert run.finish(timeout=30) == 0
+    assert run.finish(timeout_s=30) == 0
     commands = _coils_off_between(dump, t_stop + 0.05, t_reset)
     assert len(commands) > 50
     assert all(c == [0, 0, 0] for c in commands)
@@ -116,7 +116,7 @@ def test_losing_the_nodes_heartbeat_trips_latches_and_resets(
     _assert_resets_and_moves_again(client)
     client.close()
     run.popen.send_signal(signal.SIGTERM)
-    assert run.finish(timeout=30) == 0
+    assert run.finish(timeout_s=30) == 0
     commands = _coils_off_between(dump, t_stop + 0.4, t_back)
     assert all(c == [0, 0, 0] for c in commands)
 
@@ -143,7 +143,7 @@ def test_bus_off_trips_latches_and_resets(hil_config: Path, spawn: Any, candump:
     _assert_resets_and_moves_again(client)
     client.close()
     run.popen.send_signal(signal.SIGTERM)
-    assert run.finish(timeout=30) == 0
+    assert run.finish(timeout_s=30) == 0
     commands = _coils_off_between(dump, t_off + 0.05, t_reset)
     assert len(commands) > 20
     assert all(c == [0, 0, 0] for c in commands)
