@@ -3,7 +3,8 @@
 Each error class carries the exit status ``gripperd`` ends with when it reaches the
 command line (README.md, "Exit status"): 2 for a usage error, 78 (``EX_CONFIG`` of
 sysexits.h) for a configuration or scenario file that cannot run, so that systemd does
-not restart a daemon whose file is wrong (``RestartPreventExitStatus=78``).
+not restart a daemon whose file is wrong (``RestartPreventExitStatus=78``).  The
+subcommands return the other statuses, 0 when done and 1 for a failure while running.
 """
 
 from __future__ import annotations
@@ -12,8 +13,20 @@ from typing import Final
 
 from hal.errors import GripperdError
 
-__all__ = ["EXIT_CONFIG", "EXIT_USAGE", "ConfigError", "ConfigProblem", "GripperdError"]
+__all__ = [
+    "EXIT_CONFIG",
+    "EXIT_FAILURE",
+    "EXIT_OK",
+    "EXIT_USAGE",
+    "ConfigError",
+    "ConfigProblem",
+    "GripperdError",
+]
 
+#: Done (``run``: stopped by a signal with the coils off).
+EXIT_OK: Final = 0
+#: Failed while running (e.g. the backend or the bus).
+EXIT_FAILURE: Final = 1
 #: A usage error: a bad option or argument on the command line (argparse's status).
 EXIT_USAGE: Final = 2
 #: A configuration (or scenario) file that cannot run: sysexits.h's EX_CONFIG.

@@ -10,7 +10,7 @@ import argparse
 import math
 from typing import Any
 
-from gripperd.errors import EXIT_CONFIG, EXIT_USAGE
+from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import describe_budget
 
@@ -77,4 +77,4 @@ def handle(args: argparse.Namespace) -> int:
     print(f"{path}: valid")
     for line in describe(cfg):
         print(f"  {line}")
-    return 0
+    return EXIT_OK

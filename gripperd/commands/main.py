@@ -18,10 +18,8 @@ from collections.abc import Sequence
 
 from gripperd import __version__
 from gripperd.commands import check_config, latency_test, node, run, simulate
-from gripperd.errors import EXIT_CONFIG, EXIT_USAGE, GripperdError
+from gripperd.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, EXIT_USAGE, GripperdError
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
 __all__ = ["EXIT_CONFIG", "EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
 _SUBCOMMANDS = (run, node, simulate, check_config, latency_test)

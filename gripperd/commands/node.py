@@ -15,7 +15,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.errors import EXIT_CONFIG, GripperdError
+from gripperd.errors import EXIT_CONFIG, EXIT_OK, GripperdError
 from gripperd.logs import configure_logging
 from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import budget_problems
@@ -130,4 +130,4 @@ def handle(args: argparse.Namespace) -> int:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
-    return 0
+    return EXIT_OK

@@ -29,7 +29,7 @@ from gripperd.daemon.service import Daemon
 from gripperd.daemon.shared import SharedRegion
 from gripperd.daemon.signals import SignalPolicy, StopRequested
 from gripperd.daemon.status import rounded
-from gripperd.errors import GripperdError
+from gripperd.errors import EXIT_FAILURE, EXIT_OK, GripperdError
 from gripperd.fileio import atomic_open
 from gripperd.logs import configure_logging
 from gripperd.loop.fixed_rate import FixedRateLoop
@@ -234,7 +234,7 @@ class _Run:
         _run_loop(
             config, daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks
         )
-        return 1 if daemon.failure is not None else 0
+        return EXIT_FAILURE if daemon.failure is not None else EXIT_OK
 
     def _stop_everything(self) -> None:
         """Coils are off by now; hand the recording over, let the control process finish."""
