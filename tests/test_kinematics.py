@@ -201,6 +201,8 @@ def test_polar_of_an_unknown_tilt_is_unknown_not_90_deg() -> None:
     assert math.isnan(kinematics.polar_from_tilt(math.nan, 0.1)[0])
     assert math.isnan(kinematics.polar_from_tilt(0.1, math.nan)[0])
     assert kinematics.polar_from_tilt(1.0, 1e-3)[0] == math.pi / 2  # |p| > 1: saturates
+    assert math.isnan(kinematics.tilt_angle(math.nan, 0.0))
+    assert kinematics.tilt_angle(0.6, 0.8 + 1e-9) == math.pi / 2
 
 
 @pytest.mark.parametrize("t", [0.0, 0.5, 1.3])
@@ -268,3 +270,11 @@ def test_simplex_contains_the_origin_with_obtuse_angles() -> None:
         for j in range(3):
             if i != j:
                 assert dirs[i] @ dirs[j] == pytest.approx(-0.5)
+
+
+def test_angle_between_tips_of_an_unknown_tilt_is_unknown() -> None:
+    """``status`` shows a finger with an unknown pose with no error (null), not 0 or 90 deg."""
+    p = kinematics.tilt_from_polar(0.3, 0.2)
+    for unknown in ((math.nan, math.nan), (math.nan, 0.1), (0.1, math.nan)):
+        assert math.isnan(kinematics.angle_between_tips(*unknown, *p))
+        assert math.isnan(kinematics.angle_between_tips(*p, *unknown))

@@ -18,21 +18,11 @@ from gripperd.daemon.service import FAULTS, cause_names
 from gripperd.daemon.states import STATES, DaemonState
 from gripperd.display import plane_deg, polar_deg
 from gripperd.loop.stats import shared_max_s, shared_summary
-from hal.model.kinematics import tip_direction_from_tilt
+from hal.model.kinematics import angle_between_tips
 from hal.types import N_FINGERS
 
 FIGURES_MAX_AGE_S: Final = 0.25
 """How old the percentiles in a reply may be [s] (counters are always fresh)."""
-
-
-def tip_angle_deg(p1: float, p2: float, q1: float, q2: float) -> float:
-    """Angle [deg] between the finger directions of two tilt vectors (NaN if unknown)."""
-    ux, uy, uz = tip_direction_from_tilt(p1, p2)
-    vx, vy, vz = tip_direction_from_tilt(q1, q2)
-    cross = math.sqrt(
-        (uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2
-    )
-    return math.degrees(math.atan2(cross, ux * vx + uy * vy + uz * vz))
 
 
 def known(value: float) -> float | None:
@@ -144,7 +134,7 @@ class StatusBuilder:
         x, y = plane_deg(p1, p2)
         rx, ry = plane_deg(r1, r2)
         tx, ty = plane_deg(t1, t2)
-        err = tip_angle_deg(p1, p2, t1, t2)
+        err = math.degrees(angle_between_tips(p1, p2, t1, t2))
         return {
             "finger": f,
             "alpha_deg": known(a),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hal.model.kinematics import tilt_angle
 from hal.model.params import FingerParams
 
 
@@ -66,5 +67,5 @@ def mechanical_energy(params: FingerParams, p1: float, p2: float, v1: float, v2:
     c2 = 1.0 - p1 * p1 - p2 * p2
     pv = p1 * v1 + p2 * v2
     kinetic = 0.5 * params.inertia_kgm2 * (v1 * v1 + v2 * v2 + pv * pv / c2)
-    alpha = math.asin(min(1.0, math.hypot(p1, p2)))
+    alpha = tilt_angle(p1, p2)
     return kinetic + 0.5 * params.bending_stiffness_nm_per_rad * alpha * alpha

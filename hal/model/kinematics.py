@@ -82,12 +82,8 @@ def tilt_from_polar(alpha: float, phi: float) -> tuple[float, float]:
 
 
 def polar_from_tilt(p1: float, p2: float) -> tuple[float, float]:
-    """``alpha = asin |p|`` in [0, pi/2], ``phi = atan2(p2, p1)`` in (-pi, pi] (0 at the centre).
-
-    An unknown tilt (NaN) gives NaN, not pi/2 (``min(1.0, nan)`` would be 1.0).
-    """
-    r = math.hypot(p1, p2)
-    return (math.asin(1.0 if r > 1.0 else r), math.atan2(p2, p1))
+    """``(tilt_angle(p), phi = atan2(p2, p1))``, phi in (-pi, pi] (0 at the centre)."""
+    return (tilt_angle(p1, p2), math.atan2(p2, p1))
 
 
 def tilt_rate_from_polar(
@@ -103,8 +99,12 @@ def tilt_rate_from_polar(
 
 
 def tilt_angle(p1: float, p2: float) -> float:
-    """Tilt angle ``alpha = asin |p|`` [rad]."""
-    return math.asin(min(1.0, math.hypot(p1, p2)))
+    """Tilt angle ``alpha = asin |p|`` [rad], in [0, pi/2].
+
+    An unknown tilt (NaN) gives NaN, not pi/2 (``min(1.0, nan)`` would be 1.0).
+    """
+    r = math.hypot(p1, p2)
+    return math.asin(1.0 if r > 1.0 else r)
 
 
 def torque_plane_map(p1: float, p2: float, s1: float, s2: float) -> tuple[float, float]:
@@ -122,14 +122,12 @@ def torque_plane_map(p1: float, p2: float, s1: float, s2: float) -> tuple[float,
 def angle_between_tips(p1: float, p2: float, q1: float, q2: float) -> float:
     """Angle [rad] between the finger directions of tilt vectors ``p`` and ``q``.
 
-    This is the tip-direction error used by the metrics: it is the same in every coordinate
-    system and well defined at the centre.
+    This is the tip-direction error of the metrics and of ``status``: it is the same in
+    every coordinate system, well defined at the centre, and NaN for an unknown tilt.
     """
-    cp = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
-    cq = math.sqrt(max(0.0, 1.0 - q1 * q1 - q2 * q2))
-    # |u_p x u_q| and u_p . u_q with u = (p2, -p1, c): atan2 is accurate for small angles.
-    cx = -p1 * cq + cp * q1
-    cy = cp * q2 - p2 * cq
-    cz = -p2 * q1 + p1 * q2
-    dot = p1 * q1 + p2 * q2 + cp * cq
+    ux, uy, uz = tip_direction_from_tilt(p1, p2)
+    vx, vy, vz = tip_direction_from_tilt(q1, q2)
+    # atan2 of |u x v| and u . v: accurate for small angles too.
+    cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    dot = ux * vx + uy * vy + uz * vz
     return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot)
