@@ -45,3 +45,9 @@ def plane_deg(p1: float, p2: float) -> tuple[float, float]:
         return (0.0, 0.0)
     alpha = alpha_deg(p1, p2)
     return (alpha * p1 / r, alpha * p2 / r)
+
+
+def polar_of_xy(x_deg: float, y_deg: float) -> tuple[float, float]:
+    """``(alpha, phi)`` [deg] of a tilt-plane point: where a jog to it goes (phi 0 at 0)."""
+    alpha = math.hypot(x_deg, y_deg)
+    return alpha, math.degrees(math.atan2(y_deg, x_deg)) if alpha > 0.0 else 0.0

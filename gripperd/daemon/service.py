@@ -25,7 +25,7 @@ from gripperd.daemon.commands import CommandError, Reply, error_reply, state_rep
 from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
 from gripperd.daemon.states import DRIVING_STATES, STATES, DaemonState, Event, Refusal, transition
-from gripperd.display import plane_deg, polar_deg
+from gripperd.display import plane_deg, polar_deg, polar_of_xy
 from gripperd.safety.supervisor import CAUSE_NAMES, Fault
 from hal.errors import HalError
 from hal.types import N_FINGERS
@@ -533,10 +533,9 @@ class Daemon:
         else:
             ref = self._fingers[finger].reference
             x, y = plane_deg(ref.target_p1, ref.target_p2)
-            x += float(request["dx_deg"])
-            y += float(request["dy_deg"])
-            alpha_deg = math.hypot(x, y)
-            phi_deg = math.degrees(math.atan2(y, x)) if alpha_deg > 0.0 else 0.0
+            alpha_deg, phi_deg = polar_of_xy(
+                x + float(request["dx_deg"]), y + float(request["dy_deg"])
+            )
         if not (math.isfinite(alpha_deg) and math.isfinite(phi_deg)):
             raise CommandError("jog: the target must be finite")
         try:

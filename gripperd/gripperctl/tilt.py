@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import TypeGuard
 
-from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.display import PHI_MIN_ALPHA_DEG, polar_of_xy
 from gripperd.protocol.replies import Pose
 
 Point = tuple[float, float]
@@ -21,12 +21,6 @@ def xy_deg(alpha_deg: float, phi_deg: float) -> Point:
     """A pose (alpha, phi) in degrees as its point in the tilt plane, in degrees."""
     phi = math.radians(phi_deg)
     return alpha_deg * math.cos(phi), alpha_deg * math.sin(phi)
-
-
-def polar_of_xy(x_deg: float, y_deg: float) -> Point:
-    """``(alpha, phi)`` [deg] of a tilt-plane point: an absolute jog to it (phi 0 at 0)."""
-    alpha = math.hypot(x_deg, y_deg)
-    return alpha, math.degrees(math.atan2(y_deg, x_deg)) if alpha > 0.0 else 0.0
 
 
 def distance_deg(a: Point, b: Point) -> float:
