@@ -6,7 +6,7 @@ import math
 from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
-from hal.model.kinematics import tilt_from_polar
+from hal.model.kinematics import tilt_angle, tilt_from_polar
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
 if TYPE_CHECKING:
@@ -49,11 +49,7 @@ class GripperController:
         self._check_finger(finger)
         if not (math.isfinite(alpha_deg) and math.isfinite(phi_deg)):
             raise TargetError(f"target must be finite, got alpha={alpha_deg}, phi={phi_deg}")
-        if abs(alpha_deg) > self._max_alpha_deg:
-            raise TargetError(
-                f"alpha {alpha_deg:g} deg is outside the envelope "
-                f"(reference.max_alpha_deg = {self._max_alpha_deg:g})"
-            )
+        self._check_envelope(math.radians(abs(alpha_deg)), f"alpha {alpha_deg:g} deg")
 
     def set_target_deg(self, finger: int, alpha_deg: float, phi_deg: float) -> None:
         """Send ``finger`` (0-based) to ``(alpha, phi)`` in degrees; refuse bad targets."""
@@ -75,12 +71,16 @@ class GripperController:
     ) -> None:
         """Send ``finger`` to the tilt vector ``p`` (moving at ``v``), inside the envelope."""
         self._check_finger(finger)
-        if math.asin(min(1.0, math.hypot(p1, p2))) > self._max_alpha_rad + 1e-12:
+        self._check_envelope(tilt_angle(p1, p2), f"tilt ({p1:.4f}, {p2:.4f})")
+        self.fingers[finger].set_target(p1, p2, v1, v2)
+
+    def _check_envelope(self, alpha_rad: float, what: str) -> None:
+        """The one envelope rule, for both kinds of target; an unknown (NaN) one is out."""
+        if not alpha_rad <= self._max_alpha_rad + 1e-12:
             raise TargetError(
-                f"tilt ({p1:.4f}, {p2:.4f}) is outside the envelope "
+                f"{what} is outside the envelope "
                 f"(reference.max_alpha_deg = {self._max_alpha_deg:g})"
             )
-        self.fingers[finger].set_target(p1, p2, v1, v2)
 
     @staticmethod
     def _check_finger(finger: int) -> None:

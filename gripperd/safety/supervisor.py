@@ -16,6 +16,7 @@ from enum import StrEnum
 from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
+from gripperd.display import alpha_deg
 from gripperd.safety.config import SupervisorConfig
 from hal.model.lvdt import bellows_from_tilt_exact
 from hal.model.params import FingerParams
@@ -403,10 +404,9 @@ class Supervisor:
             self._prev[i] = math.nan
 
     def _latch_envelope(self, finger: int, p1: float, p2: float) -> None:
-        alpha = math.degrees(math.asin(min(1.0, math.hypot(p1, p2))))
         self._latch(
             Fault.ENVELOPE,
-            f"finger {finger}: alpha {alpha:.1f} deg beyond the envelope "
+            f"finger {finger}: alpha {alpha_deg(p1, p2):.1f} deg beyond the envelope "
             f"({self._max_alpha_deg:.1f} deg)",
         )
 
