@@ -1,10 +1,10 @@
 """Real gripperd processes for the end-to-end tests: one configuration, one daemon class.
 
-``daemon_config`` is the light configuration every test daemon starts from; ``Daemon``
-is ``gripperd run`` on it, driven through its control socket (``running`` stops it
-afterwards); ``Process`` is any gripperd entry point whose log lines are collected (the
-HIL tests' ``gripperd node`` too).  The fake daemon of the gripperctl tests is
-tests/test_gripperctl_support.py.
+``run_gripperd`` runs a subcommand to its end.  ``daemon_config`` is the light
+configuration every test daemon starts from; ``Daemon`` is ``gripperd run`` on it, driven
+through its control socket (``running`` stops it afterwards); ``Process`` is any gripperd
+entry point whose log lines are collected (the HIL tests' ``gripperd node`` too).  The
+fake daemon of the gripperctl tests is tests/test_gripperctl_support.py.
 """
 
 from __future__ import annotations
@@ -28,6 +28,13 @@ from hal.sim.config import REST_POSE_DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
+
+
+def run_gripperd(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """``gripperd ARGS`` run to its end from the checkout, its output captured as text."""
+    return subprocess.run(
+        [*GRIPPERD, *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout_s, check=False
+    )
 
 
 def merge_sections(

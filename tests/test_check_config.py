@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from tests.daemon_harness import run_gripperd
 
 pytestmark = pytest.mark.process
 
@@ -14,14 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _check(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gripperd", "check-config", *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-        check=False,
-    )
+    return run_gripperd("check-config", *args, timeout_s=60)
 
 
 def test_config_option_and_positional_file_describe_the_same() -> None:

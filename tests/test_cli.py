@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.daemon_harness import GRIPPERD, ROOT, merge_sections
+from tests.daemon_harness import GRIPPERD, ROOT, merge_sections, run_gripperd
 
 pytestmark = pytest.mark.process
 
@@ -34,15 +34,9 @@ def private_sim_config(tmp: Path, **sections: dict[str, object]) -> Path:
     return path
 
 
-def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*GRIPPERD, *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=False
-    )
-
-
 def test_simulate_writes_trace_summary_and_plot(tmp_path: Path) -> None:
     out = tmp_path / "step"
-    r = _run(
+    r = run_gripperd(
         "simulate",
         "--config",
         "config/sim.yaml",
@@ -107,7 +101,7 @@ def test_simulate_shows_progress_on_a_terminal(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["circle.yaml", "centre.yaml", "open_loop.yaml"])
 def test_shipped_scenarios_run(tmp_path: Path, name: str) -> None:
-    r = _run(
+    r = run_gripperd(
         "simulate",
         "--config",
         "config/sim.yaml",
@@ -124,7 +118,7 @@ def test_shipped_scenarios_run(tmp_path: Path, name: str) -> None:
 def test_bad_scenario_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("duration_s: 1\nevents:\n  - {t_s: 0.1, finger: 4, alpha_deg: 10}\n")
-    r = _run(
+    r = run_gripperd(
         "simulate", "--config", "config/sim.yaml", "--scenario", str(bad), "--out", str(tmp_path)
     )
     assert r.returncode == 78  # EX_CONFIG, like a configuration file
@@ -132,7 +126,7 @@ def test_bad_scenario_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_run_for_a_duration_starts_and_stops_with_coils_off(tmp_path: Path) -> None:
-    r = _run("run", "--config", str(private_sim_config(tmp_path)), "--duration", "0.5")
+    r = run_gripperd("run", "--config", str(private_sim_config(tmp_path)), "--duration", "0.5")
     assert r.returncode == 0, r.stderr
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
     names = [e["event"] for e in events]
@@ -312,7 +306,7 @@ def test_bad_measurement_trips_the_supervisor_and_the_coils_stay_off(tmp_path: P
     """An LVDT reading out of range (a 30 mm pickup) latches a fault: one event, coils off."""
     cfg = private_sim_config(tmp_path, hal={"sim": {"disturbance_amplitude_m": 0.03}})
     trace = tmp_path / "t.csv"
-    r = _run("run", "--config", str(cfg), "--duration", "0.5", "--trace", str(trace))
+    r = run_gripperd("run", "--config", str(cfg), "--duration", "0.5", "--trace", str(trace))
     assert r.returncode == 0, r.stderr
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
     faults = [e for e in events if e["event"] == "fault"]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +9,7 @@ import pytest
 from gripperd.errors import ConfigError
 from gripperd.reference import render_config, render_scenario
 from gripperd.schema import GripperdConfig, load_config, load_config_text
+from tests.daemon_harness import run_gripperd
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -132,20 +131,9 @@ def test_every_key_is_documented() -> None:
     assert "| `estimator.sosm.vm` |" in text
 
 
-def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gripperd.commands.main", *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-        check=False,
-    )
-
-
 @pytest.mark.process
 def test_check_config_cli_ok() -> None:
-    r = _gripperd("check-config", "--config", "config/sim.yaml")
+    r = run_gripperd("check-config", "--config", "config/sim.yaml")
     assert r.returncode == 0, r.stderr
     assert "valid" in r.stdout
     assert "2000 Hz" in r.stdout
@@ -155,7 +143,7 @@ def test_check_config_cli_ok() -> None:
 def test_check_config_cli_error_has_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("control:\n  rate_hz: -5\n")
-    r = _gripperd("check-config", "--config", str(bad))
+    r = run_gripperd("check-config", "--config", str(bad))
     assert r.returncode == 78  # EX_CONFIG
     assert r.stderr.strip() == f"{bad}:2: control.rate_hz: must be >= 100, got -5"
     assert "Traceback" not in r.stderr

@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -22,6 +21,7 @@ from gripperd.config.loader import load_text
 from gripperd.errors import ConfigError
 from gripperd.scenario.format import Scenario
 from gripperd.schema import GripperdConfig, load_config, load_config_text
+from tests.daemon_harness import run_gripperd
 
 ROOT = Path(__file__).resolve().parent.parent
 EX_CONFIG = 78
@@ -265,14 +265,7 @@ def test_not_utf8_names_the_line(tmp_path: Path) -> None:
 
 
 def _check_config(path: Path | str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gripperd", "check-config", "--config", str(path)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-        check=False,
-    )
+    return run_gripperd("check-config", "--config", str(path), timeout_s=60)
 
 
 @pytest.mark.parametrize(

@@ -12,8 +12,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import subprocess
-import sys
 import typing
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,6 +23,7 @@ import yaml
 from gripperd.errors import ConfigError
 from gripperd.reference import render_config
 from gripperd.schema import GripperdConfig, load_config_text
+from tests.daemon_harness import run_gripperd
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -228,14 +227,7 @@ def test_gripperd_runs_at_the_upper_bounds(tmp_path: Path) -> None:
     }
     path = tmp_path / "max.yaml"
     path.write_text(yaml.safe_dump(config))
-    r = subprocess.run(
-        [sys.executable, "-m", "gripperd", "run", "--config", str(path), "--duration", "0.5"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-        check=False,
-    )
+    r = run_gripperd("run", "--config", str(path), "--duration", "0.5")
     assert r.returncode == 0, r.stderr[-3000:]
     events = [json.loads(line) for line in r.stderr.splitlines() if line.startswith("{")]
     assert events[-1]["event"] == "stopped"

@@ -11,15 +11,14 @@ import json
 import math
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.daemon_harness import GRIPPERD, ROOT, run_gripperd
+
 pytestmark = pytest.mark.process
 
-ROOT = Path(__file__).resolve().parent.parent
-GRIPPERD = [sys.executable, "-m", "gripperd.commands.main"]
 
 #: The rule, written down independently of gripperd.loop.latency: the highest of these
 #: rates whose period is at least twice (max lateness + p99 controller compute).
@@ -27,15 +26,8 @@ RATES_HZ = (100, 200, 500, 1000, 2000, 5000, 10000)
 FACTOR = 2.0
 
 
-def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*GRIPPERD, "latency-test", *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=timeout,
-        check=False,
-    )
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return run_gripperd("latency-test", *args)
 
 
 def _rule(max_lateness_us: float, compute_p99_us: float) -> int | None:
