@@ -59,6 +59,7 @@ from hal.errors import HalError, HalFaultError, HalTimeoutError
 from hal.model.params import FingerParams
 from hal.registry import backend_class
 from hal.types import CoilCommand, Measurement
+from tests.hal_support import coil_command
 
 COUNTS_PER_M = FingerParams().lvdt_counts_per_m
 M_PER_COUNT = 1.0 / COUNTS_PER_M
@@ -264,13 +265,6 @@ def unfiltered(cfg: CanConfig, receive_ids: Iterable[int]) -> can.BusABC:
     return can.Bus(interface=cfg.interface, channel=cfg.channel, fd=cfg.fd)
 
 
-def command(*coils: int, level: float = 1.0) -> CoilCommand:
-    cmd = CoilCommand()
-    cmd.coil[:] = list(coils)
-    cmd.force_fraction[:] = [level] * 3
-    return cmd
-
-
 def no_answer(_seq: int) -> list[can.Message]:
     return []
 
@@ -389,7 +383,7 @@ def test_tick_round_trip_decodes_the_exact_counts(chan: Chan, layout: Layout) ->
                 assert m.lvdt_m == expected_m(counts)
                 assert m.seq == tick == backend.seq
                 assert t0 <= m.t_s <= t1  # the LVDT frame's receive time, wall clock
-                backend.write(command(1, 2, 3, level=0.5))
+                backend.write(coil_command(1, 2, 3, level=0.5))
         commands = node.frames(spec.command.frame_id, at_least=6)
         assert [c.data[0] for c in commands[:5]] == [1, 2, 3, 4, 5]
         got = CoilCommand()
@@ -409,7 +403,7 @@ def test_fd_layout_sends_fd_frames(chan: Chan) -> None:
         m = Measurement()
         with backend:
             backend.read(m)
-            backend.write(command(3, 0, 1))
+            backend.write(coil_command(3, 0, 1))
             assert m.lvdt_m == expected_m(COUNTS)
         sync = node.frames(FrameId.SYNC_FD, at_least=1)[0]
         cmd = node.frames(FrameId.COMMAND_FD, at_least=2)[0]
@@ -824,7 +818,7 @@ def test_full_send_buffer_drops_the_frame(chan: Chan, node: Node, error: Excepti
         made[0].fail = lambda msg: msg.arbitration_id == FrameId.COMMAND
         for _ in range(3):
             backend.read(m)
-            backend.write(command(1, 1, 1))  # dropped, not raised
+            backend.write(coil_command(1, 1, 1))  # dropped, not raised
         made[0].fail = lambda msg: msg.arbitration_id == FrameId.SYNC
         recvs = made[0].recvs
         with pytest.raises(HalTimeoutError, match="SYNC dropped"):
@@ -832,7 +826,7 @@ def test_full_send_buffer_drops_the_frame(chan: Chan, node: Node, error: Excepti
         assert made[0].recvs == recvs  # no wait for an answer never asked
         made[0].fail = lambda _msg: False
         backend.read(m)
-        backend.write(command(1, 1, 1))
+        backend.write(coil_command(1, 1, 1))
     assert backend.counters.tx_dropped == 3 + 1
     assert backend.counters.ticks == 4
     commands = node.frames(FrameId.COMMAND, at_least=2)
@@ -845,7 +839,7 @@ def test_close_retries_a_dropped_coils_off_command(chan: Chan, node: Node) -> No
     backend = make_backend(chan, bus_factory=flaky_factory(error, made))
     backend.open()
     backend.read(Measurement())
-    backend.write(command(1, 2, 3))
+    backend.write(coil_command(1, 2, 3))
     failures = iter(range(3))  # the coils-off of close finds the buffer full three times
     made[0].fail = lambda msg: msg.arbitration_id == FrameId.COMMAND and next(failures, -1) >= 0
     backend.close()
@@ -873,7 +867,7 @@ def test_close_is_idempotent_and_commands_all_coils_off(chan: Chan, node: Node) 
     backend.open()
     backend.open()  # opening an open backend does nothing
     backend.read(m)
-    backend.write(command(1, 2, 3))
+    backend.write(coil_command(1, 2, 3))
     backend.close()
     backend.close()
     assert not backend.is_open
@@ -1136,7 +1130,7 @@ def test_our_own_echoed_frames_are_not_foreign(chan: Chan, node: Node) -> None:
     with backend:
         for _ in range(3 * backend.config.sequence_max_errors):
             backend.read(Measurement())
-            backend.write(command(1, 2, 3))
+            backend.write(coil_command(1, 2, 3))
     assert backend.counters.foreign_frames == 0
 
 

@@ -42,6 +42,7 @@ from hal.can import protocol as p
 from hal.node.node import node_receive_ids, serve
 from hal.node.safety import NodeSafety
 from hal.types import CoilCommand, Measurement
+from tests.hal_support import coil_command
 
 ROOT = Path(__file__).resolve().parent.parent
 PERIOD_S = 0.0005  # config/sim.yaml runs at 2 kHz
@@ -90,7 +91,7 @@ class Rig:
         return self.feed(self.layout.sync.frame_id, codec.encode_sync(self.seq))
 
     def command(self, *coils: int, seq: int | None = None, level: float = 1.0) -> None:
-        cmd = make_command(*coils, level=level)
+        cmd = coil_command(*coils, level=level)
         self.feed(
             self.layout.command.frame_id,
             codec.encode_command(self.seq if seq is None else seq, cmd),
@@ -134,14 +135,6 @@ class Rig:
     def held_coils(self) -> tuple[int, int, int]:
         h = self.node.sim.actuators.held
         return (h[0], h[1], h[2])
-
-
-def make_command(*coils: int, level: float = 1.0) -> CoilCommand:
-    cmd = CoilCommand()
-    for f, c in enumerate(coils):
-        cmd.coil[f] = c
-        cmd.force_fraction[f] = level
-    return cmd
 
 
 def decode_answer(
@@ -198,7 +191,7 @@ def test_sync_answers_with_the_sim_backends_readings(layout: str) -> None:
         assert counts(got.lvdt_m) == counts(ref_m.lvdt_m)
         assert got.lvdt_m == pytest.approx(ref_m.lvdt_m, abs=1e-12)
         # the same one-hot command on both sides, through the wire's force levels
-        cmd = make_command(*(rng.randrange(4) for _ in range(3)), level=rng.random())
+        cmd = coil_command(*(rng.randrange(4) for _ in range(3)), level=rng.random())
         payload = codec.encode_command(k, cmd)
         rig.feed(spec.command.frame_id, payload)
         codec.decode_command(payload, cmd)
@@ -261,7 +254,7 @@ def test_a_second_different_command_of_a_tick_drops_the_coils(rig: Rig) -> None:
 def test_malformed_commands_are_counted_and_ignored(rig: Rig) -> None:
     rig.sync()
     cid = rig.layout.command.frame_id
-    good = codec.encode_command(rig.seq, make_command(1, 2, 3))
+    good = codec.encode_command(rig.seq, coil_command(1, 2, 3))
     rig.feed(cid, good[:4])  # too short
     rig.feed(cid, good + b"\x00")  # too long
     rig.feed(cid, bytes([rig.seq, 0xC0 | good[1], 255, 255, 255]))  # reserved coil bits
@@ -864,7 +857,7 @@ def test_seeded_garbage_between_valid_ticks_does_not_disturb_them() -> None:
         ref.read(ref_m)
         decode_answer(rig.layout, frames, got)
         assert counts(got.lvdt_m) == counts(ref_m.lvdt_m)
-        cmd = make_command(*(gen.randrange(4) for _ in range(3)))
+        cmd = coil_command(*(gen.randrange(4) for _ in range(3)))
         rig.command(*cmd.coil)
         ref.write(cmd)
         rig.host_heartbeat()
@@ -1140,7 +1133,7 @@ def test_cli_node_runs_for_duration_on_the_virtual_bus(
         for _ in range(20):
             m = Measurement()
             host.read(m)
-            host.write(make_command(1, 2, 3))
+            host.write(coil_command(1, 2, 3))
             answers.append(m)
 
     driver = threading.Thread(target=drive)

@@ -19,6 +19,7 @@ from hal.registry import backend_class
 from hal.sim.backend import SimBackend
 from hal.sim.config import SimConfig
 from hal.types import CoilCommand, Measurement
+from tests.hal_support import coil_command
 
 PARAMS = FingerParams()
 RATE_HZ = 2000.0
@@ -26,14 +27,6 @@ RATE_HZ = 2000.0
 
 def make(**sim: object) -> SimBackend:
     return SimBackend(PARAMS, RATE_HZ, SimConfig(**sim))  # type: ignore[arg-type]
-
-
-def command(*coils: int, level: float = 1.0) -> CoilCommand:
-    cmd = CoilCommand()
-    for f, c in enumerate(coils):
-        cmd.coil[f] = c
-        cmd.force_fraction[f] = level
-    return cmd
 
 
 def test_registered_as_sim() -> None:
@@ -70,7 +63,7 @@ def test_open_read_write_close() -> None:
     assert backend.is_open
     backend.open()  # opening an open backend does nothing
     for k in range(1, 11):
-        backend.write(command(1, 2, 3))
+        backend.write(coil_command(1, 2, 3))
         backend.read(m)
         assert m.seq == k
         assert m.t_s == pytest.approx(k / RATE_HZ, abs=1e-15)
@@ -84,7 +77,7 @@ def test_open_read_write_close() -> None:
 def test_close_commands_every_coil_off() -> None:
     backend = make()
     backend.open()
-    backend.write(command(1, 2, 3))
+    backend.write(coil_command(1, 2, 3))
     backend.close()
     assert backend.actuators.held[:3] == (0, 0, 0)
 
@@ -106,7 +99,7 @@ def test_reading_fills_nine_values_from_the_true_state() -> None:
     with backend:
         backend.read(m)
         for _ in range(20):  # move, then read again
-            backend.write(command(2, 1, 3))
+            backend.write(coil_command(2, 1, 3))
             backend.read(m)
         for f in range(3):
             p1, p2, _, _ = backend.true_state(f)
@@ -135,7 +128,7 @@ def test_initial_pose_and_reset_on_open() -> None:
     assert backend.true_state(0) == pytest.approx((*p, 0.0, 0.0), abs=1e-15)
     m = Measurement()
     with backend:
-        backend.write(command(1, 0, 0))
+        backend.write(coil_command(1, 0, 0))
         for _ in range(10):
             backend.read(m)
     assert backend.true_state(0) != pytest.approx((*p, 0.0, 0.0), abs=1e-6)
@@ -153,7 +146,7 @@ def test_runs_are_deterministic_for_a_seed() -> None:
         rows = []
         with backend:
             for k in range(50):
-                backend.write(command(k % 4, (k + 1) % 4, (k + 2) % 4))
+                backend.write(coil_command(k % 4, (k + 1) % 4, (k + 2) % 4))
                 backend.read(m)
                 rows.append(list(m.lvdt_m))
         return rows
@@ -169,7 +162,7 @@ def test_open_loop_scenario_moves_the_finger_along_its_torque() -> None:
     p1_trace = []
     with backend:
         for k in range(400):
-            backend.write(command(1 if k < 40 else 0, 0, 0))
+            backend.write(coil_command(1 if k < 40 else 0, 0, 0))
             backend.read(m)
             p1_trace.append(backend.true_state(0)[0])
         assert backend.true_state(1) == (0.0, 0.0, 0.0, 0.0)
@@ -181,7 +174,7 @@ def test_open_loop_scenario_moves_the_finger_along_its_torque() -> None:
 
 def test_invalid_command_is_refused() -> None:
     with make() as backend, pytest.raises(ValueError, match="out of range"):
-        backend.write(command(5, 0, 0))
+        backend.write(coil_command(5, 0, 0))
 
 
 def test_a_finger_driven_off_the_hemisphere_is_a_fault() -> None:
@@ -192,7 +185,7 @@ def test_a_finger_driven_off_the_hemisphere_is_a_fault() -> None:
 
     def drive() -> None:
         for _ in range(4000):
-            backend.write(command(1, 0, 0))
+            backend.write(coil_command(1, 0, 0))
             backend.read(m)
 
     with backend, pytest.raises(HalFaultError) as info:

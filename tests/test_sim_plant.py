@@ -17,7 +17,7 @@ from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, draw_gain_factors, lag_decay
 from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
-from hal.types import CoilCommand
+from tests.hal_support import coil_command
 
 Array = NDArray[np.float64]
 
@@ -165,20 +165,12 @@ def test_torque_directions_come_from_the_geometry() -> None:
 
 
 # -- actuators ------------------------------------------------------------------------------------
-def _command(coils: Sequence[int], level: float = 1.0) -> CoilCommand:
-    cmd = CoilCommand()
-    for f, c in enumerate(coils):
-        cmd.coil[f] = c
-        cmd.force_fraction[f] = level
-    return cmd
-
-
 def _simulate(dead_time: int, schedule: Sequence[Sequence[int]]) -> list[tuple[float, ...]]:
     act = Actuators(F, draw_gain_factors(0, 0.0), dead_time)
     plants = [FingerPlant(PARAMS, PERIOD, lag_s=LAG) for _ in range(3)]
     states = []
     for coils in schedule:
-        act.write(_command(coils))
+        act.write(coil_command(*coils))
         act.advance()
         for f, plant in enumerate(plants):
             plant.step(act.coil[f], act.force_n[f])
@@ -200,7 +192,7 @@ def test_dead_time_delays_the_response_by_exactly_n_ticks(dead_time: int) -> Non
 
 def test_commands_are_held_between_writes() -> None:
     act = Actuators(F, draw_gain_factors(0, 0.0), 0)
-    act.write(_command((1, 0, 3), level=0.5))
+    act.write(coil_command(1, 0, 3, level=0.5))
     for _ in range(3):
         act.advance()
         assert act.coil == [1, 0, 3]
@@ -213,13 +205,13 @@ def test_commands_are_held_between_writes() -> None:
 def test_invalid_commands_are_refused(bad: tuple[tuple[int, int, int], float]) -> None:
     act = Actuators(F, draw_gain_factors(0, 0.0), 1)
     with pytest.raises(ValueError, match="out of range"):
-        act.write(_command(*bad))
+        act.write(coil_command(*bad[0], level=bad[1]))
 
 
 def test_gain_errors_scale_the_torque_not_its_direction() -> None:
     gains = ((1.3, 0.7, 1.0), (1.0, 1.0, 1.0), (0.8, 1.2, 0.9))
     act = Actuators(F, gains, 0)
-    act.write(_command((1, 2, 2), level=0.5))
+    act.write(coil_command(1, 2, 2, level=0.5))
     act.advance()
     assert act.force_n == [0.5 * F * 1.3, 0.5 * F, 0.5 * F * 1.2]
     nominal = FingerPlant(PARAMS, PERIOD, lag_s=LAG)
