@@ -12,16 +12,12 @@ classic CAN at 1 Mbit/s and the highest loop rate each layout allows at 70 %.
 from __future__ import annotations
 
 import argparse
-import gc
 import random
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from bench.common import ROOT, machine_line, table
+from bench.common import ROOT, machine_line, table, time_calls
 from hal.can.budget import bus_budget
 from hal.can.codec import (
     decode_lvdt_all,
@@ -41,23 +37,6 @@ DBC = ROOT / "config" / "gripper.dbc"
 def make_readings(ticks: int, counts_per_m: float) -> list[list[float]]:
     rng = random.Random(0)
     return [[rng.randint(-8000, 8000) / counts_per_m for _ in range(9)] for _ in range(ticks)]
-
-
-def time_tick(tick: Callable[[int], object], ticks: int) -> tuple[float, float]:
-    durations = np.empty(ticks)
-    clock = time.perf_counter_ns
-    for k in range(min(ticks, 1000)):  # warm-up
-        tick(k)
-    gc.disable()
-    try:
-        for k in range(ticks):
-            t0 = clock()
-            tick(k)
-            durations[k] = clock() - t0
-    finally:
-        gc.enable()
-    us = durations / 1e3
-    return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
 
 def struct_ticks(readings: list[list[float]], counts_per_m: float) -> dict[str, Any]:
@@ -122,13 +101,13 @@ def main() -> None:
     ours = struct_ticks(samples, counts_per_m)
     rows: list[tuple[object, ...]] = []
     for layout in ("classic", "fd"):
-        rows.append((layout, "struct (hal.can.codec)", *time_tick(ours[layout][0], args.ticks)))
+        rows.append((layout, "struct (hal.can.codec)", *time_calls(ours[layout][0], args.ticks)))
     try:
         theirs = cantools_ticks(DBC, ours)
     except ImportError:
         theirs = {}
     for layout, tick in theirs.items():
-        rows.append((layout, "cantools on the DBC", *time_tick(tick, min(args.ticks, 5000))))
+        rows.append((layout, "cantools on the DBC", *time_calls(tick, min(args.ticks, 5000))))
     print(f"CAN codec per tick: SYNC + LVDT decode + COMMAND, three fingers ({machine_line()})\n")
     print(table(("layout", "codec", "p50 [us]", "p99 [us]"), rows))
 

@@ -20,15 +20,11 @@ with the garbage collector disabled while timing (as after the daemon's ``gc.fre
 from __future__ import annotations
 
 import argparse
-import gc
-import time
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from bench import bench_can_codec, bench_controller, bench_sim
-from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
+from bench.common import Section, Stopwatch, base_config, machine_line, table, time_calls, variant
 from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
 from gripperd.loop.tick import ControlTick
@@ -73,7 +69,7 @@ def codec_rows(ticks: int) -> list[tuple[str, str, float, float]]:
         (
             "CAN codec",
             f"{layout}: SYNC + LVDT decode + COMMAND",
-            *bench_can_codec.time_tick(ours[layout][0], ticks),
+            *time_calls(ours[layout][0], ticks),
         )
         for layout in ("classic", "fd")
     ]
@@ -103,29 +99,17 @@ def whole_tick_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, flo
     backend = compose.sim_backend(cfg)
     controller = compose.controller(cfg)
     tick = ControlTick(backend, controller, compose.supervisor(cfg))
-    durations = np.empty(ticks)
-    clock = time.perf_counter_ns
     with backend:
         tick.start()
         for f in range(3):
             controller.set_target_deg(f, 20.0, 60.0 + 120.0 * f)
-        for k in range(min(ticks, 1000)):  # warm-up
-            tick(k, 0.0)
-        gc.disable()
-        try:
-            for k in range(ticks):
-                t0 = clock()
-                tick(k, 0.0)
-                durations[k] = clock() - t0
-        finally:
-            gc.enable()
-    us = durations / 1e3
+        p50, p99 = time_calls(tick, ticks, 0.0)
     return [
         (
             "whole tick on sim",
             "ControlTick: read + supervisor + controller + write (2 kHz)",
-            float(np.percentile(us, 50)),
-            float(np.percentile(us, 99)),
+            p50,
+            p99,
         )
     ]
 

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from bench.common import base_config, machine_line, table, variant
+from bench.common import base_config, machine_line, percentiles_us, table, variant
 from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
 from gripperd.schema import GripperdConfig
@@ -40,8 +40,7 @@ def time_controller(cfg: GripperdConfig, samples: list[list[float]]) -> tuple[fl
             durations[i] = clock() - t0
     finally:
         gc.enable()
-    us = durations / 1e3
-    return float(np.percentile(us, 50)), float(np.percentile(us, 99))
+    return percentiles_us(durations)
 
 
 def main() -> None:

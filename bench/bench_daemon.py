@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from bench.common import ROOT, base_config, machine_line, table
+from bench.common import ROOT, base_config, machine_line, percentiles_us, table
 from gripperd.commands.run import _daemon
 from gripperd.daemon.sdnotify import Notifier
 from gripperd.daemon.shared import SharedRegion
@@ -73,8 +73,8 @@ def tick_costs(ticks: int, blocks: int = 10) -> list[list[object]]:
                 bare += _durations(tick, ticks // blocks, bare_slot)
                 wrapped += _durations(daemon, ticks // blocks, daemon_slot)
             daemon.stopped()
-        b = np.percentile(bare, [50, 99])
-        w = np.percentile(wrapped, [50, 99])
+        b = percentiles_us(bare, 1.0)
+        w = percentiles_us(wrapped, 1.0)
         state = "enabled" if enabled else "disabled"
         rows.append([state, b[0], b[1], w[0], w[1], w[0] - b[0]])
     return rows

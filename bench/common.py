@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,24 @@ def percentiles_us(
     """p50 and p99 [us] of durations; ``to_us`` converts their unit (1e-3: nanoseconds)."""
     us = np.asarray(values, dtype=np.float64) * to_us
     return float(np.percentile(us, 50)), float(np.percentile(us, 99))
+
+
+def time_calls(fn: Callable[..., object], calls: int, *args: object) -> tuple[float, float]:
+    """p50 and p99 [us] of ``fn(k, *args)`` for ``k`` in ``range(calls)``, timed one by one
+    with the garbage collector off, after a warm-up of the first 1000."""
+    durations = np.empty(calls)
+    clock = time.perf_counter_ns
+    for k in range(min(calls, 1000)):
+        fn(k, *args)
+    gc.disable()
+    try:
+        for k in range(calls):
+            t0 = clock()
+            fn(k, *args)
+            durations[k] = clock() - t0
+    finally:
+        gc.enable()
+    return percentiles_us(durations)
 
 
 def spread(values: Sequence[float | None], digits: int = 3) -> str:
