@@ -17,14 +17,36 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import cantools
 import pytest
 import yaml
 
-from tests.daemon_harness import ROOT, Client, Process, connect_when_ready
+from tests.daemon_harness import (
+    ROOT,
+    Client,
+    Process,
+    connect_when_ready,
+    merge_sections,
+    wait_status,
+)
 
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
 _RATE = os.environ.get("GRIPPERD_HIL_RATE_HZ")
 HIL_RATE_HZ = float(_RATE) if _RATE else None
+
+
+_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
+assert isinstance(_loaded, cantools.database.can.Database)
+DBC = _loaded
+"""config/gripper.dbc: the tests' own decoder of what crosses the bus."""
+
+
+def decode(ident: int, data: bytes) -> dict[str, float]:
+    """A frame's signals as numbers (no value-table names), decoded with the DBC."""
+    decoded = DBC.decode_message(ident, data, decode_choices=False)
+    assert isinstance(decoded, dict)
+    # with decode_choices=False every signal value is an int or a float
+    return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
 
 
 def _vcan_available() -> str | None:
@@ -134,3 +156,32 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
 def connect_socket(path: Path, run: Process, timeout_s: float = 60.0) -> Client:
     """A client of ``run``'s control socket, once it answers past ``starting``."""
     return connect_when_ready(path, run.popen, lambda: run.log_text(20), timeout_s)
+
+
+def configure(hil_config: Path, **sections: dict[str, Any]) -> dict[str, Any]:
+    """``hil_config`` with ``sections`` merged in (``merge_sections``), written back."""
+    data: dict[str, Any] = merge_sections(yaml.safe_load(hil_config.read_text()), sections)
+    hil_config.write_text(yaml.safe_dump(data))
+    return data
+
+
+def start_pair(spawn: Any, config: Path, *run_args: str) -> tuple[Process, Process]:
+    """``gripperd node`` on ``config``, then (once it has started) ``gripperd run``."""
+    node = spawn("node", "node", "--config", str(config))
+    node.wait_event("node_started", timeout_s=60)
+    run = spawn("gripperd", "run", "--config", str(config), *run_args)
+    return node, run
+
+
+def start_connected(spawn: Any, config: Path) -> tuple[Process, Process, Client]:
+    """``start_pair``, and a client of gripperd's control socket once it answers."""
+    node, run = start_pair(spawn, config)
+    path = Path(yaml.safe_load(config.read_text())["control_socket"]["path"])
+    return node, run, connect_socket(path, run)
+
+
+def enable_and_move(client: Client, alpha_deg: float = 20.0) -> None:
+    """Enable, jog finger 0, and wait until its coils fire."""
+    assert client("enable")["state"] == "enabled"
+    assert client("jog", finger=0, alpha_deg=alpha_deg, phi_deg=60.0)["ok"]
+    wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)

@@ -14,32 +14,25 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cantools
 import numpy as np
 import pytest
-import yaml
 
 from gripperd.plot import read_trace
 from gripperd.schema import load_config
 from hal.can.budget import frame_time_s
 from hal.can.config import can_budget
 from hal.can.protocol import FRAMES, FaultCode, FrameId
-from tests.daemon_harness import ROOT, wait_status
-from tests.hil.conftest import CHANNEL, connect_socket, read_candump
+from tests.daemon_harness import wait_status
+from tests.hil.conftest import (
+    CHANNEL,
+    configure,
+    decode,
+    read_candump,
+    start_connected,
+    start_pair,
+)
 
 pytestmark = pytest.mark.hil
-
-_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
-assert isinstance(_loaded, cantools.database.can.Database)
-DBC = _loaded
-
-
-def _decode(ident: int, data: bytes) -> dict[str, float]:
-    """A frame's signals as numbers (no value-table names), decoded with the DBC."""
-    decoded = DBC.decode_message(ident, data, decode_choices=False)
-    assert isinstance(decoded, dict)
-    # with decode_choices=False every signal value is an int or a float
-    return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
 
 
 STEP = """
@@ -48,13 +41,6 @@ mode: closed_loop
 events:
   - {t_s: 0.2, finger: all, alpha_deg: 20, phi_deg: 60}
 """
-
-
-def _start_pair(spawn: Any, config: Path, *run_args: str) -> tuple[Any, Any]:
-    node = spawn("node", "node", "--config", str(config))
-    node.wait_event("node_started", timeout_s=60)
-    run = spawn("gripperd", "run", "--config", str(config), *run_args)
-    return node, run
 
 
 def _final_error_deg(trace: dict[str, np.ndarray], finger: int) -> float:
@@ -77,13 +63,11 @@ def _final_error_deg(trace: dict[str, np.ndarray], finger: int) -> float:
 def test_step_over_can_settles_as_in_sim(
     tmp_path: Path, hil_config: Path, spawn: Any, candump: Any, layout: str
 ) -> None:
-    data = yaml.safe_load(hil_config.read_text())
-    data["hal"]["can"]["layout"] = layout
-    hil_config.write_text(yaml.safe_dump(data))
+    configure(hil_config, hal={"can": {"layout": layout}})
     scenario = tmp_path / "step.yaml"
     scenario.write_text(STEP)
     dump = candump()
-    node, run = _start_pair(
+    node, run = start_pair(
         spawn,
         hil_config,
         "--duration",
@@ -123,18 +107,18 @@ def test_step_over_can_settles_as_in_sim(
     assert frames, "candump recorded nothing"
     command_id = FrameId.COMMAND_FD if layout == "fd" else FrameId.COMMAND
     sync_id = FrameId.SYNC_FD if layout == "fd" else FrameId.SYNC
-    commands = [_decode(i, d) for _, i, d in frames if i == command_id]
+    commands = [decode(i, d) for _, i, d in frames if i == command_id]
     rate_hz = load_config(hil_config).control.rate_hz
     assert len(commands) > 0.9 * 1.2 * rate_hz  # one per executed tick
     for c in commands:
         for f in range(3):
             assert int(c[f"F{f}_Coil"]) in (0, 1, 2, 3)  # one coil or none per finger
-    syncs = [_decode(i, d)["Seq"] for _, i, d in frames if i == sync_id]
+    syncs = [decode(i, d)["Seq"] for _, i, d in frames if i == sync_id]
     steps = np.diff(np.asarray(syncs, dtype=int)) % 256
     assert np.all(steps == 1), "SYNC counters must advance by one"
     # every frame of the protocol decodes with the DBC
     for _, ident, data in frames:
-        _decode(ident, data)
+        decode(ident, data)
     # measured bus load within the configured budget (worst-case bits of the real frames)
     cfg = load_config(hil_config)
     specs = {f.frame_id: f for f in FRAMES}
@@ -152,10 +136,7 @@ def test_killing_the_node_faults_gripperd_and_stops_commands(
     hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     dump = candump()
-    node, run = _start_pair(spawn, hil_config)
-    client = connect_socket(
-        Path(yaml.safe_load(hil_config.read_text())["control_socket"]["path"]), run
-    )
+    node, run, client = start_connected(spawn, hil_config)
     assert client("enable")["state"] == "enabled"
     assert client("jog", finger=1, alpha_deg=20.0, phi_deg=0.0)["ok"]
     wait_status(client, lambda s: s["fingers"][1]["coil"] != 0)  # coils firing
@@ -174,7 +155,7 @@ def test_killing_the_node_faults_gripperd_and_stops_commands(
         ts for ts, i, _ in frames if i in (FrameId.LVDT_F0, FrameId.LVDT_F1, FrameId.LVDT_F2)
     )
     assert last_node <= t_kill + 0.05
-    after = [_decode(i, d) for ts, i, d in frames if i == FrameId.COMMAND and ts > last_node]
+    after = [decode(i, d) for ts, i, d in frames if i == FrameId.COMMAND and ts > last_node]
     # the command of the node's last answered tick, then only coils-off commands
     assert len(after) >= 2
     for c in after[1:]:
@@ -184,7 +165,7 @@ def test_killing_the_node_faults_gripperd_and_stops_commands(
 def test_node_drops_coils_when_gripperd_stops(hil_config: Path, spawn: Any, candump: Any) -> None:
     cfg = load_config(hil_config)
     dump = candump()
-    node, run = _start_pair(spawn, hil_config)
+    node, run = start_pair(spawn, hil_config)
     run.wait_event("started", timeout_s=60)
     time.sleep(1.0)
     run.popen.send_signal(signal.SIGKILL)  # no goodbye: the node's own timeout must act
@@ -195,7 +176,7 @@ def test_node_drops_coils_when_gripperd_stops(hil_config: Path, spawn: Any, cand
     frames = read_candump(dump)
     last_cmd = max(ts for ts, i, _ in frames if i == FrameId.COMMAND)
     beats = [
-        (ts, _decode(i, d)) for ts, i, d in frames if i == FrameId.HEARTBEAT_NODE and ts > last_cmd
+        (ts, decode(i, d)) for ts, i, d in frames if i == FrameId.HEARTBEAT_NODE and ts > last_cmd
     ]
     timeouts = [ts for ts, b in beats if int(b["Fault"]) == FaultCode.COMMAND_TIMEOUT]
     assert timeouts, "the node never reported COMMAND_TIMEOUT"
@@ -210,9 +191,7 @@ def test_node_drops_coils_when_gripperd_stops(hil_config: Path, spawn: Any, cand
 def test_garbage_flood_crashes_nothing_and_moves_no_finger(
     tmp_path: Path, hil_config: Path, spawn: Any
 ) -> None:
-    node, run = _start_pair(
-        spawn, hil_config, "--duration", "4", "--trace", str(tmp_path / "t.csv")
-    )
+    node, run = start_pair(spawn, hil_config, "--duration", "4", "--trace", str(tmp_path / "t.csv"))
     run.wait_event("started", timeout_s=60)
     time.sleep(0.5)
     gen = subprocess.run(

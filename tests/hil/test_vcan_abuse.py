@@ -20,29 +20,27 @@ from pathlib import Path
 from typing import Any
 
 import can
-import cantools
 import pytest
 import yaml
 
 from gripperd.schema import load_config
 from hal.can.protocol import FaultCode, FrameId, NodeState
-from tests.daemon_harness import ROOT, Client, wait_status
-from tests.hil.conftest import CHANNEL, connect_socket, read_candump
+from tests.daemon_harness import Client, wait_status
+from tests.hil.conftest import (
+    CHANNEL,
+    DBC,
+    configure,
+    decode,
+    enable_and_move,
+    read_candump,
+    start_connected,
+)
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(240)]
 
-_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
-assert isinstance(_loaded, cantools.database.can.Database)
-DBC = _loaded
 LVDT_IDS = (FrameId.LVDT_F0, FrameId.LVDT_F1, FrameId.LVDT_F2)
 
 Frame = tuple[float, int, bytes]
-
-
-def decode(ident: int, data: bytes) -> dict[str, float]:
-    decoded = DBC.decode_message(ident, data, decode_choices=False)
-    assert isinstance(decoded, dict)
-    return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
 
 
 #: The force level of the injected COMMANDs: one short of full, so they are told apart
@@ -114,28 +112,6 @@ def inject() -> Iterator[Callable[[Callable[[can.Message], list[can.Message]]], 
         i.stop()
 
 
-def configure(hil_config: Path, **sections: dict[str, Any]) -> dict[str, Any]:
-    data: dict[str, Any] = yaml.safe_load(hil_config.read_text())
-    for name, values in sections.items():
-        data[name] = {**data.get(name, {}), **values}
-    hil_config.write_text(yaml.safe_dump(data))
-    return data
-
-
-def start_pair(spawn: Any, hil_config: Path) -> tuple[Any, Any, Client]:
-    data = yaml.safe_load(hil_config.read_text())
-    node = spawn("node", "node", "--config", str(hil_config))
-    node.wait_event("node_started", timeout_s=60)
-    run = spawn("gripperd", "run", "--config", str(hil_config))
-    return node, run, connect_socket(Path(data["control_socket"]["path"]), run)
-
-
-def enable_and_move(client: Client, alpha_deg: float = 20.0) -> None:
-    assert client("enable")["state"] == "enabled"
-    assert client("jog", finger=0, alpha_deg=alpha_deg, phi_deg=60.0)["ok"]
-    wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)
-
-
 def reset_and_move(client: Client, timeout_s: float = 30.0) -> None:
     """The operator's reset (repeated while its cause holds), then control works again."""
     deadline = time.monotonic() + timeout_s
@@ -189,12 +165,10 @@ def test_the_heartbeat_carries_gripperds_fault_and_nobody_moves_a_finger_meanwhi
     heartbeat said ACTIVE, fault 0, and a second sender's coil-on COMMANDs drove the
     fingers out of the hemisphere.  Now the heartbeat says FAULT (LVDT_INVALID) and the
     node, seeing it, refuses every command whoever sends it."""
-    configure(hil_config, hal={"sim": {
-        **yaml.safe_load(hil_config.read_text())["hal"]["sim"],
-        "faults": [{"kind": "nan", "finger": 1, "start_s": 5.0, "duration_s": 0.05}],
-    }})  # fmt: skip
+    nan_50_ms = {"kind": "nan", "finger": 1, "start_s": 5.0, "duration_s": 0.05}
+    configure(hil_config, hal={"sim": {"faults": [nan_50_ms]}})
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)  # disabled: the fingers come to rest
+    node, run, client = start_connected(spawn, hil_config)  # disabled: the fingers come to rest
     s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
     assert s["fault"]["code"] == "measurement_invalid"
     time.sleep(0.5)  # the node has heard gripperd's fault
@@ -242,7 +216,7 @@ def test_a_second_sender_cannot_drive_a_finger_while_gripperd_controls_it(
     COMMANDs and latches SEQUENCE within a second (gripperd, which sees COMMANDs on its
     own identifier, latches `sequence` as well); the finger does not move."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     time.sleep(1.0)  # holding 20 deg
 
@@ -340,7 +314,7 @@ def _link(state: str) -> None:
 def test_a_link_down_latches_a_fault_gripperd_lives_and_reset_works(
     hil_config: Path, spawn: Any, down_s: float
 ) -> None:
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     try:
         _link("down")
@@ -359,7 +333,7 @@ def test_a_link_down_latches_a_fault_gripperd_lives_and_reset_works(
 
 
 def test_ten_short_link_downs_in_a_row(hil_config: Path, spawn: Any) -> None:
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     for cycle in range(10):
         try:
@@ -386,7 +360,7 @@ def test_frames_received_before_their_sync_are_never_a_measurement(
     queued before gripperd's next SYNC.  Taken, it would latch envelope (35 deg); it is
     no answer, and the stream latches a fault (a 60 s cangen flood had two such frames
     taken as measurements)."""
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     cfg = load_config(hil_config)
     z_m = 1.5 * 0.015 * math.sin(math.radians(40.0))  # finger 0 at (40, 0) deg
@@ -414,7 +388,7 @@ def test_a_forged_frame_flagged_invalid_ahead_of_the_nodes_latches_a_fault(
 ) -> None:
     """It latched nothing, and 1411 coil-on COMMANDs followed over 5 s."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     last: dict[int, bytes] = {}
 
@@ -457,7 +431,7 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
     """An old SYNC after each of gripperd's made its COMMANDs stale at the node: a finger
     sagged 9 deg with gripperd 'enabled' and no fault."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
 
     def rogue(msg: can.Message) -> list[can.Message]:
@@ -513,7 +487,7 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     fault logged); the node latches SEQUENCE while both stream, and holds its coils off
     for the first one's FAULT heartbeat in any case."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     second_cfg = tmp_path / "second.yaml"
     data = yaml.safe_load(hil_config.read_text())
@@ -551,7 +525,7 @@ def test_only_gripperds_reset_releases_the_nodes_estop(
 ) -> None:
     """A well-formed CLEAR from anyone released the node's own e-stop button."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     node.popen.send_signal(signal.SIGUSR1)  # the node's e-stop button
     wait_status(client, lambda s: s["state"] == "fault")
@@ -581,7 +555,7 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
     """The foreign-sender evidence is no false alarm: a flood hits gripperd's and the
     node's identifiers by chance (4 and 8 of 2048), one frame at a time."""
     dump = candump()
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     time.sleep(1.0)
     t0 = time.time()
@@ -620,7 +594,7 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
 def test_the_shipped_vm_profile_holds_a_pose_without_a_fault(hil_config: Path, spawn: Any) -> None:
     """config/vcan-vm.yaml as shipped (paths aside): 10 s enabled, holding, no fault.
     config/vcan.yaml latched an overrun fault within 6 s here."""
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     time.sleep(10.0)
     s = client("status")

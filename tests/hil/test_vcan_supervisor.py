@@ -12,43 +12,25 @@ from pathlib import Path
 from typing import Any
 
 import can
-import cantools
 import pytest
-import yaml
 
 from hal.can.error_frames import CAN_ERR_BUSOFF
 from hal.can.protocol import FrameId
-from tests.daemon_harness import ROOT, Client, wait_status
-from tests.hil.conftest import CHANNEL, connect_socket, read_candump
+from tests.daemon_harness import Client, wait_status
+from tests.hil.conftest import (
+    CHANNEL,
+    configure,
+    decode,
+    enable_and_move,
+    read_candump,
+    start_connected,
+)
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(180)]
 
-_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
-assert isinstance(_loaded, cantools.database.can.Database)
-DBC = _loaded
-
 
 def _coils_of(data: bytes) -> list[int]:
-    decoded = DBC.decode_message(FrameId.COMMAND, data, decode_choices=False)
-    assert isinstance(decoded, dict)
-    return [int(decoded[f"F{f}_Coil"]) for f in range(3)]  # type: ignore[arg-type]
-
-
-def _pair(spawn: Any, hil_config: Path, **supervisor: Any) -> tuple[Any, Any, Client]:
-    data = yaml.safe_load(hil_config.read_text())
-    data["supervisor"] = {**data.get("supervisor", {}), **supervisor}
-    hil_config.write_text(yaml.safe_dump(data))
-    node = spawn("node", "node", "--config", str(hil_config))
-    node.wait_event("node_started", timeout_s=60)
-    run = spawn("gripperd", "run", "--config", str(hil_config))
-    client = connect_socket(Path(data["control_socket"]["path"]), run)
-    return node, run, client
-
-
-def _enable_and_move(client: Client) -> None:
-    assert client("enable")["state"] == "enabled"
-    assert client("jog", finger=0, alpha_deg=20.0, phi_deg=60.0)["ok"]
-    wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)
+    return [int(decode(FrameId.COMMAND, data)[f"F{f}_Coil"]) for f in range(3)]
 
 
 def _coils_off_between(dump: Path, t_from: float, t_to: float) -> list[list[int]]:
@@ -62,15 +44,15 @@ def _coils_off_between(dump: Path, t_from: float, t_to: float) -> list[list[int]
 def _assert_resets_and_moves_again(client: Client) -> None:
     wait_status(client, lambda s: not s["fault"]["cause_active"])
     assert client("reset") == {"ok": True, "state": "disabled"}
-    _enable_and_move(client)
+    enable_and_move(client)
 
 
 def test_the_nodes_estop_button_trips_latches_and_resets(
     hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     dump = candump()
-    node, run, client = _pair(spawn, hil_config)
-    _enable_and_move(client)
+    node, run, client = start_connected(spawn, hil_config)
+    enable_and_move(client)
     node.popen.send_signal(signal.SIGUSR1)  # the e-stop button on the node
     t_stop = time.time()
     s = wait_status(client, lambda s: s["state"] == "fault")
@@ -84,7 +66,7 @@ def test_the_nodes_estop_button_trips_latches_and_resets(
     t_reset = time.time()
     # The reset sends ESTOP CLEAR, the node's reset edge; then the cause is gone.
     assert client("reset") == {"ok": True, "state": "disabled"}
-    _enable_and_move(client)
+    enable_and_move(client)
     client.close()
     run.popen.send_signal(signal.SIGTERM)
     assert run.finish(timeout_s=30) == 0
@@ -100,8 +82,9 @@ def test_losing_the_nodes_heartbeat_trips_latches_and_resets(
     # Stale positions would trip first: let the heartbeat watchdog be the one that acts.
     # 10 reads of up to hal.read_timeout_s (0.1 s) each: 1 s, the longest the configuration
     # accepts, against the 0.3 s heartbeat timeout.
-    node, run, client = _pair(spawn, hil_config, stale_ticks=10)
-    _enable_and_move(client)
+    configure(hil_config, supervisor={"stale_ticks": 10})
+    node, run, client = start_connected(spawn, hil_config)
+    enable_and_move(client)
     node.popen.send_signal(signal.SIGSTOP)  # the node freezes: no heartbeat, no answers
     t_stop = time.time()
     s = wait_status(client, lambda s: s["state"] == "fault")
@@ -123,8 +106,8 @@ def test_losing_the_nodes_heartbeat_trips_latches_and_resets(
 
 def test_bus_off_trips_latches_and_resets(hil_config: Path, spawn: Any, candump: Any) -> None:
     dump = candump()
-    _node, run, client = _pair(spawn, hil_config)
-    _enable_and_move(client)
+    _node, run, client = start_connected(spawn, hil_config)
+    enable_and_move(client)
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
         # What the CAN controller's driver reports when it goes bus-off (SocketCAN).
         bus.send(
