@@ -53,3 +53,9 @@ def notable(diagnostics: Mapping[str, object]) -> dict[str, object]:
     """A backend's diagnostics without what says nothing: zero counts, false flags and
     empty texts (states always stay: ``bus_state``, ``node_fault none``)."""
     return {k: v for k, v in diagnostics.items() if v}
+
+
+def polar_of_xy(x_deg: float, y_deg: float) -> tuple[float, float]:
+    """``(alpha, phi)`` [deg] of a tilt-plane point: where a jog to it goes (phi 0 at 0)."""
+    alpha = math.hypot(x_deg, y_deg)
+    return alpha, math.degrees(math.atan2(y_deg, x_deg)) if alpha > 0.0 else 0.0

@@ -7,29 +7,46 @@ runs (a small VM with SocketCAN).  On a machine with neither they skip, saying w
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import shutil
 import signal
 import socket
 import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
+import cantools
 import pytest
 import yaml
 
-from tests.daemon_harness import Client, connect_when_ready
+from tests.daemon_harness import (
+    ROOT,
+    Client,
+    Process,
+    connect_when_ready,
+    merge_sections,
+    wait_status,
+)
 
-ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("GRIPPERD_HIL_CHANNEL", "vcan0")
 _RATE = os.environ.get("GRIPPERD_HIL_RATE_HZ")
 HIL_RATE_HZ = float(_RATE) if _RATE else None
+
+
+_loaded = cantools.database.load_file(str(ROOT / "config" / "gripper.dbc"), strict=True)
+assert isinstance(_loaded, cantools.database.can.Database)
+DBC = _loaded
+"""config/gripper.dbc: the tests' own decoder of what crosses the bus."""
+
+
+def decode(ident: int, data: bytes) -> dict[str, float]:
+    """A frame's signals as numbers (no value-table names), decoded with the DBC."""
+    decoded = DBC.decode_message(ident, data, decode_choices=False)
+    assert isinstance(decoded, dict)
+    # with decode_choices=False every signal value is an int or a float
+    return {str(k): float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
 
 
 def _vcan_available() -> str | None:
@@ -59,58 +76,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(skip)
 
 
-class Proc:
-    """A running entry point whose JSON log lines (stderr) are collected by a thread."""
-
-    def __init__(self, name: str, popen: subprocess.Popen[str]) -> None:
-        self.name = name
-        self.popen = popen
-        self.events: list[dict[str, Any]] = []
-        self.raw: list[str] = []
-        self._lock = threading.Lock()
-        assert popen.stderr is not None
-        self._reader = threading.Thread(target=self._read, args=(popen.stderr,), daemon=True)
-        self._reader.start()
-
-    def _read(self, stream: IO[str]) -> None:
-        for raw in stream:
-            line = raw.rstrip("\n")
-            with self._lock:
-                self.raw.append(line)
-                if line.startswith("{"):
-                    with contextlib.suppress(json.JSONDecodeError):
-                        self.events.append(json.loads(line))
-
-    def _find(self, name: str) -> dict[str, Any] | None:
-        with self._lock:
-            return next((e for e in self.events if e.get("event") == name), None)
-
-    def wait_event(self, name: str, timeout: float = 60.0) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            found = self._find(name)
-            if found is not None:
-                return found
-            if self.popen.poll() is not None:
-                self._reader.join(timeout=2)
-                found = self._find(name)
-                if found is not None:
-                    return found
-                break
-            time.sleep(0.02)
-        tail = "\n".join(self.raw[-30:])
-        raise AssertionError(f"{self.name}: no {name!r} event within {timeout} s:\n{tail}")
-
-    def finish(self, timeout: float = 60.0) -> int:
-        self.popen.wait(timeout=timeout)
-        self._reader.join(timeout=5)
-        return self.popen.returncode
-
-    def event_names(self) -> list[str]:
-        with self._lock:
-            return [str(e.get("event")) for e in self.events]
-
-
 @pytest.fixture
 def hil_config(tmp_path: Path) -> Path:
     """config/vcan-vm.yaml as shipped (the VM's profile), with this test's socket and
@@ -129,18 +94,12 @@ def hil_config(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def spawn() -> Iterator[Any]:
-    procs: list[Proc] = []
+    """``spawn(name, *args)``: ``gripperd ARGS`` as a ``Process``, SIGKILLed at the end if
+    it still runs."""
+    procs: list[Process] = []
 
-    def _spawn(name: str, *args: str) -> Proc:
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "gripperd.commands.main", *args],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        proc = Proc(name, popen)
+    def _spawn(name: str, *args: str) -> Process:
+        proc = Process(name, *args)
         procs.append(proc)
         return proc
 
@@ -194,6 +153,35 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
     return frames
 
 
-def connect_socket(path: Path, run: Proc, timeout_s: float = 60.0) -> Client:
+def connect_socket(path: Path, run: Process, timeout_s: float = 60.0) -> Client:
     """A client of ``run``'s control socket, once it answers past ``starting``."""
-    return connect_when_ready(path, run.popen, lambda: "\n".join(run.raw[-20:]), timeout_s)
+    return connect_when_ready(path, run.popen, lambda: run.log_text(20), timeout_s)
+
+
+def configure(hil_config: Path, **sections: dict[str, Any]) -> dict[str, Any]:
+    """``hil_config`` with ``sections`` merged in (``merge_sections``), written back."""
+    data: dict[str, Any] = merge_sections(yaml.safe_load(hil_config.read_text()), sections)
+    hil_config.write_text(yaml.safe_dump(data))
+    return data
+
+
+def start_pair(spawn: Any, config: Path, *run_args: str) -> tuple[Process, Process]:
+    """``gripperd node`` on ``config``, then (once it has started) ``gripperd run``."""
+    node = spawn("node", "node", "--config", str(config))
+    node.wait_event("node_started", timeout_s=60)
+    run = spawn("gripperd", "run", "--config", str(config), *run_args)
+    return node, run
+
+
+def start_connected(spawn: Any, config: Path) -> tuple[Process, Process, Client]:
+    """``start_pair``, and a client of gripperd's control socket once it answers."""
+    node, run = start_pair(spawn, config)
+    path = Path(yaml.safe_load(config.read_text())["control_socket"]["path"])
+    return node, run, connect_socket(path, run)
+
+
+def enable_and_move(client: Client, alpha_deg: float = 20.0) -> None:
+    """Enable, jog finger 0, and wait until its coils fire."""
+    assert client("enable")["state"] == "enabled"
+    assert client("jog", finger=0, alpha_deg=alpha_deg, phi_deg=60.0)["ok"]
+    wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)

@@ -23,8 +23,8 @@ import yaml
 from hal.can.error_frames import CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE, CAN_ERR_CRTL_TX_PASSIVE
 from hal.can.protocol import FrameId, NodeState
 from tests.daemon_harness import Client, wait_status
-from tests.hil.conftest import CHANNEL
-from tests.hil.test_vcan_abuse import inject, lvdt_frame, start_pair, stop
+from tests.hil.conftest import CHANNEL, start_connected
+from tests.hil.test_vcan_abuse import inject, lvdt_frame, stop
 from tests.test_gripperctl_support import gripperctl_argv
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(240)]
@@ -77,7 +77,7 @@ def _diagnostics(client: Client) -> dict[str, Any]:
 def test_gripperctl_shows_the_counters_the_bus_state_and_the_nodes_state(
     hil_config: Path, spawn: Any, inject: Any
 ) -> None:
-    node, run, client = start_pair(spawn, hil_config)
+    node, run, client = start_connected(spawn, hil_config)
     sock = Path(yaml.safe_load(hil_config.read_text())["control_socket"]["path"])
     # Started before gripperd, the node says IDLE (HEARTBEAT_TIMEOUT: no host yet) until
     # gripperd's heartbeat and commands reach it; then ACTIVE, without a fault.
