@@ -44,8 +44,10 @@ supervisor:
   max_stall_s: 1.0
 
 daemon:
-  # A reset waits for the node's answer to ESTOP CLEAR (its next heartbeat and LVDT
-  # frames): round trips of 10-50 ms here, and a busy host stops the VM for longer.
+  # A command waits for the loop's next tick, and a reset for the node's answer to ESTOP
+  # CLEAR: round trips of 10-50 ms here, and a busy host stops the VM for up to a second
+  # (max_stall_s above), after which a command would be refused as not taken in time.
+  command_timeout_s: 2.0
   reset_timeout_s: 3.0
 
 control_socket:
