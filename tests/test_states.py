@@ -302,3 +302,29 @@ def test_started_enabled_and_a_second_start_is_a_bug(sim_config: GripperdConfig)
         d.stopped()
         d.stopped()  # stopping twice is no change
     assert state(d) is S.SHUTDOWN
+
+
+def test_an_estop_is_acknowledged_with_the_status_that_shows_it(
+    sim_config: GripperdConfig,
+) -> None:
+    """The control process answers ``estop`` once the loop acknowledges it; a ``status``
+    right after must show the fault (beside another make test, it once showed the state
+    from before: the acknowledgement went out a tick before the status)."""
+    with in_process(sim_config) as (d, shared):
+        assert apply(d, {"cmd": "enable"})["state"] == "enabled"
+        _ticks(d, 3)
+        fault_index = float(STATES.index(S.FAULT))
+        target = shared.ints[sh.ESTOP_REQUESTS] + 1
+        shared.ints[sh.ESTOP_REQUESTS] = target
+        assert shared.lock.acquire(False)  # the control process reads a status meanwhile
+        try:
+            _ticks(d)
+            assert state(d) is S.FAULT  # latched, coils off
+            assert d.tick.written == [0, 0, 0]
+            assert shared.ints[sh.ESTOP_ACKS] < target  # not published: not acknowledged
+            assert shared.status[sh.STATE] != fault_index
+        finally:
+            shared.lock.release()
+        _ticks(d)
+        assert shared.ints[sh.ESTOP_ACKS] == target
+        assert shared.status[sh.STATE] == fault_index

@@ -110,6 +110,10 @@ class Daemon:
         self._status_every = round(setup.status_interval_s * self._rate_hz)
         self._next_publish = 0
         self._published_fault: Fault | None = None
+        #: The e-stop requests latched but not yet acknowledged: the acknowledgement goes
+        #: out with the status that shows the fault, so that a ``status`` right after the
+        #: ``estop`` reply never shows the state from before it.
+        self._estop_acks_due: int | None = None
         self._diagnostics_every = max(1, round(DIAGNOSTICS_EVERY_S * self._rate_hz))
         self._next_diagnostics = 0
         self._diagnostics_failed = False
@@ -286,7 +290,8 @@ class Daemon:
         if requests != self._estops_seen:
             self._estops_seen = requests
             self._estop("e-stop from the control socket")
-            self._ints[sh.ESTOP_ACKS] = requests
+            self._estop_acks_due = requests
+            self._next_publish = 0  # publish (and acknowledge) this tick
         reason = self.signal_estop
         if reason is not None:
             self.signal_estop = None
@@ -370,6 +375,10 @@ class Daemon:
             if fault is not self._published_fault:
                 shared.set_text(sup.message)
                 self._published_fault = fault
+            acks = self._estop_acks_due
+            if acks is not None and self.state is DaemonState.FAULT:
+                self._ints[sh.ESTOP_ACKS] = acks
+                self._estop_acks_due = None
         finally:
             shared.lock.release()
         return True
