@@ -1133,22 +1133,52 @@ def test_lvdt_answers_to_syncs_gripperd_did_not_send_latch_sequence(chan: Chan, 
     assert backend.counters.lvdt_ahead == reads
 
 
-def test_the_nodes_rising_seq_errors_latch_sequence(chan: Chan, node: Node) -> None:
-    """The node counts what it found out of sequence; gripperd used to ignore the count."""
+def test_a_rise_of_the_nodes_seq_errors_is_one_piece_of_evidence(chan: Chan, node: Node) -> None:
+    """The node counts what it found out of sequence (gripperd used to ignore the count);
+    a heartbeat's rise is one piece, however large: a forged one cannot latch alone."""
     clock = ManualClock()
     backend = make_backend(chan, clock=clock)
+    n = backend.config.sequence_max_errors
     with backend:
         while backend.counters.node_heartbeats < 2:
             backend.read(Measurement())
-        node.heartbeat_seq_errors = 2  # below sequence_max_errors: tolerated
-        while backend.node.sequence_errors != 2:
+        node.heartbeat_seq_errors = 100
+        while backend.node.sequence_errors != 100:
             backend.read(Measurement())
-        for _ in range(backend.config.sequence_window_ticks):  # a window passes
-            backend.read(Measurement())
-        node.heartbeat_seq_errors = 2 + backend.config.sequence_max_errors
-        err = read_until_fault(backend)
+        assert backend.counters.node_sequence_errors == 100
+        # With n - 1 more pieces the window holds n: the rise counted one.
+        node.answer = lambda seq: [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
+        reads, err = reads_until_fault(backend)
     assert err.code == "sequence"
-    assert backend.counters.node_sequence_errors == 2 + backend.config.sequence_max_errors
+    assert reads == n - 1
+
+
+def test_one_stray_sync_ahead_is_one_piece_however_many_frames_answer_it(
+    chan: Chan, node: Node
+) -> None:
+    """A stray SYNC ahead of gripperd's, answered by the node for each finger: the SYNC
+    and its three answers are one piece (they counted four)."""
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock)
+    n = backend.config.sequence_max_errors
+    strays = iter(range(n))
+
+    def answer(seq: int) -> list[can.Message]:
+        k = next(strays, None)
+        if k == 0:  # the stray SYNC and the node's answers to it, before this tick's
+            return [sync_frame(seq + 9), *lvdt_frames(CLASSIC, seq + 9), *lvdt_frames(CLASSIC, seq)]
+        if k is not None and k < n - 1:  # n - 2 single foreign frames: n - 1 pieces in all
+            return [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
+        return lvdt_frames(CLASSIC, seq)
+
+    node.answer = answer
+    with backend:
+        for _ in range(2 * n):
+            backend.read(Measurement())
+            backend.write(CoilCommand())
+    assert backend.counters.foreign_frames == n - 1
+    assert backend.counters.lvdt_ahead == 3
+    assert backend.counters.sequence_faults == 0
 
 
 def test_a_restarted_nodes_seq_errors_are_no_rise(chan: Chan, node: Node) -> None:

@@ -110,6 +110,7 @@ class CanBackend(Backend):
     # The rest of a session's state (``_forget_session``):
     _seq: int
     _syncs: int  # SYNCs sent (or dropped) this session: the evidence window's clock
+    _rogue_seq: int  # the seq of the last SYNC gripperd did not send (seen or answered), or -1
     _sync_sent_at: float  # wall clock just before this tick's SYNC was sent
     _state: NodeState
     _fault: int
@@ -508,8 +509,10 @@ class CanBackend(Backend):
             return
         if age <= _STALE_MAX_AGE:
             self.counters.lvdt_stale += 1
-        else:
-            self.counters.lvdt_ahead += 1
+            return
+        self.counters.lvdt_ahead += 1
+        if received != self._rogue_seq:  # one foreign SYNC, however many frames answer it
+            self._rogue_seq = received
             self._suspect("an LVDT frame answering a SYNC gripperd did not send")
 
     def _second_copy(
@@ -556,9 +559,9 @@ class CanBackend(Backend):
         counters = self.counters
         accepted = counters.node_heartbeats
         rise = self._watch.heartbeat(msg, self._clock())
-        if rise:
+        if rise:  # one piece, whatever the rise (docs/can-protocol.md, Foreign senders)
             counters.node_sequence_errors += rise
-            self._suspect("the node's SeqErrors rose", rise)
+            self._suspect("the node's SeqErrors rose")
         if counters.node_heartbeats == accepted or not self._clear_retries:
             return
         if self.node.state >= _FAULT:  # still latched: the challenge has moved on
@@ -574,13 +577,15 @@ class CanBackend(Backend):
         if own_echo and link is not None and link.sent_data(msg.arbitration_id) == msg.data:
             return  # our own frame, echoed
         self.counters.foreign_frames += 1
+        if msg.arbitration_id == self.layout.sync.frame_id and len(msg.data) == 1:
+            self._rogue_seq = msg.data[0]  # the node answers it: those frames are no news
         self._suspect(f"a frame on gripperd's identifier {msg.arbitration_id:#05x}")
 
-    def _suspect(self, what: str, n: int = 1) -> None:
-        """``n`` frames betraying another sender; too many latch ``sequence``."""
+    def _suspect(self, what: str) -> None:
+        """A piece of evidence of another sender; too many latch ``sequence``."""
         evidence = self._evidence
         was = evidence.tripped
-        if evidence.add(self._syncs, n) and not was:
+        if evidence.add(self._syncs) and not was:
             self.counters.sequence_faults += 1
             self._sequence_what = what
 
@@ -596,8 +601,8 @@ class CanBackend(Backend):
         if evidence.tripped and evidence.active(self._syncs):
             raise HalFaultError(
                 HalFault.SEQUENCE,
-                f"another sender on the bus: {evidence.max_events} frames within "
-                f"{evidence.window:g} ticks betray it (first: {self._sequence_what})",
+                f"another sender on the bus: {evidence.max_events} signs of it within "
+                f"{evidence.window:g} ticks (the last: {self._sequence_what})",
             )
 
     def _node_not_following(self) -> None:
@@ -728,6 +733,7 @@ class CanBackend(Backend):
         """Seq 0, no stop asserted, no fault reported, IDLE, counters of our frames at 0."""
         self._seq = 0
         self._syncs = 0
+        self._rogue_seq = -1
         self._sync_sent_at = -math.inf
         self._estop_fault = None
         self._reported = None

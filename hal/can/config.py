@@ -80,9 +80,10 @@ class CanConfig:
     )
     sequence_max_errors: int = param(
         5,
-        doc="Frames betraying another sender (a second master, a rogue SYNC stream, two "
-        "different LVDT frames or COMMANDs for one tick, the node's rising SeqErrors) within "
-        "sequence_window_ticks that latch SEQUENCE, on gripperd's side and on the node's",
+        doc="Signs of another sender (a frame on one's own identifier, a SYNC answered that "
+        "was not sent, two different COMMANDs for one tick, a heartbeat whose SeqErrors rose) "
+        "within sequence_window_ticks that latch SEQUENCE, on gripperd's side and on the "
+        "node's (docs/can-protocol.md, Foreign senders)",
         ge=1,
         le=1000,
     )

@@ -11,6 +11,7 @@ the project's codec.  Finger tilts come from the node's LVDT frames by the close
 from __future__ import annotations
 
 import math
+import random
 import signal
 import subprocess
 import threading
@@ -549,24 +550,53 @@ def test_only_gripperds_reset_releases_the_nodes_estop(
     assert clears[0]["Challenge"] in beats
 
 
+#: Identifiers a flood must not hit: a well-formed STOP, or a heartbeat that reports FAULT
+#: or ESTOP, stops the gripper by design (docs/can-protocol.md, Emergency stop).
+STOPPING_IDS = frozenset(
+    {
+        FrameId.ESTOP_GRIPPERD,
+        FrameId.ESTOP_NODE,
+        FrameId.HEARTBEAT_GRIPPERD,
+        FrameId.HEARTBEAT_NODE,
+    }
+)
+
+
+def flood(n: int, seed: int) -> list[can.Message]:
+    """``n`` random classic frames (identifier, length, payload; seeded, so every run sends
+    the same), none on ``STOPPING_IDS``, and one stray frame of the right length on each
+    of SYNC, COMMAND and LVDT_F0, a quarter of the flood apart."""
+    rng = random.Random(seed)
+    frames: list[can.Message] = []
+    while len(frames) < n:
+        ident = rng.randrange(0x800)
+        if ident not in STOPPING_IDS:
+            data = rng.randbytes(rng.randrange(9))
+            frames.append(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
+    strays = ((FrameId.SYNC, 1), (FrameId.COMMAND, len(command_frame(0).data)), (LVDT_IDS[0], 8))
+    for k, (ident, length) in enumerate(strays, start=1):
+        data = rng.randbytes(length)
+        frames[k * n // 4] = can.Message(arbitration_id=ident, data=data, is_extended_id=False)
+    return frames
+
+
 def test_a_random_flood_latches_nothing_and_moves_no_finger(
     hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     """The foreign-sender evidence is no false alarm: a flood hits gripperd's and the
-    node's identifiers by chance (4 and 8 of 2048), one frame at a time."""
+    node's identifiers by chance (12 of 2048), one frame at a time.  A stray SYNC ahead of
+    gripperd's, answered by the node, used to count five pieces and latch ``sequence``."""
+    frames = flood(2000, seed=10)
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     time.sleep(1.0)
     t0 = time.time()
-    gen = subprocess.run(
-        ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", "2000"],
-        timeout=120,
-        check=False,
-        capture_output=True,
-    )
+    with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
+        for msg in frames:  # about 1 kHz, as `cangen -g 1`
+            bus.send(msg, timeout=0.1)
+            time.sleep(0.001)
     t1 = time.time()
-    assert gen.returncode == 0, gen.stderr
     s = client("status")
     assert s["state"] == "enabled", s["fault"]
     client.close()
