@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 
 from hal.model.kinematics import angle_between_tips, tilt_from_polar
 from hal.model.lvdt import (
+    ExactForward,
     ExactInverse,
+    bellows_from_tilt_exact,
     bellows_from_tilt_geometric,
     tilt_from_bellows_exact,
 )
@@ -46,3 +48,17 @@ def test_inverse_is_total_on_garbage(z: list[float]) -> None:
     p1, p2 = ExactInverse(D, H, 2).tilt(*z)
     assert math.isfinite(p1)
     assert math.isfinite(p2)
+
+
+@given(alphas, phis)
+def test_precomputed_bellows_sum_equals_the_geometric_forward_map(a: float, f: float) -> None:
+    """The supervisor's common mode: the rotation's bellows summed, by another route."""
+    p = tilt_from_polar(math.radians(a), math.radians(f))
+    got = ExactForward(D, H).bellows_sum(*p)
+    assert abs(got - sum(bellows_from_tilt_exact(D, H, *p))) < 1e-17  # a few ulp of mm
+    # The geometric route subtracts h (5 cm) from each length: about 1e-17 m of rounding.
+    assert abs(got - sum(bellows_from_tilt_geometric(D, H, *p))) < 1e-16
+
+
+def test_the_bellows_sum_of_an_unknown_tilt_is_nan() -> None:
+    assert math.isnan(ExactForward(D, H).bellows_sum(math.nan, 0.0))

@@ -19,7 +19,7 @@ from gripperd.control.finger import FingerController
 from gripperd.display import alpha_deg
 from gripperd.safety.config import SupervisorConfig
 from hal.errors import HalFault
-from hal.model.lvdt import bellows_from_tilt_exact
+from hal.model.lvdt import ExactForward
 from hal.model.params import FingerParams
 from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
 
@@ -78,8 +78,10 @@ class Supervisor:
         self._dt = period_s
         geometry = FingerParams() if finger is None else finger
         self._d = geometry.lever_arm_m
-        self._h = geometry.joint_offset_m
+        self._forward = ExactForward(geometry.lever_arm_m, geometry.joint_offset_m)
         self._area = geometry.area_ratio
+        # The common mode's residual as a tilt [rad]: sum(z) / area - sum(z(p)), / (3 d).
+        self._cm_per_m = 1.0 / (3.0 * geometry.lever_arm_m)
         self._max_jump2 = math.radians(cfg.max_jump_deg) ** 2
         self._cm_limit = math.radians(cfg.common_mode_deg)
         self._cm_alpha = min(1.0, period_s / cfg.common_mode_time_s)
@@ -306,19 +308,17 @@ class Supervisor:
         for f in range(N_FINGERS):
             b = COILS_PER_FINGER * f
             z1, z2, z3 = z[b], z[b + 1], z[b + 2]
-            if not (math.isfinite(z1) and math.isfinite(z2) and math.isfinite(z3)):
-                return (Fault.MEASUREMENT_INVALID, f"finger {f}: an LVDT reading is not a number")
-            if abs(z1) > rng or abs(z2) > rng or abs(z3) > rng:
-                return (
-                    Fault.MEASUREMENT_RANGE,
-                    f"finger {f}: an LVDT reads beyond {rng * 1e3:g} mm",
-                )
-            if abs(z1 + z2 + z3) > common:
+            if abs(z1) <= rng and abs(z2) <= rng and abs(z3) <= rng:  # False for NaN
+                if abs(z1 + z2 + z3) <= common:
+                    continue
                 return (
                     Fault.MEASUREMENT_INCONSISTENT,
                     f"finger {f}: the three LVDTs disagree (common mode "
                     f"{(z1 + z2 + z3) * 1e3:.2f} mm > {common * 1e3:g} mm)",
                 )
+            if not (math.isfinite(z1) and math.isfinite(z2) and math.isfinite(z3)):
+                return (Fault.MEASUREMENT_INVALID, f"finger {f}: an LVDT reading is not a number")
+            return (Fault.MEASUREMENT_RANGE, f"finger {f}: an LVDT reads beyond {rng * 1e3:g} mm")
         return None
 
     def check_envelope(self, tilts: Sequence[tuple[float, float]]) -> None:
@@ -352,10 +352,11 @@ class Supervisor:
         the controller's step, on fresh readings only.
         """
         z = m.lvdt_m
-        prev, prev2 = self._prev, self._prev2
+        prev, prev2, cm_state = self._prev, self._prev2, self._cm
         consecutive = self._consecutive
-        d, h, area = self._d, self._h, self._area
-        alpha = self._cm_alpha
+        bellows_sum = self._forward.bellows_sum
+        area, cm_per_m = self._area, self._cm_per_m
+        alpha, cm_limit, max_jump2 = self._cm_alpha, self._cm_limit, self._max_jump2
         bad = False
         for f in range(N_FINGERS):
             fc = fingers[f]
@@ -365,33 +366,38 @@ class Supervisor:
             if consecutive:
                 e1 = p1 - 2.0 * a1 + prev2[i]
                 e2 = p2 - 2.0 * a2 + prev2[i + 1]
-                if e1 * e1 + e2 * e2 > self._max_jump2:  # False for NaN history
+                if e1 * e1 + e2 * e2 > max_jump2:  # False for NaN history
                     bad = True
-                    self._latch(
-                        Fault.MEASUREMENT_JUMP,
-                        f"finger {f}: the measured tilt jumped "
-                        f"{math.degrees(math.sqrt(e1 * e1 + e2 * e2)):.2f} deg in one tick "
-                        f"(limit {self.cfg.max_jump_deg:g} deg): a sensor, not the finger",
-                    )
+                    self._latch_jump(f, e1, e2)
             prev2[i], prev2[i + 1] = a1, a2
             prev[i], prev[i + 1] = p1, p2
             b = COILS_PER_FINGER * f
-            z1, z2, z3 = bellows_from_tilt_exact(d, h, p1, p2)
-            residual = (z[b] + z[b + 1] + z[b + 2]) / area - (z1 + z2 + z3)
-            r = residual / (3.0 * d)  # as a tilt [rad]
-            if not math.isfinite(r):
+            r = ((z[b] + z[b + 1] + z[b + 2]) / area - bellows_sum(p1, p2)) * cm_per_m
+            if r - r != 0.0:  # NaN or infinite: nothing to filter
                 continue
-            cm = self._cm[f] + alpha * (r - self._cm[f])
-            self._cm[f] = cm
-            if abs(cm) > self._cm_limit:
+            cm = cm_state[f]
+            cm += alpha * (r - cm)
+            cm_state[f] = cm
+            if cm > cm_limit or cm < -cm_limit:
                 bad = True
-                self._latch(
-                    Fault.MEASUREMENT_INCONSISTENT,
-                    f"finger {f}: the LVDTs' common mode is off the geometry's by "
-                    f"{math.degrees(cm):.2f} deg of tilt ({cm * d * area * 3e3:.2f} mm in all; "
-                    f"limit {self.cfg.common_mode_deg:g} deg): an LVDT offset or gain error",
-                )
+                self._latch_common_mode(f, cm)
         self._sensor_bad = bad
+
+    def _latch_jump(self, finger: int, e1: float, e2: float) -> None:
+        self._latch(
+            Fault.MEASUREMENT_JUMP,
+            f"finger {finger}: the measured tilt jumped "
+            f"{math.degrees(math.sqrt(e1 * e1 + e2 * e2)):.2f} deg in one tick "
+            f"(limit {self.cfg.max_jump_deg:g} deg): a sensor, not the finger",
+        )
+
+    def _latch_common_mode(self, finger: int, cm: float) -> None:
+        self._latch(
+            Fault.MEASUREMENT_INCONSISTENT,
+            f"finger {finger}: the LVDTs' common mode is off the geometry's by "
+            f"{math.degrees(cm):.2f} deg of tilt ({cm * self._d * self._area * 3e3:.2f} mm in "
+            f"all; limit {self.cfg.common_mode_deg:g} deg): an LVDT offset or gain error",
+        )
 
     def sensors_lost(self) -> None:
         """No fresh reading this tick: the tilt history no longer follows tick by tick."""

@@ -52,6 +52,38 @@ def bellows_from_tilt_exact(
     )
 
 
+class ExactForward:
+    """The sum ``z_1 + z_2 + z_3`` of ``bellows_from_tilt_exact`` for one finger's
+    geometry, with its constants precomputed: the supervisor's common-mode check calls it
+    once per tick and finger (docs/safety.md)."""
+
+    __slots__ = ("_dd2", "_h", "_hd2", "_hh")
+
+    def __init__(self, lever_arm_m: float, joint_offset_m: float) -> None:
+        d, h = lever_arm_m, joint_offset_m
+        self._dd2 = 2.0 * d * d
+        self._hd2 = 2.0 * h * d
+        self._hh = h * h
+        self._h = h
+
+    def bellows_sum(self, p1: float, p2: float) -> float:
+        """``sum(bellows_from_tilt_exact(d, h, p1, p2))`` [m]; NaN for a NaN tilt."""
+        c2 = 1.0 - p1 * p1 - p2 * p2
+        c = math.sqrt(c2) if c2 > 0.0 else 0.0
+        k = self._dd2 / (1.0 + c)
+        hd2, hh, h = self._hd2, self._hh, self._h
+        x2 = -0.5 * p1 + _S32 * p2  # tau_i . p, tau_i the columns of _B
+        x3 = -0.5 * p1 - _S32 * p2
+        q1 = p1 * (hd2 + k * p1)
+        q2 = x2 * (hd2 + k * x2)
+        q3 = x3 * (hd2 + k * x3)
+        return (
+            q1 / (math.sqrt(hh + q1) + h)
+            + q2 / (math.sqrt(hh + q2) + h)
+            + q3 / (math.sqrt(hh + q3) + h)
+        )
+
+
 def bellows_from_tilt_geometric(
     lever_arm_m: float, joint_offset_m: float, p1: float, p2: float
 ) -> tuple[float, float, float]:
