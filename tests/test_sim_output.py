@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 
 from gripperd import display
-from gripperd.batch.metrics import plane_deg, polar_deg
+from gripperd.batch.metrics import plane_deg, polar_deg, tip_angle_deg
 from gripperd.batch.output import TRACE_COLUMNS, trace_columns, trace_csv
 from gripperd.commands.simulate import run_scenario
 from gripperd.plot import defined_phi_deg, figure, unwrap_segments_deg
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import load_config
+from hal.model.kinematics import angle_between_tips
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -118,3 +119,17 @@ def test_centre_figure_draws_phi_where_defined_and_no_wandering(
         plt.close(fig)
     alpha = centre["alpha_deg"]
     assert np.isnan(defined_phi_deg(alpha, np.zeros_like(alpha))[alpha < 1.0]).all()
+
+
+def test_the_metrics_tip_angle_is_the_kinematics_one_value_by_value() -> None:
+    """``tip_angle_deg`` on arrays against ``angle_between_tips`` on floats: the metrics,
+    the status and the supervisor measure one error."""
+    rng = np.random.default_rng(7)
+    alpha = rng.uniform(0.0, math.radians(60.0), (500, 2))
+    phi = rng.uniform(-math.pi, math.pi, (500, 2))
+    p = np.stack([np.sin(alpha) * np.cos(phi), np.sin(alpha) * np.sin(phi)], axis=-1)
+    got = tip_angle_deg(p[:, 0], p[:, 1])
+    for k in range(len(p)):
+        want = math.degrees(angle_between_tips(*p[k, 0], *p[k, 1]))
+        assert abs(got[k] - want) < 1e-9
+    assert got[0] > 0.0  # not all zero

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gripperd.loop.stats import LatencyStats, shared_summary
+from gripperd.loop.stats import LatencyStats, percentile_of_sorted, shared_summary
 
 _values = st.lists(
     st.floats(min_value=-1e-3, max_value=1e-2, allow_nan=False, allow_infinity=False),
@@ -138,3 +138,14 @@ def test_statistics_kept_in_shared_memory_read_the_same_from_outside() -> None:
     stats.reset()
     assert shared_summary(shared)["count"] == 0.0
     assert math.isnan(shared_summary(shared)["p50_us"])
+
+
+@given(_values, st.floats(min_value=0.0, max_value=100.0))
+def test_percentile_of_a_sorted_list_is_numpys_linear(values: list[float], q: float) -> None:
+    """The one percentile helper: the latency test's sorted lists and the stats' arrays."""
+    got = percentile_of_sorted(sorted(values), q)
+    assert got == pytest.approx(np.percentile(values, q), rel=1e-12, abs=1e-18)
+
+
+def test_the_percentile_of_nothing_is_nan() -> None:
+    assert math.isnan(percentile_of_sorted([], 50.0))

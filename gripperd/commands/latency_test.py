@@ -37,6 +37,7 @@ from gripperd.loop.latency import (
     recommend,
 )
 from gripperd.loop.replay import ReplayBackend
+from gripperd.loop.stats import percentile_of_sorted
 from gripperd.loop.tick import ControlTick
 from gripperd.progress import Progress
 from gripperd.schema import GripperdConfig, load_config
@@ -192,16 +193,6 @@ def empty_tick(_k: int, _deadline: float) -> bool:
     return True
 
 
-def percentile(sorted_values: list[float], q: float) -> float:
-    """Linear-interpolation percentile (numpy's default) of sorted values."""
-    if not sorted_values:
-        return math.nan
-    rank = (len(sorted_values) - 1) * q / 100.0
-    lo = math.floor(rank)
-    hi = min(lo + 1, len(sorted_values) - 1)
-    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (rank - lo)
-
-
 # -- the command ----------------------------------------------------------------------------------
 
 
@@ -331,7 +322,7 @@ def _measure_all(
     compute_p99 = math.nan
     source = "measured in the loop"
     if calib is not None:
-        compute_p99 = percentile(calib.time_ticks_us(CALIBRATION_TICKS), 99.0)
+        compute_p99 = percentile_of_sorted(calib.time_ticks_us(CALIBRATION_TICKS), 99.0)
         source = f"measured in {CALIBRATION_TICKS} unpaced ticks"
     stopper = _Stopper()
     previous = {s: signal.signal(s, stopper) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from array import array
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,7 +110,9 @@ class LatencyStats:
         n = len(self)
         if n == 0:
             return math.nan
-        return _linear(np.sort(np.frombuffer(memoryview(self._buf), dtype=np.float64, count=n)), q)
+        return percentile_of_sorted(
+            np.sort(np.frombuffer(memoryview(self._buf), dtype=np.float64, count=n)), q
+        )
 
     def summary(self) -> dict[str, float]:
         """``count`` and the window's ``p50_us``, ``p99_us`` and all-time ``max_us`` [us]."""
@@ -139,18 +142,21 @@ def _summary(
     n = min(count, capacity)
     if n:
         window = np.sort(np.frombuffer(memoryview(buf), dtype=np.float64, count=n))
-        p50, p99 = _linear(window, 50.0), _linear(window, 99.0)
+        p50, p99 = percentile_of_sorted(window, 50.0), percentile_of_sorted(window, 99.0)
     else:
         p50 = p99 = math.nan
     return {"count": float(count), "p50_us": p50 * 1e6, "p99_us": p99 * 1e6, "max_us": max_s * 1e6}
 
 
-def _linear(values: NDArray[np.float64], q: float) -> float:
-    """The ``q``-th percentile of sorted ``values``: numpy's default ``"linear"`` method.
+def percentile_of_sorted(values: NDArray[np.float64] | Sequence[float], q: float) -> float:
+    """The ``q``-th percentile of sorted ``values``: numpy's default ``"linear"`` method;
+    NaN if there are none.
 
     A sort and an interpolation: about 40 us for 8192 values, several times faster than
     ``numpy.percentile``, so that a status report fits in a tick's slack.
     """
+    if not len(values):
+        return math.nan
     rank = (len(values) - 1) * q / 100.0
     lower = math.floor(rank)
     upper = min(lower + 1, len(values) - 1)
