@@ -1181,6 +1181,22 @@ def test_one_stray_sync_ahead_is_one_piece_however_many_frames_answer_it(
     assert backend.counters.sequence_faults == 0
 
 
+def test_a_forged_lvdt_stream_on_one_seq_ahead_still_latches_sequence(
+    chan: Chan, node: Node
+) -> None:
+    """Answers to one foreign SYNC are one piece only as many as the node sends (one per
+    LVDT frame id): a stream of forged frames repeating one seq ahead is evidence still."""
+    clock = ManualClock()
+    forged = lvdt_frames(CLASSIC, 60)[0]  # ahead of the first 60 ticks
+    node.answer = lambda seq: [forged, forged, *lvdt_frames(CLASSIC, seq)]
+    backend = make_backend(chan, clock=clock)
+    n = backend.config.sequence_max_errors
+    with backend:
+        reads, err = reads_until_fault(backend)
+    assert err.code == "sequence"
+    assert reads <= 2 * n  # two forged frames a tick, one in three a piece
+
+
 def test_a_restarted_nodes_seq_errors_are_no_rise(chan: Chan, node: Node) -> None:
     clock = ManualClock()
     node.heartbeat_seq_errors = 200

@@ -111,6 +111,7 @@ class CanBackend(Backend):
     _seq: int
     _syncs: int  # SYNCs sent (or dropped) this session: the evidence window's clock
     _rogue_seq: int  # the seq of the last SYNC gripperd did not send (seen or answered), or -1
+    _rogue_answers: int  # LVDT frames that answered it so far (one per frame id is no news)
     _sync_sent_at: float  # wall clock just before this tick's SYNC was sent
     _state: NodeState
     _fault: int
@@ -165,6 +166,7 @@ class CanBackend(Backend):
         self._link: CanLink | None = None
         self._finger_of = {spec.frame_id: f for f, spec in enumerate(self.layout.lvdt)}
         n_lvdt = len(self.layout.lvdt)
+        self._n_lvdt = n_lvdt  # LVDT frames per tick: the node's answer to one SYNC
         self._all_pending = (1 << n_lvdt) - 1
         self._lvdt_length = self.layout.lvdt[0].length
         self._seq_offset = self._lvdt_length - 2  # every LVDT frame ends in seq, status
@@ -511,9 +513,12 @@ class CanBackend(Backend):
             self.counters.lvdt_stale += 1
             return
         self.counters.lvdt_ahead += 1
-        if received != self._rogue_seq:  # one foreign SYNC, however many frames answer it
-            self._rogue_seq = received
-            self._suspect("an LVDT frame answering a SYNC gripperd did not send")
+        if received == self._rogue_seq and self._rogue_answers < self._n_lvdt:
+            self._rogue_answers += 1  # the node's answer to a foreign SYNC already counted
+            return
+        self._rogue_seq = received
+        self._rogue_answers = 1
+        self._suspect("an LVDT frame answering a SYNC gripperd did not send")
 
     def _second_copy(
         self, msg: can.Message, taken: can.Message | None, finger: int, seq: int
@@ -579,6 +584,7 @@ class CanBackend(Backend):
         self.counters.foreign_frames += 1
         if msg.arbitration_id == self.layout.sync.frame_id and len(msg.data) == 1:
             self._rogue_seq = msg.data[0]  # the node answers it: those frames are no news
+            self._rogue_answers = 0
         self._suspect(f"a frame on gripperd's identifier {msg.arbitration_id:#05x}")
 
     def _suspect(self, what: str) -> None:
@@ -734,6 +740,7 @@ class CanBackend(Backend):
         self._seq = 0
         self._syncs = 0
         self._rogue_seq = -1
+        self._rogue_answers = 0
         self._sync_sent_at = -math.inf
         self._estop_fault = None
         self._reported = None
