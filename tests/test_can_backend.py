@@ -1181,6 +1181,34 @@ def test_one_stray_sync_ahead_is_one_piece_however_many_frames_answer_it(
     assert backend.counters.sequence_faults == 0
 
 
+def test_a_stray_sync_of_the_next_tick_is_one_piece_with_its_early_answers(
+    chan: Chan, node: Node
+) -> None:
+    """A stray SYNC carrying gripperd's next seq: the node's answers to it arrive before
+    gripperd's own SYNC (early, never a measurement) and are no further piece."""
+    clock = ManualClock()
+    backend = make_backend(chan, clock=clock)
+    n = backend.config.sequence_max_errors
+    strays = iter(range(n))
+
+    def answer(seq: int) -> list[can.Message]:
+        k = next(strays, None)
+        if k == 0:  # after this tick's answers: the stray SYNC and the node's answers to it
+            return [*lvdt_frames(CLASSIC, seq), sync_frame(seq + 1), *lvdt_frames(CLASSIC, seq + 1)]
+        if k is not None and k < n - 1:  # n - 2 single foreign frames: n - 1 pieces in all
+            return [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
+        return lvdt_frames(CLASSIC, seq)
+
+    node.answer = answer
+    with backend:
+        for _ in range(2 * n):
+            backend.read(Measurement())
+            backend.write(CoilCommand())
+    assert backend.counters.foreign_frames == n - 1
+    assert backend.counters.lvdt_early == 3
+    assert backend.counters.sequence_faults == 0
+
+
 def test_a_forged_lvdt_stream_on_one_seq_ahead_still_latches_sequence(
     chan: Chan, node: Node
 ) -> None:

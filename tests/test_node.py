@@ -590,6 +590,45 @@ def test_lost_syncs_are_not_evidence_and_one_stray_sync_is_tolerated(rig: Rig) -
     assert 0 < rig.node.sequence_errors < rig.cfg.hal.can.sequence_max_errors
 
 
+def lvdt_answers(frames: list[can.Message], rig: Rig) -> list[can.Message]:
+    ids = {spec.frame_id for spec in rig.layout.lvdt}
+    return [m for m in frames if m.arbitration_id in ids]
+
+
+def test_the_tick_just_answered_and_the_one_before_are_not_answered_again(rig: Rig) -> None:
+    """A SYNC repeating the last tick, or the one before (a stray frame), is evidence and
+    has no answer: gripperd compares a late copy of those ticks with the frame it took,
+    and the node's second, different answer made it latch lvdt_conflict."""
+    rig.host_heartbeat()
+    assert lvdt_answers(rig.sync(), rig)
+    now = rig.seq
+    before = rig.node.sim.true_state(0)
+    for stray in (now, now - 1):
+        assert not lvdt_answers(rig.feed(rig.layout.sync.frame_id, codec.encode_sync(stray)), rig)
+    assert rig.node.sim.true_state(0) == before  # and the plant did not advance for them
+    assert lvdt_answers(rig.feed(rig.layout.sync.frame_id, codec.encode_sync(now - 2)), rig)
+    c = rig.node.counters
+    assert (c.syncs_stale, c.syncs_unanswered) == (3, 2)
+    assert len(lvdt_answers(rig.sync(), rig)) == len(rig.layout.lvdt)  # the next tick
+
+
+def test_after_a_stray_sync_ahead_gripperds_stale_stream_is_answered(rig: Rig) -> None:
+    """gripperd's SYNCs are stale after a stray one far ahead: answered all the same (they
+    are new ticks), until the third resyncs; an unanswered tick makes the loop late, and
+    late loops skip ticks, which would break a counting-up rule."""
+    rig.host_heartbeat()
+    rig.sync()
+    assert lvdt_answers(rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq + 100)), rig)
+    answered = []
+    for _ in range(4):
+        rig.seq += 2  # a late loop skipping a deadline each time
+        answered.append(
+            len(lvdt_answers(rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq)), rig))
+        )
+    assert answered == [len(rig.layout.lvdt)] * 4
+    assert rig.node.counters.syncs_unanswered == 0
+
+
 def test_frames_on_the_nodes_own_identifiers_are_evidence(rig: Rig) -> None:
     rig.host_heartbeat()
     for _ in range(rig.cfg.hal.can.sequence_max_errors):
@@ -974,8 +1013,9 @@ def test_bus_outages_are_logged_once_each() -> None:
                 node.bus_error(can.CanOperationError("Error receiving: Network is down"))
                 node.poll(outage + 0.1 * k)
             failing[0] = False
+            sync = bytes([outage])  # the next tick (a repeated SYNC is not answered)
             node.handle(
-                can.Message(arbitration_id=p.SYNC.frame_id, data=b"\x00", is_extended_id=False),
+                can.Message(arbitration_id=p.SYNC.frame_id, data=sync, is_extended_id=False),
                 outage + 0.5,
             )
     events = [e["event"] for e in logs]

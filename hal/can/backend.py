@@ -480,7 +480,7 @@ class CanBackend(Backend):
             return pending
         if msg.timestamp < self._sync_sent_at:  # queued before the SYNC: no answer to it
             self.counters.lvdt_early += 1
-            self._suspect("an LVDT frame received before its SYNC was sent")
+            self._rogue_answer(received, "an LVDT frame received before its SYNC was sent")
             return pending
         bit = 1 << finger
         if not pending & bit:  # a second frame for this finger and tick
@@ -513,12 +513,17 @@ class CanBackend(Backend):
             self.counters.lvdt_stale += 1
             return
         self.counters.lvdt_ahead += 1
-        if received == self._rogue_seq and self._rogue_answers < self._n_lvdt:
-            self._rogue_answers += 1  # the node's answer to a foreign SYNC already counted
+        self._rogue_answer(received, "an LVDT frame answering a SYNC gripperd did not send")
+
+    def _rogue_answer(self, seq: int, what: str) -> None:
+        """An LVDT frame answering a SYNC gripperd did not send: the node's answer to one
+        (a frame per LVDT identifier) is one piece, none if that SYNC was seen itself."""
+        if seq == self._rogue_seq and self._rogue_answers < self._n_lvdt:
+            self._rogue_answers += 1
             return
-        self._rogue_seq = received
+        self._rogue_seq = seq
         self._rogue_answers = 1
-        self._suspect("an LVDT frame answering a SYNC gripperd did not send")
+        self._suspect(what)
 
     def _second_copy(
         self, msg: can.Message, taken: can.Message | None, finger: int, seq: int

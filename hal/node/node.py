@@ -17,7 +17,7 @@ import can
 import structlog
 
 from hal.can import codec
-from hal.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker
+from hal.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker, seq_age
 from hal.can.config import CanConfig
 from hal.can.protocol import (
     ESTOP_GRIPPERD,
@@ -72,7 +72,8 @@ class NodeCounters:
     received: int = 0
     sent: int = 0
     syncs: int = 0
-    syncs_stale: int = 0  # stale or repeated SYNC seq (answered): evidence
+    syncs_stale: int = 0  # stale or repeated SYNC seq: evidence
+    syncs_unanswered: int = 0  # of those, for the tick just answered or the one before
     commands_applied: int = 0  # first valid in-sequence COMMAND of a SYNC
     commands_repeated: int = 0  # the same COMMAND again for the same SYNC: ignored
     commands_conflicting: int = 0  # a different COMMAND for the same SYNC: coils off, evidence
@@ -337,14 +338,22 @@ class GripperNode:
             self.counters.bad_frames += 1
             return
         self.counters.syncs += 1
-        verdict = self._sync_seqs.classify(seq)
+        tracker = self._sync_seqs
+        verdict = tracker.classify(seq)
+        if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
+            self.counters.syncs_stale += 1
+            self._suspect("SYNC out of sequence")
+            last = tracker.last
+            if last is not None and seq_age(last, seq) <= 1:
+                # The tick just answered, or the one before: gripperd compares a late copy
+                # of those with the frame it took, and a second, different answer is what
+                # it takes for a second node (docs/can-protocol.md, Sequence counters).
+                self.counters.syncs_unanswered += 1
+                return
         self._sync_seq = seq
         self._tick_command = None
         readings = self._sample()
         self._check_envelope(readings)
-        if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
-            self.counters.syncs_stale += 1
-            self._suspect("SYNC out of sequence")
         state = self.safety.state
         cpm = self._counts_per_m
         if self.layout.fd:

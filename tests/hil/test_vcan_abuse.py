@@ -564,37 +564,54 @@ STOPPING_IDS = frozenset(
 
 def flood(n: int, seed: int) -> list[can.Message]:
     """``n`` random classic frames (identifier, length, payload; seeded, so every run sends
-    the same), none on ``STOPPING_IDS``, and one stray frame of the right length on each
-    of SYNC, COMMAND and LVDT_F0, a quarter of the flood apart."""
+    the same), none on ``STOPPING_IDS`` and no LVDT frame of the right length: one that
+    carries the tick's seq is a second node, which latches ``lvdt_conflict`` by design."""
     rng = random.Random(seed)
     frames: list[can.Message] = []
     while len(frames) < n:
         ident = rng.randrange(0x800)
-        if ident not in STOPPING_IDS:
-            data = rng.randbytes(rng.randrange(9))
-            frames.append(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
-    strays = ((FrameId.SYNC, 1), (FrameId.COMMAND, len(command_frame(0).data)), (LVDT_IDS[0], 8))
-    for k, (ident, length) in enumerate(strays, start=1):
-        data = rng.randbytes(length)
-        frames[k * n // 4] = can.Message(arbitration_id=ident, data=data, is_extended_id=False)
+        data = rng.randbytes(rng.randrange(9))
+        if ident in STOPPING_IDS or (ident in LVDT_IDS and len(data) == 8):
+            continue
+        frames.append(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
     return frames
+
+
+def stray(kind: str, seq: int) -> can.Message:
+    """A stray frame of the right length on SYNC, COMMAND or LVDT_F0 for tick ``seq``."""
+    if kind == "sync":
+        return can.Message(
+            arbitration_id=FrameId.SYNC, data=bytes([seq & 0xFF]), is_extended_id=False
+        )
+    if kind == "command":
+        return command_frame(seq)
+    return lvdt_frame(0, seq, [0, 0, 0], NodeState.ACTIVE)
 
 
 def test_a_random_flood_latches_nothing_and_moves_no_finger(
     hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     """The foreign-sender evidence is no false alarm: a flood hits gripperd's and the
-    node's identifiers by chance (12 of 2048), one frame at a time.  A stray SYNC ahead of
-    gripperd's, answered by the node, used to count five pieces and latch ``sequence``."""
+    node's identifiers by chance (12 of 2048), one frame at a time; with it, one stray
+    SYNC, COMMAND and LVDT frame of the right length, ahead of the live tick, a quarter of
+    the flood apart.  A stray SYNC ahead, answered by the node, used to count five pieces
+    and latch ``sequence``."""
     frames = flood(2000, seed=10)
+    strays = {500: "sync", 1000: "command", 1500: "lvdt"}
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
     time.sleep(1.0)
     t0 = time.time()
-    with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
-        for msg in frames:  # about 1 kHz, as `cangen -g 1`
-            bus.send(msg, timeout=0.1)
+    syncs = [{"can_id": FrameId.SYNC, "can_mask": 0x7FF, "extended": False}]
+    with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=syncs) as bus:
+        live = 0
+        for k, msg in enumerate(frames):  # about 1 kHz, as `cangen -g 1`
+            while (heard := bus.recv(0.0)) is not None:  # gripperd's SYNCs: the live tick
+                if len(heard.data) == 1:
+                    live = heard.data[0]
+            kind = strays.get(k)
+            bus.send(msg if kind is None else stray(kind, live + 100), timeout=0.1)
             time.sleep(0.001)
     t1 = time.time()
     s = client("status")
