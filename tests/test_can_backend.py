@@ -1153,21 +1153,19 @@ def test_a_rise_of_the_nodes_seq_errors_is_one_piece_of_evidence(chan: Chan, nod
     assert reads == n - 1
 
 
-def test_one_stray_sync_ahead_is_one_piece_however_many_frames_answer_it(
-    chan: Chan, node: Node
-) -> None:
-    """A stray SYNC ahead of gripperd's, answered by the node for each finger: the SYNC
-    and its three answers are one piece (they counted four)."""
-    clock = ManualClock()
-    backend = make_backend(chan, clock=clock)
+def run_with_one_stray_sync(chan: Chan, node: Node, first: Answer) -> CanBackend:
+    """2 x ``sequence_max_errors`` ticks: ``first(seq)`` the node's frames for the first
+    tick (a stray SYNC among them), then ``n - 2`` single foreign frames (``n - 1``
+    pieces with the stray: one short of a latch), then nothing foreign."""
+    backend = make_backend(chan, clock=ManualClock())
     n = backend.config.sequence_max_errors
     strays = iter(range(n))
 
     def answer(seq: int) -> list[can.Message]:
         k = next(strays, None)
-        if k == 0:  # the stray SYNC and the node's answers to it, before this tick's
-            return [sync_frame(seq + 9), *lvdt_frames(CLASSIC, seq + 9), *lvdt_frames(CLASSIC, seq)]
-        if k is not None and k < n - 1:  # n - 2 single foreign frames: n - 1 pieces in all
+        if k == 0:
+            return first(seq)
+        if k is not None and k < n - 1:
             return [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
         return lvdt_frames(CLASSIC, seq)
 
@@ -1177,36 +1175,40 @@ def test_one_stray_sync_ahead_is_one_piece_however_many_frames_answer_it(
             backend.read(Measurement())
             backend.write(CoilCommand())
     assert backend.counters.foreign_frames == n - 1
-    assert backend.counters.lvdt_ahead == 3
     assert backend.counters.sequence_faults == 0
+    return backend
 
 
-def test_a_stray_sync_of_the_next_tick_is_one_piece_with_its_early_answers(
-    chan: Chan, node: Node
+@pytest.mark.parametrize(
+    ("first", "counter"),
+    [
+        # Ahead of gripperd's, answered by the node for each finger (they counted four).
+        (
+            lambda seq: [
+                sync_frame(seq + 9),
+                *lvdt_frames(CLASSIC, seq + 9),
+                *lvdt_frames(CLASSIC, seq),
+            ],
+            "lvdt_ahead",
+        ),
+        # gripperd's next seq: the answers arrive before gripperd's own SYNC (early).
+        (
+            lambda seq: [
+                *lvdt_frames(CLASSIC, seq),
+                sync_frame(seq + 1),
+                *lvdt_frames(CLASSIC, seq + 1),
+            ],
+            "lvdt_early",
+        ),
+    ],
+    ids=["ahead", "next-tick"],
+)
+def test_one_stray_sync_is_one_piece_however_many_frames_answer_it(
+    chan: Chan, node: Node, first: Answer, counter: str
 ) -> None:
-    """A stray SYNC carrying gripperd's next seq: the node's answers to it arrive before
-    gripperd's own SYNC (early, never a measurement) and are no further piece."""
-    clock = ManualClock()
-    backend = make_backend(chan, clock=clock)
-    n = backend.config.sequence_max_errors
-    strays = iter(range(n))
-
-    def answer(seq: int) -> list[can.Message]:
-        k = next(strays, None)
-        if k == 0:  # after this tick's answers: the stray SYNC and the node's answers to it
-            return [*lvdt_frames(CLASSIC, seq), sync_frame(seq + 1), *lvdt_frames(CLASSIC, seq + 1)]
-        if k is not None and k < n - 1:  # n - 2 single foreign frames: n - 1 pieces in all
-            return [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
-        return lvdt_frames(CLASSIC, seq)
-
-    node.answer = answer
-    with backend:
-        for _ in range(2 * n):
-            backend.read(Measurement())
-            backend.write(CoilCommand())
-    assert backend.counters.foreign_frames == n - 1
-    assert backend.counters.lvdt_early == 3
-    assert backend.counters.sequence_faults == 0
+    """A stray SYNC and the node's three answers to it are one piece of evidence."""
+    backend = run_with_one_stray_sync(chan, node, first)
+    assert getattr(backend.counters, counter) == 3
 
 
 def test_a_forged_lvdt_stream_on_one_seq_ahead_still_latches_sequence(
