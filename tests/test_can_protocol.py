@@ -488,6 +488,21 @@ def test_sender_restart_resyncs_after_three_counting_frames() -> None:
     assert t.resync_total == 1
 
 
+@pytest.mark.parametrize("ahead", [2, 3])
+def test_a_stream_overtaken_by_a_stray_counter_resyncs_when_it_reaches_it(ahead: int) -> None:
+    """A stray frame ``ahead`` of the live counter: the live stream, stale after it, must
+    not read REPEATED when it reaches the stray's value (a forged heartbeat at live + 3
+    kept the real ones out for four periods and timed the watchdog out)."""
+    t = SequenceTracker(resync_after=3)
+    t.classify(10)
+    assert t.classify(10 + ahead) is SeqStatus.LOST  # the stray
+    verdicts = [t.classify(s) for s in range(11, 11 + ahead)]
+    assert SeqStatus.REPEATED not in verdicts
+    assert verdicts[-1] is (SeqStatus.RESYNC if ahead == 3 else SeqStatus.STALE)
+    assert t.classify(11 + ahead) is SeqStatus.OK
+    assert t.last == 11 + ahead
+
+
 def test_scattered_stale_frames_do_not_resync() -> None:
     t = SequenceTracker(resync_after=3)
     t.classify(120)

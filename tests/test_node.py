@@ -557,7 +557,7 @@ def test_a_rogue_stale_sync_stream_latches_sequence(rig: Rig) -> None:
     ticks = 0
     while rig.state() != p.NodeState.FAULT:
         ticks += 1
-        assert ticks <= 3, "no SEQUENCE fault"
+        assert ticks <= rig.cfg.hal.can.sequence_max_errors, "no SEQUENCE fault"
         rig.sync()
         rig.feed(rig.layout.sync.frame_id, codec.encode_sync(old))  # the rogue's
         rig.command(1, 1, 1)  # gripperd's: stale now
@@ -595,11 +595,12 @@ def lvdt_answers(frames: list[can.Message], rig: Rig) -> list[can.Message]:
     return [m for m in frames if m.arbitration_id in ids]
 
 
-def test_the_tick_just_answered_and_the_one_before_are_not_answered_again(rig: Rig) -> None:
-    """A SYNC repeating the last tick, or the one before (a stray frame), is evidence and
+def test_the_last_two_ticks_answered_are_not_answered_again(rig: Rig) -> None:
+    """A SYNC repeating one of the last two ticks answered (a stray frame) is evidence and
     has no answer: gripperd compares a late copy of those ticks with the frame it took,
     and the node's second, different answer made it latch lvdt_conflict."""
     rig.host_heartbeat()
+    assert lvdt_answers(rig.sync(), rig)
     assert lvdt_answers(rig.sync(), rig)
     now = rig.seq
     before = rig.node.sim.true_state(0)
@@ -614,8 +615,7 @@ def test_the_tick_just_answered_and_the_one_before_are_not_answered_again(rig: R
 
 def test_after_a_stray_sync_ahead_gripperds_stale_stream_is_answered(rig: Rig) -> None:
     """gripperd's SYNCs are stale after a stray one far ahead: answered all the same (they
-    are new ticks), until the third resyncs; an unanswered tick makes the loop late, and
-    late loops skip ticks, which would break a counting-up rule."""
+    are new ticks), also when a SYNC the send buffer dropped breaks their run."""
     rig.host_heartbeat()
     rig.sync()
     assert lvdt_answers(rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq + 100)), rig)
@@ -627,6 +627,32 @@ def test_after_a_stray_sync_ahead_gripperds_stale_stream_is_answered(rig: Rig) -
         )
     assert answered == [len(rig.layout.lvdt)] * 4
     assert rig.node.counters.syncs_unanswered == 0
+
+
+@pytest.mark.parametrize("ahead", [1, 2, 3, 4, 100])
+def test_one_stray_sync_ahead_costs_at_most_one_tick_and_latches_nothing(
+    rig: Rig, ahead: int
+) -> None:
+    """Whatever it carries, one stray SYNC ahead leaves at most one of gripperd's ticks
+    unanswered (it took gripperd's next seq, or gripperd's stream reaches the stray's
+    seq while counting back up) and stays below the evidence limit, even with the
+    coils-off COMMAND gripperd sends after a tick without an answer.  At live + 3 it
+    latched SEQUENCE: the node left two ticks unanswered and their COMMANDs stale."""
+    rig.host_heartbeat()
+    for k in range(10):
+        rig.sync()
+        rig.rotating_command(k)
+        rig.advance(PERIOD_S)
+    rig.feed(rig.layout.sync.frame_id, codec.encode_sync(rig.seq + ahead))
+    answered = []
+    for _ in range(8):
+        answered.append(bool(lvdt_answers(rig.sync(), rig)))
+        rig.command(0, 0, 0)  # gripperd writes a COMMAND every tick, answered or not
+        rig.advance(PERIOD_S)
+    assert answered.count(False) <= 1
+    assert all(answered[3:])
+    assert rig.state() == p.NodeState.ACTIVE
+    assert rig.node.sequence_errors < rig.cfg.hal.can.sequence_max_errors
 
 
 def test_frames_on_the_nodes_own_identifiers_are_evidence(rig: Rig) -> None:

@@ -374,6 +374,8 @@ class SequenceTracker:
             self._run = 0
             return SeqStatus.OK
         if step == 0:
+            if self._run and seq == (self._run_last + 1) & _SEQ_MASK:
+                return self._stale(seq)  # the restarted sender's run reaches the old counter
             self.repeated_total += 1
             return SeqStatus.REPEATED
         if step <= LOST_WINDOW:

@@ -17,7 +17,7 @@ import can
 import structlog
 
 from hal.can import codec
-from hal.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker, seq_age
+from hal.can.codec import EvidenceWindow, FrameError, SeqStatus, SequenceTracker
 from hal.can.config import CanConfig
 from hal.can.protocol import (
     ESTOP_GRIPPERD,
@@ -73,7 +73,7 @@ class NodeCounters:
     sent: int = 0
     syncs: int = 0
     syncs_stale: int = 0  # stale or repeated SYNC seq: evidence
-    syncs_unanswered: int = 0  # of those, for the tick just answered or the one before
+    syncs_unanswered: int = 0  # of those, for one of the last two ticks answered
     commands_applied: int = 0  # first valid in-sequence COMMAND of a SYNC
     commands_repeated: int = 0  # the same COMMAND again for the same SYNC: ignored
     commands_conflicting: int = 0  # a different COMMAND for the same SYNC: coils off, evidence
@@ -161,6 +161,8 @@ class GripperNode:
         self._command = CoilCommand()
         self._off = CoilCommand()
         self._sync_seqs = SequenceTracker()
+        #: The seqs of the last two SYNCs answered, oldest first (-1: none).
+        self._answered = [-1, -1]
         self._host_counters = SequenceTracker()
         self._estop_counters = SequenceTracker()
         self._sync_seq: int | None = None
@@ -343,13 +345,14 @@ class GripperNode:
         if verdict is SeqStatus.STALE or verdict is SeqStatus.REPEATED:
             self.counters.syncs_stale += 1
             self._suspect("SYNC out of sequence")
-            last = tracker.last
-            if last is not None and seq_age(last, seq) <= 1:
-                # The tick just answered, or the one before: gripperd compares a late copy
-                # of those with the frame it took, and a second, different answer is what
-                # it takes for a second node (docs/can-protocol.md, Sequence counters).
+            if seq in self._answered:
+                # One of the last two ticks answered: gripperd compares a late copy of
+                # those with the frame it took, and a second, different answer is what it
+                # takes for a second node (docs/can-protocol.md, Sequence counters).
                 self.counters.syncs_unanswered += 1
                 return
+        answered = self._answered
+        answered[0], answered[1] = answered[1], seq
         self._sync_seq = seq
         self._tick_command = None
         readings = self._sample()
@@ -609,6 +612,7 @@ class GripperNode:
         else:  # the host is gone: its next SYNC and ESTOP frames start new sequences
             self.counters.host_timeouts += 1
             self._sync_seqs.reset()
+            self._answered[:] = (-1, -1)
             self._estop_counters.reset()
         self._log.warning("timeout", fault=fault.name, coils="off")
 

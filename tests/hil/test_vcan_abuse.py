@@ -592,12 +592,21 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
     hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     """The foreign-sender evidence is no false alarm: a flood hits gripperd's and the
-    node's identifiers by chance (12 of 2048), one frame at a time; with it, one stray
-    SYNC, COMMAND and LVDT frame of the right length, ahead of the live tick, a quarter of
-    the flood apart.  A stray SYNC ahead, answered by the node, used to count five pieces
-    and latch ``sequence``."""
+    node's identifiers by chance (12 of 2048), one frame at a time; among it, stray
+    frames of the right length 250 frames apart, their seq relative to the live tick:
+    SYNCs at +1, +100, +3, +0 and -1, a COMMAND and an LVDT frame at +100.  A stray SYNC
+    ahead used to count five pieces and latch ``sequence``; one at +3 made the node latch
+    it; one at +0 or -1 was answered twice and latched ``lvdt_conflict``."""
     frames = flood(2000, seed=10)
-    strays = {500: "sync", 1000: "command", 1500: "lvdt"}
+    strays = {
+        250: ("sync", 1),
+        500: ("sync", 100),
+        750: ("sync", 3),
+        1000: ("command", 100),
+        1250: ("sync", 0),
+        1500: ("lvdt", 100),
+        1750: ("sync", -1),
+    }
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
@@ -606,12 +615,12 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
     syncs = [{"can_id": FrameId.SYNC, "can_mask": 0x7FF, "extended": False}]
     with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=syncs) as bus:
         live = 0
-        for k, msg in enumerate(frames):  # about 1 kHz, as `cangen -g 1`
+        for k, garbage in enumerate(frames):  # about 1 kHz, as `cangen -g 1`
             while (heard := bus.recv(0.0)) is not None:  # gripperd's SYNCs: the live tick
                 if len(heard.data) == 1:
                     live = heard.data[0]
-            kind = strays.get(k)
-            bus.send(msg if kind is None else stray(kind, live + 100), timeout=0.1)
+            kind, offset = strays.get(k, ("", 0))
+            bus.send(stray(kind, live + offset) if kind else garbage, timeout=0.1)
             time.sleep(0.001)
     t1 = time.time()
     s = client("status")
