@@ -1153,61 +1153,53 @@ def test_a_rise_of_the_nodes_seq_errors_is_one_piece_of_evidence(chan: Chan, nod
     assert reads == n - 1
 
 
-def run_with_one_stray_sync(chan: Chan, node: Node, first: Answer) -> CanBackend:
-    """2 x ``sequence_max_errors`` ticks: ``first(seq)`` the node's frames for the first
-    tick (a stray SYNC among them), then ``n - 2`` single foreign frames (``n - 1``
-    pieces with the stray: one short of a latch), then nothing foreign."""
+def run_with_one_stray_sync(chan: Chan, node: Node, stray: Answer) -> CanBackend:
+    """2 x ``sequence_max_errors`` ticks.  Between the first tick's COMMAND and the next
+    SYNC this thread sends ``stray(seq)`` (a stray SYNC and the node's answers to it; sent
+    here, not by the node's thread, so that they are queued before the next SYNC on any
+    bus and however loaded the machine); then the node adds ``n - 2`` single foreign
+    frames (``n - 1`` pieces with the stray: one short of a latch)."""
     backend = make_backend(chan, clock=ManualClock())
     n = backend.config.sequence_max_errors
     strays = iter(range(n))
+    first_seq: list[int] = []
 
     def answer(seq: int) -> list[can.Message]:
         k = next(strays, None)
         if k == 0:
-            return first(seq)
-        if k is not None and k < n - 1:
+            first_seq.append(seq)
+        elif k is not None and k < n - 1:
             return [sync_frame(seq - 10), *lvdt_frames(CLASSIC, seq)]
         return lvdt_frames(CLASSIC, seq)
 
     node.answer = answer
     with backend:
-        for _ in range(2 * n):
+        for tick in range(2 * n):
             backend.read(Measurement())
             backend.write(CoilCommand())
+            if tick == 0:
+                for msg in stray(first_seq[0]):
+                    node.send(msg)
     assert backend.counters.foreign_frames == n - 1
     assert backend.counters.sequence_faults == 0
     return backend
 
 
 @pytest.mark.parametrize(
-    ("first", "counter"),
+    ("stray", "counter"),
     [
         # Ahead of gripperd's, answered by the node for each finger (they counted four).
-        (
-            lambda seq: [
-                sync_frame(seq + 9),
-                *lvdt_frames(CLASSIC, seq + 9),
-                *lvdt_frames(CLASSIC, seq),
-            ],
-            "lvdt_ahead",
-        ),
+        (lambda seq: [sync_frame(seq + 9), *lvdt_frames(CLASSIC, seq + 9)], "lvdt_ahead"),
         # gripperd's next seq: the answers arrive before gripperd's own SYNC (early).
-        (
-            lambda seq: [
-                *lvdt_frames(CLASSIC, seq),
-                sync_frame(seq + 1),
-                *lvdt_frames(CLASSIC, seq + 1),
-            ],
-            "lvdt_early",
-        ),
+        (lambda seq: [sync_frame(seq + 1), *lvdt_frames(CLASSIC, seq + 1)], "lvdt_early"),
     ],
     ids=["ahead", "next-tick"],
 )
 def test_one_stray_sync_is_one_piece_however_many_frames_answer_it(
-    chan: Chan, node: Node, first: Answer, counter: str
+    chan: Chan, node: Node, stray: Answer, counter: str
 ) -> None:
     """A stray SYNC and the node's three answers to it are one piece of evidence."""
-    backend = run_with_one_stray_sync(chan, node, first)
+    backend = run_with_one_stray_sync(chan, node, stray)
     assert getattr(backend.counters, counter) == 3
 
 

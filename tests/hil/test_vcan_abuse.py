@@ -483,10 +483,12 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     tmp_path: Path, hil_config: Path, spawn: Any, candump: Any
 ) -> None:
     """A second `gripperd run` on the same bus made the first one's COMMANDs stale at the
-    node, and nobody noticed.  Now the first latches `sequence`; the second latches it
-    too, or refuses to start (its first read sees the first one's frames: exit 1, the
-    fault logged); the node latches SEQUENCE while both stream, and holds its coils off
-    for the first one's FAULT heartbeat in any case."""
+    node, and nobody noticed.  Now the second latches `sequence` too, or refuses to start
+    (its first read sees the first one's frames: exit 1, the fault logged).  While both
+    stream, the first latches `sequence` and the node SEQUENCE; a second that refused
+    after fewer frames than `sequence_max_errors` is a burst below the evidence limit,
+    which the first may tolerate.  The node holds its coils off for the first one's FAULT
+    heartbeat in any case."""
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
     enable_and_move(client)
@@ -497,12 +499,19 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     second = spawn("gripperd-2", "run", "--config", str(second_cfg))
     # the SEQUENCE class: foreign frames, or two different answers for one seq
     kinds = ("sequence", "node_sequence", "lvdt_conflict")
-    s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
-    assert s["fault"]["message"].startswith(kinds), s["fault"]
     fault = second.wait_event("fault", timeout_s=60)
     assert any(k in str(fault.get("error", "")) for k in kinds), fault
     time.sleep(1.5)
     kept_running = second.popen.poll() is None
+    s = client("status")
+    if kept_running or s["state"] == "fault":
+        s = wait_status(client, lambda s: s["state"] == "fault", timeout_s=60)
+        assert s["fault"]["message"].startswith(kinds), s["fault"]
+    else:  # refused at once: what it sent stayed below the limit, and nothing latched
+        limit = load_config(hil_config).hal.can.sequence_max_errors
+        assert s["diagnostics"]["foreign_frames"] < limit, s["diagnostics"]
+        client("estop")  # the test goes on from a latched first gripperd, as above
+        time.sleep(0.6)  # the node's heartbeats of the last 0.5 s show its coils off
     if kept_running:
         second.popen.send_signal(signal.SIGTERM)
     second.finish(timeout_s=30)
