@@ -527,6 +527,8 @@ def test_a_second_gripperd_on_the_bus_latches_a_sequence_fault_on_both_sides(
     beats = of(read_candump(dump), FrameId.HEARTBEAT_NODE, t1 - 0.5, t1)
     assert beats
     coils_off = {(NodeState.FAULT, FaultCode.SEQUENCE), (NodeState.IDLE, FaultCode.HOST_FAULT)}
+    if not kept_running:  # the first one's e-stop above: the node stops for its peer
+        coils_off.add((NodeState.ESTOP, FaultCode.ESTOP_REMOTE))
     assert {(b["State"], b["Fault"]) for b in beats} <= coils_off
 
 
