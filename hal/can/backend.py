@@ -517,7 +517,8 @@ class CanBackend(Backend):
 
     def _rogue_answer(self, seq: int, what: str) -> None:
         """An LVDT frame answering a SYNC gripperd did not send: the node's answer to one
-        (a frame per LVDT identifier) is one piece, none if that SYNC was seen itself."""
+        (as many frames as it sends a tick) is one piece, none if that SYNC is the last
+        foreign one seen."""
         if seq == self._rogue_seq and self._rogue_answers < self._n_lvdt:
             self._rogue_answers += 1
             return

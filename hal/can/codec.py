@@ -305,7 +305,7 @@ class SeqStatus(IntEnum):
     OK = 0  # the next one (or the first after reset): accepted
     LOST = 1  # ahead by 2..128: accepted, ``missed`` frames were lost in between
     STALE = 2  # behind by 1..127: an old frame, rejected
-    REPEATED = 3  # equal: a duplicate, rejected
+    REPEATED = 3  # equal: a duplicate, rejected (a stale run reaching it goes on as STALE)
     RESYNC = 4  # ``resync_after`` consecutive stale frames counting up: sender restarted
 
 
