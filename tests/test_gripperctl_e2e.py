@@ -226,7 +226,8 @@ def test_enable_disable_estop_reset(gd: Daemon) -> None:
 
 
 def settled_report(out: str, finger: int) -> float:
-    """The error [deg] ``jog --wait`` reported when it saw ``finger`` settled."""
+    """The error [deg] ``jog --wait`` reported when it saw ``finger`` settled, as printed:
+    rounded to 0.01 deg, so an error just under the tolerance prints as the tolerance."""
     m = SETTLED.search(out)
     assert m is not None, out
     assert int(m.group(1)) == finger
@@ -239,7 +240,7 @@ def test_jog_absolute_with_wait_settles(gd: Daemon) -> None:
     ok(gd, "enable")
     out = ok(gd, "jog", "1", "--alpha", "20", "--phi", "60", "--wait", "--timeout", "30")
     assert "finger 1: target alpha 20.00 phi 60.0 deg" in out
-    assert settled_report(out, 1) < SETTLED_TOLERANCE_DEG
+    assert settled_report(out, 1) <= SETTLED_TOLERANCE_DEG
     f = finger(gd, 1)
     assert (f["target_alpha_deg"], f["target_phi_deg"]) == pytest.approx((20.0, 60.0), abs=0.01)
 
@@ -256,7 +257,7 @@ def test_jog_relative_adds_up_in_the_tilt_plane(gd: Daemon) -> None:
     assert f["target_alpha_deg"] == pytest.approx(10.0, abs=0.02)
     out = ok(gd, "jog", "0", "--dx", "0", "--dy", "-3", "--wait", "--timeout", "30")
     assert "finger 0: target alpha 10.44 phi -16.7 deg" in out  # (10, -3)
-    assert settled_report(out, 0) < SETTLED_TOLERANCE_DEG
+    assert settled_report(out, 0) <= SETTLED_TOLERANCE_DEG
     f = finger(gd, 0)
     assert (f["target_x_deg"], f["target_y_deg"]) == pytest.approx((10.0, -3.0), abs=0.02)
 
