@@ -103,8 +103,14 @@ def test_a_frozen_loop_latches_a_stall_and_the_recording_shows_it(tmp_path: Path
         s = d.wait_for(lambda s: s["state"] == "fault", timeout_s=10)
         assert s["fault"]["code"] == "stall"
         assert "stalled for" in s["fault"]["message"]
-        assert s["loop"]["lateness_max_us"] >= 0.9e6  # the whole freeze, not one period
-        assert s["loop"]["skipped"] >= 400  # 500 Hz: every deadline of the second missed
+        # The whole freeze, not one period; 500 Hz: every deadline of the second missed.
+        # The status that first shows the fault may come from the tick that latched it,
+        # frozen inside (then the next tick counts the missed deadlines): the next ones say.
+        s = d.wait_for(
+            lambda s: s["loop"]["lateness_max_us"] >= 0.9e6 and s["loop"]["skipped"] >= 400,
+            timeout_s=5,
+        )
+        assert s["state"] == "fault"
         s = d.wait_for(lambda s: not (s["recording"] or {}).get("active", True), timeout_s=30)
         with Path(reply["path"]).open() as fh:
             rows = list(csv.DictReader(fh))

@@ -207,6 +207,35 @@ def test_a_frozen_loop_reports_the_whole_freeze_as_lateness() -> None:
     assert loop.lateness.max == pytest.approx(2.0 - period)
 
 
+def test_a_loop_frozen_while_waiting_counts_the_missed_deadlines_before_the_tick() -> None:
+    """Stopped in the wait before slot 6 (SIGSTOP between two ticks): the tick that runs
+    next is given the latest slot, and the loop's counters already hold the deadlines it
+    missed, so that the status published from that tick (a stall fault) shows them."""
+    period = 2.0**-11
+    seen: list[tuple[int, int, int]] = []
+    loop: FixedRateLoop
+
+    class FreezingClock(SimulatedClock):
+        def sleep_until(self, t: float) -> None:
+            super().sleep_until(t)
+            if len(seen) == 6:
+                self.advance(2.0)  # frozen while waiting for slot 6
+
+    clock = FreezingClock(0.0)
+
+    def tick(k: int, deadline: float) -> bool:
+        seen.append((k, loop.overruns, loop.skipped))
+        assert deadline == k * period
+        return True
+
+    loop = FixedRateLoop(period, tick, clock, strategy="sleep", spin_s=0.0)
+    loop.run(max_ticks=8)
+    assert seen[5] == (5, 0, 0)
+    assert seen[6] == (6 + 4096, 1, 4096)  # slot 6's deadline and 4095 more, all missed
+    assert seen[7] == (6 + 4096 + 1, 1, 4096)
+    assert loop.lateness.max == pytest.approx(2.0)  # from slot 6's deadline
+
+
 # -- stopping ----------------------------------------------------------------------------
 
 

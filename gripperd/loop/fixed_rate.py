@@ -138,16 +138,12 @@ class FixedRateLoop:
         limit = -1 if max_ticks is None else max_ticks
         if limit == 0:
             return
-        spin = self.strategy == "sleep_spin"
-        clock = self._clock
-        now_fn = clock.now
-        sleep_until = clock.sleep_until
-        spin_until = clock.spin_until
+        now_fn = self._clock.now
+        wait = self._wait
         tick = self._tick
         record_lateness = self.lateness.record
         record_compute = self.compute.record
         period = self.period_s
-        spin_s = self.spin_s
         ticks = self._ticks
         t0 = now_fn()
         now = t0
@@ -160,12 +156,14 @@ class FixedRateLoop:
                     k = self._skip_to(k, now, t0)
                 deadline = t0 + k * period
                 if now < deadline:
-                    if spin:
-                        sleep_until(deadline - spin_s)
-                        spin_until(deadline)
-                    else:
-                        sleep_until(deadline)
-                start = now_fn()
+                    start = wait(deadline)
+                    if start >= deadline + period:
+                        # Frozen or preempted while waiting: the deadlines passed since are
+                        # missed now, before this tick (its supervisor counts them).
+                        k = self._skip_to(k, start, t0)
+                        deadline = t0 + k * period
+                else:
+                    start = now_fn()
                 lateness = start - due  # from the first deadline missed, not the one run
                 self.lateness_s = lateness
                 record_lateness(lateness)
@@ -180,6 +178,16 @@ class FixedRateLoop:
                     break
         finally:
             self._ticks = ticks
+
+    def _wait(self, deadline: float) -> float:
+        """Wait for ``deadline`` as the strategy says; the clock's time when done."""
+        clock = self._clock
+        if self.strategy == "sleep_spin":
+            clock.sleep_until(deadline - self.spin_s)
+            clock.spin_until(deadline)
+        else:
+            clock.sleep_until(deadline)
+        return clock.now()
 
     def _skip_to(self, k: int, now: float, t0: float) -> int:
         """Count an overrun at slot ``k`` and return the latest slot whose deadline passed."""
