@@ -154,8 +154,10 @@ _ENVELOPE_OFFSET = _lvdt_of_tilt(40.0)
 
 
 def _fault(kind: str, **fault: Any) -> dict[str, Any]:
-    """Configuration sections scheduling one simulated fault from 1 s for 2 s."""
-    entry = {"kind": kind, "start_s": 1.0, "duration_s": 2.0, **fault}
+    """Configuration sections scheduling one simulated fault from 1 s for 4 s: long enough
+    that its cause still holds when the test asks for a reset after the checks between
+    (a recording, a few requests), on a loaded machine too; 2 s was not, once."""
+    entry = {"kind": kind, "start_s": 1.0, "duration_s": 4.0, **fault}
     return {"hal": {"sim": {"faults": [entry]}}}
 
 

@@ -185,3 +185,10 @@ def enable_and_move(client: Client, alpha_deg: float = 20.0) -> None:
     assert client("enable")["state"] == "enabled"
     assert client("jog", finger=0, alpha_deg=alpha_deg, phi_deg=60.0)["ok"]
     wait_status(client, lambda s: s["fingers"][0]["coil"] != 0)
+
+
+def enable_and_hold(client: Client, alpha_deg: float = 20.0) -> None:
+    """``enable_and_move``, then wait until finger 0 holds its target (settled): a fixed
+    wait is too short where a loaded host slows the VM."""
+    enable_and_move(client, alpha_deg)
+    wait_status(client, lambda s: s["fingers"][0]["settled"], timeout_s=60)

@@ -32,6 +32,7 @@ from tests.hil.conftest import (
     DBC,
     configure,
     decode,
+    enable_and_hold,
     enable_and_move,
     read_candump,
     start_connected,
@@ -218,8 +219,7 @@ def test_a_second_sender_cannot_drive_a_finger_while_gripperd_controls_it(
     own identifier, latches `sequence` as well); the finger does not move."""
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
-    enable_and_move(client)
-    time.sleep(1.0)  # holding 20 deg
+    enable_and_hold(client)  # holding 20 deg
 
     def attack(msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id in (FrameId.SYNC, FrameId.COMMAND):
@@ -620,8 +620,7 @@ def test_a_random_flood_latches_nothing_and_moves_no_finger(
     }
     dump = candump()
     node, run, client = start_connected(spawn, hil_config)
-    enable_and_move(client)
-    time.sleep(1.0)
+    enable_and_hold(client)
     t0 = time.time()
     syncs = [{"can_id": FrameId.SYNC, "can_mask": 0x7FF, "extended": False}]
     with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=syncs) as bus:
