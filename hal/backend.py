@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, ClassVar, TypeAlias
 
+from mypy_extensions import mypyc_attr
+
 from hal.errors import HalError, HalTimeoutError
 from hal.model.params import FingerParams
 from hal.types import CoilCommand, Measurement
@@ -39,6 +41,9 @@ class BackendContext:
         return 1.0 / self.rate_hz
 
 
+# Backends are added by subclassing, in plain Python too: a plugin's or a test's class may
+# derive from the compiled one (docs/hot-path.md).
+@mypyc_attr(allow_interpreted_subclasses=True)
 class Backend(ABC):
     """A source of LVDT measurements and a sink of coil commands."""
 

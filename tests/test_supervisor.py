@@ -9,6 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from gripperd.control.config import ControlConfig, ReferenceConfig
+from gripperd.control.finger import FingerController
+from gripperd.estimation.config import EstimatorConfig, InputFilterConfig
 from gripperd.safety.config import SupervisorConfig
 from gripperd.safety.supervisor import Fault, Supervisor
 from hal.errors import HalFault
@@ -265,14 +268,14 @@ def test_the_duty_count_restarts_while_faulted() -> None:
 
 
 # -- sensor faults the model lets us see (issue 10, defect 7) ------------------------------
-class _Finger:
-    """What check_sensors reads of a controller: the measured tilt (from the exact inverse)."""
+def _controllers() -> list[FingerController]:
+    """Three controllers; check_sensors reads their measured tilts, which ``_sensed`` sets
+    from the exact inverse (the controllers themselves do not step)."""
+    parts = (ControlConfig(), ReferenceConfig(), EstimatorConfig(), InputFilterConfig())
+    return [FingerController(FINGER, *parts) for _ in range(3)]
 
-    def __init__(self) -> None:
-        self.p1 = self.p2 = 0.0
 
-
-def _sensed(sup: Supervisor, m: Measurement, fingers: list[_Finger], k: int) -> None:
+def _sensed(sup: Supervisor, m: Measurement, fingers: list[FingerController], k: int) -> None:
     """One tick as the loop runs it: the schedule, the inverse, the sensor checks."""
     from hal.model.lvdt import ExactInverse  # noqa: PLC0415
 
@@ -281,7 +284,7 @@ def _sensed(sup: Supervisor, m: Measurement, fingers: list[_Finger], k: int) -> 
     for f, fc in enumerate(fingers):
         z = [m.lvdt_m[3 * f + i] / FINGER.area_ratio for i in range(3)]
         fc.p1, fc.p2 = inverse.tilt(*z)
-    sup.check_sensors(fingers, m)  # type: ignore[arg-type]
+    sup.check_sensors(fingers, m)
 
 
 @pytest.mark.parametrize("dt", [5e-4, 1e-3, 2e-3])
@@ -290,7 +293,7 @@ def test_a_differential_lvdt_offset_is_seen_as_a_jump(dt: float) -> None:
     alpha to 21.2 deg with no fault.  It is invisible in any one sample (it looks like a
     tilt), but no coil can move a finger 1.5 deg in one tick."""
     sup = Supervisor(SupervisorConfig(), dt, math.radians(35.0), FINGER)
-    fingers = [_Finger() for _ in range(3)]
+    fingers = _controllers()
     for k in range(20):
         _sensed(sup, _measurement(20.0, 0.0, seq=k + 1), fingers, k)
     assert not sup.faulted
@@ -308,7 +311,7 @@ def test_a_differential_lvdt_offset_is_seen_as_a_jump(dt: float) -> None:
 def test_a_common_mode_offset_below_the_instant_check_is_seen_over_time() -> None:
     """0.3 mm on every LVDT of a finger: 0.9 mm of sum, inside the 2 mm instant check."""
     sup = Supervisor(SupervisorConfig(), DT, math.radians(35.0), FINGER)
-    fingers = [_Finger() for _ in range(3)]
+    fingers = _controllers()
     ramp = 400  # the offset creeps in over 0.2 s: no jump
     for k in range(1000):
         m = _measurement(25.0, 40.0, seq=k + 1)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
+from mypy_extensions import mypyc_attr
+
 
 class Clock(Protocol):
     """A monotonic time source [s] that can wait for absolute times on its own time line."""
@@ -64,6 +66,7 @@ class MonotonicClock:
             pass
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # a test clock derives from it
 class SimulatedClock:
     """Virtual time [s]: sleeping or spinning jumps straight to the deadline.
 

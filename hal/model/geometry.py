@@ -11,8 +11,9 @@ from __future__ import annotations
 import math
 from typing import Final
 
-#: Angular positions of bellows 1, 2, 3 around the finger axis [rad].
-BELLOWS_ANGLES_RAD: Final[tuple[float, float, float]] = (
+#: Angular positions of bellows 1, 2, 3 around the finger axis [rad].  (A variable-length
+#: tuple: mypyc cannot share a fixed-length tuple constant between compiled modules.)
+BELLOWS_ANGLES_RAD: Final[tuple[float, ...]] = (
     math.radians(90.0),
     math.radians(210.0),
     math.radians(330.0),

@@ -175,7 +175,7 @@ class ExactInverse:
     usual one or two and nothing is looked up but locals.
     """
 
-    __slots__ = ("_g", "_h2", "_hd2", "_hd2sq", "_k8", "passes")
+    __slots__ = ("_eight_d2", "_g", "_h2", "_hd2", "_hd2sq", "passes")
 
     def __init__(self, lever_arm_m: float, joint_offset_m: float, passes: int = 1) -> None:
         if passes < 1:
@@ -185,7 +185,7 @@ class ExactInverse:
         self._h2 = 2.0 * h
         self._hd2 = 2.0 * h * d
         self._hd2sq = self._hd2 * self._hd2
-        self._k8 = 8.0 * d * d
+        self._eight_d2 = 8.0 * d * d
         self.passes = passes
 
     def tilt(self, z1: float, z2: float, z3: float) -> tuple[float, float]:
@@ -197,14 +197,14 @@ class ExactInverse:
         h2 = self._h2
         hd2 = self._hd2
         hd2sq = self._hd2sq
-        k8 = self._k8
+        eight_d2 = self._eight_d2
         q1 = z1 * (z1 + h2)
         q2 = z2 * (z2 + h2)
         q3 = z3 * (z3 + h2)
         for _ in range(self.passes):
             c2 = 1.0 - p1 * p1 - p2 * p2
             c = math.sqrt(c2) if c2 > 0.0 else 0.0
-            k4 = k8 / (1.0 + c)
+            k4 = eight_d2 / (1.0 + c)
             # A bellow shorter than physically possible (garbage readings) would take the
             # root of a negative number: clamp, so that the inverse is total and never raises.
             r1 = hd2sq + k4 * q1

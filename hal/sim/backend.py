@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
+from mypy_extensions import mypyc_attr
+
 from hal.backend import Backend, BackendContext, Diagnostics
 from hal.errors import HalFault, HalFaultError
 from hal.model.kinematics import tilt_from_polar
@@ -27,6 +29,7 @@ from hal.sim.sensor import ElectricalPickup, LvdtArray
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # faults injected by deriving (tests)
 class SimBackend(Backend):
     """Simulated gripper: plants, actuators and LVDTs of ``hal.sim``."""
 
