@@ -6,17 +6,29 @@ CONFIG ?= config/sim.yaml
 
 .PHONY: run test test-fast lint typecheck pytest hil bench venv venv-run clean
 
-# Two stamps: .installed-run for what `gripperd run` needs (the package and its
+# The hot path's sources (pyproject.toml's [tool.gripperd] compiled): the install compiles
+# them with mypyc (setup.py, docs/hot-path.md), so an edit of one reinstalls, and neither
+# `make run` nor `make test` runs a stale build.
+HOT_SOURCES := $(shell $(PYTHON) -c 'import tomllib; \
+	x = tomllib.load(open("pyproject.toml", "rb"))["tool"]["gripperd"]["compiled"]; \
+	print(" ".join(m.replace(".", "/") + ".py" for m in x))')
+
+# Two stamps: .installed-run for what `gripperd run` needs (the package, compiled, and its
 # dependencies), .installed for the development set-up on top of it (the test and plot
 # extras: pytest, mypy, ruff, scipy, matplotlib, ...).  `make run` installs only the first.
-$(VENV)/.installed-run: pyproject.toml
+$(VENV)/.installed-run: pyproject.toml setup.py $(HOT_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e .
 	touch $@
 
+# The extras' requirements only: installing '.[test,plot]' would compile the package again.
+EXTRAS = $(PY) -c 'import tomllib; x = tomllib.load(open("pyproject.toml", "rb")); \
+	print(" ".join(x["project"]["optional-dependencies"]["test"] + \
+	x["project"]["optional-dependencies"]["plot"]))'
+
 $(VENV)/.installed: $(VENV)/.installed-run
-	$(PY) -m pip install --quiet -e '.[test,plot]'
+	$(PY) -m pip install --quiet $$($(EXTRAS))
 	touch $@
 
 venv-run: $(VENV)/.installed-run

@@ -5,3 +5,6 @@ backends (``hal.backend``, ``hal.registry``; ``hal.sim``, ``hal.can``), the CAN 
 and the software node (``hal.can``, ``hal.node``).  Nothing here imports gripperd
 (docs/architecture.md).
 """
+
+# First of all: whether the compiled hot path or its sources run (docs/hot-path.md).
+from hal import hot_path as hot_path

@@ -43,7 +43,13 @@ def test_make_run_on_a_fresh_machine_installs_no_extras(tmp_path: Path) -> None:
 def test_make_test_on_a_fresh_machine_installs_the_test_extras(tmp_path: Path) -> None:
     plan = _plan("test", tmp_path / "venv")
     assert plan[0] == f"python3 -m venv {tmp_path / 'venv'}"
-    assert any(line.endswith("pip install --quiet -e '.[test,plot]'") for line in plan)
+    # pip, the package once (its install compiles the hot path), then the extras'
+    # requirements alone, read from pyproject.toml, so that nothing compiles twice.  (The
+    # plan goes on with what `make hil` would do on a fresh machine.)
+    installs = [line for line in plan if " -m pip install " in line][:3]
+    assert installs[1].endswith("pip install --quiet -e .")
+    assert "optional-dependencies" in installs[2]
+    assert '["test"]' in installs[2]
     assert any(line.endswith("/bin/mypy") for line in plan)
 
 
