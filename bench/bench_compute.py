@@ -24,17 +24,29 @@ from collections.abc import Sequence
 from typing import Any
 
 from bench import bench_can_codec, bench_controller, bench_sim
-from bench.common import Section, Stopwatch, base_config, machine_line, table, time_calls, variant
+from bench.common import (
+    Section,
+    Stopwatch,
+    base_config,
+    interpreted,
+    machine_line,
+    ratio,
+    table,
+    time_calls,
+    variant,
+)
 from gripperd import compose
 from gripperd.commands.latency_test import record_lvdt
 from gripperd.loop.tick import ControlTick
 from gripperd.schema import GripperdConfig
+from hal.hot_path import HOT_PATH
 from hal.model.params import FingerParams
 from hal.sim.config import SimConfig
 
 #: The target of the earlier issues: controller, three fingers, median below this [us].
 CONTROLLER_TARGET_US = 30.0
 HEADER = ("component", "variant", "p50 [us]", "p99 [us]")
+SIDE_HEADER = ("figure", "this run", "interpreted", "interpreted / this")
 
 
 def controller_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, float, float]]:
@@ -114,6 +126,38 @@ def whole_tick_rows(cfg: GripperdConfig, ticks: int) -> list[tuple[str, str, flo
     ]
 
 
+def headline_figures(ticks: int) -> dict[str, list[float]]:
+    """p50 and p99 [us] of the default controller and of the whole tick on sim: the
+    figures ``section`` also gives from the interpreted hot path, side by side."""
+    cfg = base_config()
+    samples = record_lvdt(cfg, ticks)
+    tick = whole_tick_rows(cfg, ticks)[0]
+    return {
+        "controller": list(bench_controller.time_controller(cfg, samples)),
+        "whole_tick": [tick[2], tick[3]],
+    }
+
+
+def side_by_side(
+    rows: Sequence[tuple[str, str, float, float]], pure: dict[str, list[float]] | None
+) -> list[tuple[str, str, str, str]]:
+    """(figure, compiled p50/p99, interpreted p50/p99, ratio of the p50s)."""
+    compiled = {"controller": rows[0], "whole_tick": rows[-1]}
+    out = []
+    for key, what in (("controller", "controller, default"), ("whole_tick", "whole tick on sim")):
+        c = compiled[key]
+        p = None if pure is None else pure[key]
+        out.append(
+            (
+                what,
+                f"{c[2]:.1f} / {c[3]:.1f}",
+                "-" if p is None else f"{p[0]:.1f} / {p[1]:.1f}",
+                ratio(c[2], None if p is None else p[0]),
+            )
+        )
+    return out
+
+
 def section(quick: bool = False) -> Section:
     watch = Stopwatch()
     cfg = base_config()
@@ -123,6 +167,9 @@ def section(quick: bool = False) -> Section:
     rows += codec_rows(ticks)
     rows += backend_rows(cfg, 0.25 if quick else 2.0)
     rows += whole_tick_rows(cfg, ticks)
+    pure: dict[str, list[float]] | None = interpreted(
+        "bench.bench_compute", "headline_figures", ticks
+    )
     default = rows[0]
     met = default[2] < CONTROLLER_TARGET_US
     body = "\n".join(
@@ -132,6 +179,14 @@ def section(quick: bool = False) -> Section:
             "`python -m bench.bench_compute`.",
             "",
             table(HEADER, rows),
+            "",
+            f"Hot path {HOT_PATH.describe()}; the same figures from the interpreted modules "
+            "(`GRIPPERD_PURE=1`, another process), p50 / p99 [us]:",
+            "",
+            table(
+                ("figure", "this run", "interpreted", "interpreted / this"),
+                side_by_side(rows, pure),
+            ),
             "",
             f"Target (controller, three fingers, median < {CONTROLLER_TARGET_US:g} us): "
             f"**{'met' if met else 'not met'}** ({default[2]:.1f} us).",
@@ -145,6 +200,9 @@ def section(quick: bool = False) -> Section:
         "controller_p50_us": default[2],
         "controller_p99_us": default[3],
         "controller_target_met": met,
+        "hot_path": HOT_PATH.describe(),
+        "interpreted": pure,
+        "whole_tick_p50_us": rows[-1][2],
     }
     return Section("compute", "Per-tick compute, three fingers", body, data, seconds=watch.seconds)
 

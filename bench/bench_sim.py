@@ -28,6 +28,7 @@ from bench.common import (
     Section,
     Stopwatch,
     base_config,
+    interpreted,
     machine_line,
     percentiles_us,
     table,
@@ -35,6 +36,7 @@ from bench.common import (
 )
 from gripperd.commands.simulate import run_scenario
 from gripperd.scenario.format import load_scenario
+from hal.hot_path import HOT_PATH
 from hal.model.geometry import TORQUE_DIRECTIONS
 from hal.model.kinematics import tilt_from_polar, torque_plane_map
 from hal.model.params import FingerParams
@@ -158,8 +160,11 @@ def section(quick: bool = False, matrix: dict[str, list[float]] | None = None) -
     rates = [1000.0, 2000.0, 5000.0]
     repeats = 1 if quick else 3
     closed = batch_speed(rates, repeats)
+    pure: list[dict[str, float]] | None = interpreted(
+        "bench.bench_sim", "batch_speed", rates, repeats
+    )
     rows: list[list[object]] = []
-    for rate, c in zip(rates, closed, strict=True):
+    for i, (rate, c) in enumerate(zip(rates, closed, strict=True)):
         schedule = record(rate, 0.1 if quick else 1.0)
         plant = _best([time_plant(rate, schedule) for _ in range(repeats)])
         backend = _best([time_backend(rate, schedule, SimConfig()) for _ in range(repeats)])
@@ -170,6 +175,8 @@ def section(quick: bool = False, matrix: dict[str, list[float]] | None = None) -
                 f"{rate:g}",
                 f"{c['best']:.1f}x",
                 f"{c['median']:.1f}x",
+                "-" if pure is None else f"{pure[i]['best']:.1f}x",
+                "-" if pure is None else f"{c['best'] / pure[i]['best']:.1f}x",
                 med,
                 f"{backend[2]:.1f}x",
                 f"{plant[2]:.1f}x",
@@ -181,6 +188,8 @@ def section(quick: bool = False, matrix: dict[str, list[float]] | None = None) -
         "rate Hz",
         "closed loop, best",
         "closed loop, median",
+        "closed loop, interpreted, best",
+        "compiled / interpreted",
         "matrix runs: median (min-max)",
         "sim backend alone",
         "plant alone",
@@ -191,16 +200,23 @@ def section(quick: bool = False, matrix: dict[str, list[float]] | None = None) -
             f"config/scenarios/step.yaml on config/sim.yaml (tilt, SOSM), {repeats} run(s), one "
             "process; *matrix runs*: every control-quality simulation at that rate (all "
             "variants; two worker processes in parallel); *sim backend alone* and *plant "
-            "alone*: a recorded coil sequence replayed (`python -m bench.bench_sim`).",
+            "alone*: a recorded coil sequence replayed (`python -m bench.bench_sim`).  "
+            f"Hot path {HOT_PATH.describe()}; *interpreted*: the same closed loop in a process "
+            "with `GRIPPERD_PURE=1`.",
             "",
             table(header, rows),
             "",
             f"Target (three fingers at 2 kHz >= {BATCH_TARGET_X:g}x real time): "
-            f"**{'met' if met else 'not met'}** ({two['best']:.1f}x best): the plant and the "
-            "controller are pure Python at ~20-30 us per tick each.",
+            f"**{'met' if met else 'not met'}** ({two['best']:.1f}x best).",
         ]
     )
-    data = {"closed_loop": closed, "target_met": met, "matrix": matrix or {}}
+    data = {
+        "closed_loop": closed,
+        "closed_loop_interpreted": pure,
+        "hot_path": HOT_PATH.describe(),
+        "target_met": met,
+        "matrix": matrix or {},
+    }
     return Section("speed", "Batch simulation speed", body, data, seconds=watch.seconds)
 
 

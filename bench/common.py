@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import gc
+import json
 import math
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,6 +21,7 @@ from gripperd.config.overrides import with_keys
 from gripperd.loop.latency import machine_info
 from gripperd.loop.latency import machine_line as _machine_line
 from gripperd.schema import GripperdConfig, load_config
+from hal.hot_path import HOT_PATH, PURE_ENV
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = Path(__file__).resolve().parent
@@ -110,3 +115,38 @@ class Stopwatch:
     @property
     def seconds(self) -> float:
         return time.perf_counter() - self._t0
+
+
+_CALL = (
+    "import importlib, json, sys\n"
+    "f = getattr(importlib.import_module(sys.argv[1]), sys.argv[2])\n"
+    "print(json.dumps(f(*json.loads(sys.argv[3]))))\n"
+)
+
+
+def interpreted(module: str, function: str, *args: Any, timeout_s: float = 1800.0) -> Any:
+    """``module.function(*args)`` in a fresh process with ``GRIPPERD_PURE=1``: the same
+    figure from the interpreted hot path, beside the compiled one (docs/hot-path.md).
+
+    None when this process already runs interpreted (the figure beside is that one).
+    Arguments and the result travel as JSON.
+    """
+    if not HOT_PATH.compiled:
+        return None
+    r = subprocess.run(
+        [sys.executable, "-c", _CALL, module, function, json.dumps(args)],
+        cwd=Path(__file__).resolve().parent.parent,
+        env={**os.environ, PURE_ENV: "1"},
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=True,
+    )
+    return json.loads(r.stdout.splitlines()[-1])
+
+
+def ratio(compiled: float | None, pure: float | None) -> str:
+    """``pure / compiled`` as ``"9.1x"``; ``-`` where either is missing."""
+    if compiled is None or pure is None or compiled <= 0:
+        return "-"
+    return f"{pure / compiled:.1f}x"

@@ -314,7 +314,8 @@ def render(
         "",
         f"- CPU: {info['cpu']}, {info['cpus']} CPUs ({info['cpus_usable']} usable), {info['arch']}",
         f"- kernel: {info['kernel']}",
-        f"- Python: {info['python']}",
+        f"- Python: {info['python']}; hot path {info['hot_path']} (each figure marked "
+        "*interpreted* below ran with `GRIPPERD_PURE=1`, docs/hot-path.md)",
         f"- date: {info['date']}; host `{info['host']}`; running as "
         + ("root" if info["root"] else "a normal user"),
         f"- load average at the start {info['loadavg']}, at the end {load_end}: other work on the "
@@ -381,8 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = render(sections, info, args, watch.seconds)
     (out / "report.md").write_text(text)
     (out / "headline.md").write_text(
-        f"Measured on {info['cpu']}, {info['cpus']} CPUs, {info['kernel']}, {info['python']}, "
-        f"{info['date']} (`make bench`):\n\n"
+        f"Measured on {info['cpu']}, {info['cpus']} CPUs, {info['kernel']}, {info['python']} "
+        f"(hot path {info['hot_path']}), {info['date']} (`make bench`):\n\n"
         + table(("figure", "value"), headline(sections))
         + "\n"
     )

@@ -16,6 +16,7 @@ from gripperd.control.gripper import GripperController
 from gripperd.daemon.config import DaemonSetup
 from gripperd.safety.supervisor import Supervisor
 from hal.backend import Backend, BackendContext
+from hal.hot_path import HOT_PATH
 from hal.registry import create_backend
 
 if TYPE_CHECKING:
@@ -49,6 +50,7 @@ def daemon_setup(config: GripperdConfig) -> DaemonSetup:
     return DaemonSetup(
         rate_hz=config.control.rate_hz,
         backend_name=config.hal.backend,
+        hot_path=HOT_PATH.describe(),
         status_interval_s=config.log.status_interval_s,
         daemon=config.daemon,
         record=config.record,

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from hal.hot_path import HOT_PATH
+
 ROOT = Path(__file__).resolve().parent.parent
 EX_CONFIG = 78
 EX_USAGE = 2
@@ -33,7 +35,8 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.process
 def test_python_dash_m_gripperd_is_the_gripperd_command() -> None:
     r = _gripperd("--version")
-    assert (r.returncode, r.stdout.strip()) == (0, "gripperd 0.1.0")
+    assert r.returncode == 0
+    assert r.stdout.strip() == f"gripperd 0.1.0, hot path {HOT_PATH.describe()}"
 
 
 @pytest.mark.parametrize(

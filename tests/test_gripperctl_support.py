@@ -373,6 +373,7 @@ class FakeGripperd:
             "ok": True,
             "state": self.state,
             "backend": "fake",
+            "hot_path": "interpreted (a fake daemon)",
             "uptime_s": 1.5,
             "fault": self.fault,
             "fingers": fingers,

@@ -61,6 +61,7 @@ STATUS: dict[str, Any] = {
     "ok": True,
     "state": "enabled",
     "backend": "sim",
+    "hot_path": "compiled (mypyc, 24 modules)",
     "uptime_s": 12.3,
     "fault": {
         "code": "measurement_range",
@@ -202,7 +203,13 @@ def test_small_replies() -> None:
 def test_the_daemons_status_parses_from_the_first_publication() -> None:
     """Before the first tick (state starting, nothing measured) and with a recording."""
     shared = SharedRegion(64, 0)
-    builder = StatusBuilder(shared, backend="sim", rate_hz=500.0, settled_tolerance_deg=0.5)
+    builder = StatusBuilder(
+        shared,
+        backend="sim",
+        hot_path="interpreted (test)",
+        rate_hz=500.0,
+        settled_tolerance_deg=0.5,
+    )
     values, text = shared.snapshot(locked=False)
     for recording in (
         None,

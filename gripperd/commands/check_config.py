@@ -13,6 +13,7 @@ from typing import Any
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig, load_config
 from hal.can.config import describe_budget
+from hal.hot_path import HOT_PATH
 
 
 def add_parser(sub: Any) -> None:
@@ -40,6 +41,7 @@ def describe(cfg: GripperdConfig) -> list[str]:
         f"backend        {cfg.hal.backend} (read timeout {cfg.hal.read_timeout_s * 1e3:g} ms)",
         f"loop           {c.rate_hz:g} Hz (period {c.period_s * 1e6:.0f} us), sleep "
         f"strategy {cfg.loop.sleep}",
+        f"hot path       {HOT_PATH.describe()} (docs/hot-path.md)",
         f"controller     simplex sliding mode, {c.coordinates} coordinates, c = {c.c_per_s:g} 1/s, "
         f"integral {'off' if c.integral_gain_per_s2 == 0 else f'{c.integral_gain_per_s2:g} 1/s^2'}"
         f", LVDT inverse {c.lvdt_inverse}",

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from gripperd import __version__
 from gripperd.commands import check_config, latency_test, node, run, simulate
 from gripperd.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, EXIT_USAGE, GripperdError
+from hal.hot_path import HOT_PATH
 
 __all__ = ["EXIT_CONFIG", "EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
@@ -42,7 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario config/scenarios/step.yaml --out out/step\n\n" + EXIT_CODES_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"gripperd {__version__}")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"gripperd {__version__}, hot path {HOT_PATH.describe()}",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _SUBCOMMANDS:
         module.add_parser(sub)

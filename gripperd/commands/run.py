@@ -38,6 +38,7 @@ from gripperd.scenario.driver import ScenarioDriver
 from gripperd.scenario.format import Scenario, load_scenario
 from gripperd.schema import GripperdConfig, load_config
 from hal.errors import HalError
+from hal.hot_path import HOT_PATH
 
 
 def add_parser(sub: Any) -> None:
@@ -128,6 +129,7 @@ def _run_loop(
             "started",
             backend=config.hal.backend,
             rate_hz=config.control.rate_hz,
+            hot_path=HOT_PATH.describe(),
             config=config_path,
             state=str(daemon.state),
             socket=config.control_socket.path if config.control_socket.enabled else None,

@@ -154,6 +154,7 @@ class DaemonSetup:
 
     rate_hz: float
     backend_name: str
+    hot_path: str  # what runs the tick, as ``hal.hot_path.HotPath.describe`` says
     status_interval_s: float
     daemon: DaemonConfig
     record: RecordConfig

@@ -278,6 +278,7 @@ class ControlRouter:
         self.status = StatusBuilder(
             shared,
             backend=setup.backend_name,
+            hot_path=setup.hot_path,
             rate_hz=setup.rate_hz,
             settled_tolerance_deg=setup.daemon.settled_tolerance_deg,
             clock=clock,

@@ -49,12 +49,14 @@ class StatusBuilder:
         shared: sh.SharedRegion,
         *,
         backend: str,
+        hot_path: str,
         rate_hz: float,
         settled_tolerance_deg: float,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self._shared = shared
         self._backend = backend
+        self._hot_path = hot_path
         self._rate_hz = rate_hz
         self._settled = settled_tolerance_deg
         self._clock = clock
@@ -124,6 +126,7 @@ class StatusBuilder:
             "ok": True,
             "state": str(state),
             "backend": self._backend,
+            "hot_path": self._hot_path,
             "uptime_s": round(self._clock() - started, 3) if started > 0 else 0.0,
             "fault": fault,
             "fingers": [self._finger(values, f) for f in range(N_FINGERS)],

@@ -155,6 +155,7 @@ def status_table(status: StatusReply) -> str:
     lines = [
         f"state      {status.state} (backend {status.backend}, up {num(status.uptime_s, '.1f')} s)",
         f"fault      {fault_text(status.fault)}",
+        f"hot path   {status.hot_path}",
         "",
         "  ".join(title.rjust(width) for title, _, width in _COLUMNS) + "  settled",
     ]

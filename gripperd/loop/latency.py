@@ -19,6 +19,7 @@ from gripperd.loop.clock import MonotonicClock
 from gripperd.loop.config import LoopConfig
 from gripperd.loop.fixed_rate import FixedRateLoop, Tick
 from gripperd.loop.stats import LatencyStats
+from hal.hot_path import HOT_PATH
 
 #: Loop rates the recommendation rounds down to [Hz] (the 1-2-5 series).
 STANDARD_RATES_HZ: tuple[int, ...] = (100, 200, 500, 1000, 2000, 5000, 10000)
@@ -183,7 +184,8 @@ def cpu_model() -> str:
 
 
 def machine_info() -> dict[str, Any]:
-    """What the figures were measured on: CPU, cores, kernel, Python, date, load."""
+    """What the figures were measured on: CPU, cores, kernel, Python and the hot path
+    (compiled or interpreted), date, load."""
     try:
         usable = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -200,6 +202,7 @@ def machine_info() -> dict[str, Any]:
         "arch": platform.machine(),
         "kernel": f"{platform.system()} {platform.release()}",
         "python": f"{platform.python_implementation()} {platform.python_version()}",
+        "hot_path": HOT_PATH.describe(),
         "date": time.strftime("%Y-%m-%d %H:%M %Z"),
         "loadavg": load,
         "root": hasattr(os, "geteuid") and os.geteuid() == 0,
@@ -210,6 +213,6 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
     """``machine_info`` in one line."""
     i = machine_info() if info is None else info
     return (
-        f"{i['cpu']}, {i['cpus']} CPUs ({i['arch']}), {i['kernel']}, {i['python']}, "
-        f"{i['date']}, load {i['loadavg']}"
+        f"{i['cpu']}, {i['cpus']} CPUs ({i['arch']}), {i['kernel']}, {i['python']} "
+        f"(hot path {i['hot_path']}), {i['date']}, load {i['loadavg']}"
     )

@@ -193,6 +193,9 @@ class StatusReply:
 
     state: DaemonState = doc("the daemon's state")
     backend: str = doc("the backend's name")
+    hot_path: str = doc(
+        "what runs the tick: compiled (mypyc) or interpreted, and why (docs/hot-path.md)"
+    )
     uptime_s: float = doc("since the loop started")
     fault: FaultStatus | None = doc("the latched fault, null if none")
     fingers: tuple[FingerStatus, ...] = doc("one per finger, in order")
