@@ -125,8 +125,12 @@ def extensions() -> list[Any]:
         return []
     from mypyc.build import mypycify  # noqa: PLC0415 - there only where it compiles
 
+    # mypy checks the compiled modules as `make typecheck` does; what they import is only
+    # read (its own check is `make typecheck`'s, with the test extra's stubs), and the
+    # cache stays in build/, apart from the development tree's.
+    mypy_options = ["--follow-imports=silent", "--cache-dir=build/mypy_cache"]
     return mypycify(
-        [source_of(m) for m in compiled_modules()],
+        [*mypy_options, *(source_of(m) for m in compiled_modules())],
         opt_level="3",
         group_name=GROUP,
     )

@@ -35,6 +35,17 @@ and a rule about a key the file does not set says so, with the default it checke
 Every gripperd command that reads a file exits with status 78 (`EX_CONFIG`) when the
 file cannot run, 2 on a usage error.
 
+On the command line, `--set KEY=VALUE` (repeatable; `run`, `simulate`, `check-config`,
+`node`, `latency-test`) sets one key on top of the file: KEY is dotted
+(`control.rate_hz`, `hal.sim.seed`), VALUE is YAML (`1000`, `sleep`, `[1, 2]`; empty is
+null).  It is checked exactly as the file's keys are, and its problems name the option:
+
+    --set control.rate_hz=-5: control.rate_hz: must be >= 100, got -5
+
+A setting replaces the value at its key: a mapping VALUE (`--set 'hal.sim={{seed: 3}}'`)
+replaces the whole section, so set keys one by one to keep the file's others.  The last
+setting of a key wins.  `gripperd run` logs its settings in the `started` event.
+
 SI units inside (metres, radians, seconds, newtons); angles of poses are in degrees.
 Every number has a lower and an upper bound (the safety limits' are what the hardware
 and the loop can mean), and rules between keys bound what they make together (the

@@ -8,12 +8,13 @@ See config/README.md (generated from these declarations) for every key.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from gripperd.config.loader import load_file, load_text
+from gripperd.config.settings import Setting
 from gripperd.control.config import ControlConfig, ReferenceConfig
 from gripperd.daemon.config import (
     MAX_RECORD_BYTES,
@@ -247,11 +248,14 @@ def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
     return []
 
 
-def load_config(path: str | Path) -> GripperdConfig:
-    """Load and validate a configuration file, or raise ``ConfigError``."""
-    return load_file(GripperdConfig, path)
+def load_config(path: str | Path, settings: Sequence[Setting] = ()) -> GripperdConfig:
+    """Load and validate a configuration file with the command line's ``--set`` values
+    (``gripperd.config.settings``), or raise ``ConfigError``."""
+    return load_file(GripperdConfig, path, settings)
 
 
-def load_config_text(text: str, source: str = "<string>") -> GripperdConfig:
-    """Load and validate configuration text, or raise ``ConfigError``."""
-    return load_text(GripperdConfig, text, source)
+def load_config_text(
+    text: str, source: str = "<string>", settings: Sequence[Setting] = ()
+) -> GripperdConfig:
+    """Load and validate configuration text (and ``settings``), or raise ``ConfigError``."""
+    return load_text(GripperdConfig, text, source, settings)

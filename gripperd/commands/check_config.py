@@ -10,8 +10,9 @@ import argparse
 import math
 from typing import Any
 
+from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
-from gripperd.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig
 from hal.can.config import describe_budget
 from hal.hot_path import HOT_PATH
 
@@ -26,7 +27,7 @@ def add_parser(sub: Any) -> None:
         epilog="Example: gripperd check-config --config config/sim.yaml "
         "(the positional form, gripperd check-config config/sim.yaml, works too)",
     )
-    p.add_argument("--config", metavar="FILE", help="YAML configuration file")
+    add_config_options(p, required=False)
     p.add_argument("file", nargs="?", metavar="FILE", help="the same, as a positional argument")
     p.set_defaults(handler=handle, parser=p)
 
@@ -75,7 +76,7 @@ def handle(args: argparse.Namespace) -> int:
     if (args.config is None) == (args.file is None):
         args.parser.error("give the configuration file once: --config FILE")  # exits 2
     path = args.config if args.config is not None else args.file
-    cfg = load_config(path)
+    cfg = load_from_args(args, path)
     print(f"{path}: valid")
     for line in describe(cfg):
         print(f"  {line}")

@@ -20,6 +20,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
+from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.config.overrides import with_keys
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime, warn_refusals
@@ -40,7 +41,7 @@ from gripperd.loop.replay import ReplayBackend
 from gripperd.loop.stats import percentile_of_sorted
 from gripperd.loop.tick import ControlTick
 from gripperd.progress import Progress
-from gripperd.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig
 from hal.can.config import can_budget
 
 DEFAULT_SECONDS = 10.0
@@ -65,7 +66,7 @@ def add_parser(sub: Any) -> None:
         epilog="Example: gripperd latency-test --config config/sim.yaml --seconds 600 "
         "--rate 1000 2000 5000  (the longer the better: minutes, under the normal load)",
     )
-    p.add_argument("--config", required=True, help="YAML configuration file")
+    add_config_options(p)
     p.add_argument(
         "--seconds",
         type=float,
@@ -351,7 +352,7 @@ def _measure_all(
 
 
 def handle(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = load_from_args(args)
     rates = _check_args(args, config)
     configure_logging(config.log.level, config.log.format)
     progress = None if args.quiet else Progress("latency-test", args.seconds * len(rates))

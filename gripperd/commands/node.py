@@ -15,9 +15,10 @@ from typing import Any
 import structlog
 
 from gripperd import compose
+from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, GripperdError
 from gripperd.logs import configure_logging
-from gripperd.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig
 from hal.can.config import budget_problems
 from hal.can.protocol import LAYOUTS
 
@@ -73,7 +74,7 @@ def add_parser(sub: Any) -> None:
         epilog="Example: gripperd node --config config/vcan.yaml (the file gripperd run uses "
         "with hal.backend: can)",
     )
-    p.add_argument("--config", required=True, help="YAML configuration file")
+    add_config_options(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.set_defaults(handler=handle)
 
@@ -83,7 +84,7 @@ def handle(args: argparse.Namespace) -> int:
     from hal.can.bus import open_bus  # noqa: PLC0415 - see above
     from hal.node.node import node_receive_ids, serve  # noqa: PLC0415 - see above
 
-    config = load_config(args.config)
+    config = load_from_args(args)
     problems = node_config_problems(config)
     if problems:
         raise NodeConfigError("\n".join(f"{args.config}: {key}: {msg}" for key, msg in problems))

@@ -20,6 +20,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
+from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.daemon.channel import ChannelEnd
 from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
@@ -36,7 +37,7 @@ from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.loop.tick import ControlTick
 from gripperd.scenario.driver import ScenarioDriver
 from gripperd.scenario.format import Scenario, load_scenario
-from gripperd.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig
 from hal.errors import HalError
 from hal.hot_path import HOT_PATH
 
@@ -50,7 +51,7 @@ def add_parser(sub: Any) -> None:
         "every coil off.",
         epilog="Example: gripperd run --config config/sim.yaml --duration 10",
     )
-    p.add_argument("--config", required=True, help="YAML configuration file")
+    add_config_options(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--scenario", default=None, help="closed-loop scenario: timed targets")
     p.add_argument(
@@ -112,6 +113,7 @@ def _run_loop(
     signals: SignalPolicy,
     notifier: Notifier,
     config_path: str,
+    settings: list[str],
     max_ticks: int | None,
 ) -> None:
     """Backend, first positions, real-time set-up, READY, then the loop."""
@@ -131,6 +133,7 @@ def _run_loop(
             rate_hz=config.control.rate_hz,
             hot_path=HOT_PATH.describe(),
             config=config_path,
+            settings=settings,  # the command line's --set, on top of the file
             state=str(daemon.state),
             socket=config.control_socket.path if config.control_socket.enabled else None,
         )
@@ -144,7 +147,7 @@ def _run_loop(
 
 
 def handle(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = load_from_args(args)
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
     signals = SignalPolicy()
@@ -237,7 +240,14 @@ class _Run:
             else round(self.args.duration * config.control.rate_hz)
         )
         _run_loop(
-            config, daemon, loop, self.signals, self.notifier, str(self.args.config), max_ticks
+            config,
+            daemon,
+            loop,
+            self.signals,
+            self.notifier,
+            str(self.args.config),
+            list(self.args.settings),
+            max_ticks,
         )
         return EXIT_FAILURE if daemon.failure is not None else EXIT_OK
 

@@ -25,11 +25,12 @@ from gripperd import compose
 from gripperd.batch.metrics import summarize
 from gripperd.batch.output import trace_columns, write_summary, write_trace
 from gripperd.batch.simulation import BatchParts, SimResult, simulate
+from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.errors import GripperdError
 from gripperd.plot import PlotUnavailableError, plot_trace
 from gripperd.progress import Progress
 from gripperd.scenario.format import Scenario, load_scenario
-from gripperd.schema import GripperdConfig, load_config
+from gripperd.schema import GripperdConfig
 
 #: Exit status of a run whose supervisor latched a fault ("failed while running").
 EXIT_FAULT = 1
@@ -71,7 +72,7 @@ def add_parser(sub: Any) -> None:
         epilog="Example: gripperd simulate --config config/sim.yaml "
         "--scenario config/scenarios/step.yaml --out out/step",
     )
-    p.add_argument("--config", required=True, help="YAML configuration file")
+    add_config_options(p)
     p.add_argument("--scenario", required=True, help="YAML scenario file")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--no-plot", action="store_true", help="do not write plot.png")
@@ -81,7 +82,7 @@ def add_parser(sub: Any) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
-    config = load_config(args.config)
+    config = load_from_args(args)
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     try:

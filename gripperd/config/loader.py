@@ -17,11 +17,13 @@ import math
 import operator
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final, Literal, TypeVar, get_args, get_origin
 
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
+from gripperd.config.settings import Setting, graft, owner
 from gripperd.config.text import octal_text, shorten, value_text, yaml_number
 from gripperd.config.yaml_source import (
     INT,
@@ -62,15 +64,20 @@ class _StopError(GripperdError):
 class _Context:
     """Where values come from, and the problems found so far."""
 
-    def __init__(self, source: str) -> None:
+    def __init__(self, source: str, settings: Sequence[Setting] = ()) -> None:
         self.source = source
+        self.settings = settings  # the command line's --set, grafted into the tree
         self.problems: list[ConfigProblem] = []
         self.lines: dict[str, int] = {}
         self.invalid: set[str] = set()
         self.visits = 0
 
     def problem(self, line: int | None, key_path: str, message: str) -> None:
-        self.problems.append(ConfigProblem(self.source, line, key_path, message))
+        setting = owner(self.settings, key_path) if self.settings else None
+        if setting is None:
+            self.problems.append(ConfigProblem(self.source, line, key_path, message))
+        else:  # the value came from the command line: its problem names the option
+            self.problems.append(ConfigProblem(setting.option, None, key_path, message))
         self.invalid.add(key_path)
         if len(self.problems) >= MAX_COLLECTED:
             raise _StopError(line, f"stopped checking after {MAX_COLLECTED} problems")
@@ -482,10 +489,13 @@ def _report(ctx: _Context) -> list[ConfigProblem]:
     return [*problems[:MAX_PROBLEMS], more]
 
 
-def load_text(cls: type[T], text: str, source: str) -> T:
-    """Validate YAML ``text`` (named ``source`` in errors) into ``cls`` or raise ``ConfigError``."""
+def load_text(cls: type[T], text: str, source: str, settings: Sequence[Setting] = ()) -> T:
+    """Validate YAML ``text`` (named ``source`` in errors), with the command line's
+    ``settings`` grafted in, into ``cls``; or raise ``ConfigError``."""
     node = compose(text, source)
-    ctx = _Context(source)
+    for setting in settings:
+        node = graft(node, setting, source)
+    ctx = _Context(source, settings)
     try:
         obj = _build(ctx, cls, node, "")
     except _StopError as exc:
@@ -496,9 +506,10 @@ def load_text(cls: type[T], text: str, source: str) -> T:
     return obj
 
 
-def load_file(cls: type[T], path: str | Path) -> T:
-    """Read and validate a YAML file; unreadable, huge or special files are a ``ConfigError``."""
-    return load_text(cls, read_text(path), str(path))
+def load_file(cls: type[T], path: str | Path, settings: Sequence[Setting] = ()) -> T:
+    """Read and validate a YAML file (and ``settings``); unreadable, huge or special files
+    are a ``ConfigError``."""
+    return load_text(cls, read_text(path), str(path), settings)
 
 
 def load_file_section(cls: type[T], path: str | Path, key: str) -> T | None:

@@ -1,0 +1,119 @@
+"""``--set KEY=VALUE``: a value given on the command line, checked exactly as the file's.
+
+Each setting is grafted into the file's YAML tree before the tree is validated, so a
+setting takes the same conversions, bounds and cross-key rules as the file, and a problem
+with it names the option instead of a line: ``--set control.rate_hz=-5: control.rate_hz:
+must be >= 100, got -5``.  VALUE is YAML (``1000``, ``sleep``, ``[1, 2]``, ``{seed: 3}``);
+an empty VALUE is null.  A setting replaces the value at its key (a mapping VALUE replaces
+the whole section: set its keys one by one to keep the file's others); later settings of
+one key win over earlier ones and over the file.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Final
+
+from yaml.nodes import MappingNode, Node, ScalarNode
+
+from gripperd.config.text import shorten
+from gripperd.config.yaml_source import MAP, STR, compose
+from gripperd.errors import ConfigError, ConfigProblem
+
+OPTION: Final = "--set"
+#: Longest KEY and VALUE of one setting [characters].
+MAX_KEY_CHARS: Final = 200
+MAX_VALUE_CHARS: Final = 10_000
+#: Most settings on one command line.
+MAX_SETTINGS: Final = 100
+
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    """One ``--set KEY=VALUE``: the dotted ``key`` and its YAML ``text``."""
+
+    key: str
+    text: str
+
+    @property
+    def option(self) -> str:
+        """How the command line said it (the source of its problems)."""
+        return f"{OPTION} {self.key}={shorten(self.text, 60)}"
+
+
+def _refuse(argument: str, message: str) -> ConfigError:
+    return ConfigError([ConfigProblem(f"{OPTION} {shorten(argument, 80)}", None, "", message)])
+
+
+def parse_setting(argument: str) -> Setting:
+    """``KEY=VALUE`` as a ``Setting``, or ``ConfigError`` naming the option."""
+    key, sep, text = argument.partition("=")
+    key = key.strip()
+    if not sep:
+        raise _refuse(argument, "expected KEY=VALUE, e.g. control.rate_hz=1000")
+    if len(key) > MAX_KEY_CHARS or len(text) > MAX_VALUE_CHARS:
+        raise _refuse(
+            argument, f"too long (KEY at most {MAX_KEY_CHARS}, VALUE {MAX_VALUE_CHARS} characters)"
+        )
+    if not _KEY.match(key):
+        raise _refuse(argument, f"{key!r} is not a dotted key such as control.rate_hz")
+    return Setting(key, text)
+
+
+def parse_settings(arguments: Sequence[str]) -> list[Setting]:
+    """Every ``--set`` of a command line (at most ``MAX_SETTINGS``)."""
+    if len(arguments) > MAX_SETTINGS:
+        raise _refuse(arguments[MAX_SETTINGS], f"more than {MAX_SETTINGS} settings")
+    return [parse_setting(a) for a in arguments]
+
+
+def graft(root: Node | None, setting: Setting, source: str) -> MappingNode:
+    """``root`` (the file's tree, ``source``) with ``setting``'s value at its key."""
+    try:
+        value = compose(setting.text if setting.text.strip() else "~", setting.option)  # "": null
+    except ConfigError as exc:  # not YAML: said of the option, without a line of its own
+        raise _refuse(f"{setting.key}={setting.text}", exc.problems[0].message) from None
+    assert value is not None  # "~" composes to a node
+    mark = value.start_mark
+    if root is None:
+        root = MappingNode(MAP, [], mark, mark)
+    if not isinstance(root, MappingNode):
+        raise _refuse(f"{setting.key}={setting.text}", f"{source} is not a mapping of sections")
+    node = root
+    parts = setting.key.split(".")
+    for depth, part in enumerate(parts):
+        here = ".".join(parts[: depth + 1])
+        child = next(
+            (v for k, v in reversed(node.value) if isinstance(k, ScalarNode) and k.value == part),
+            None,
+        )
+        if depth == len(parts) - 1:
+            node.value = [
+                (k, v) for k, v in node.value if not (isinstance(k, ScalarNode) and k.value == part)
+            ]
+            node.value.append((ScalarNode(STR, part, mark, mark), value))
+            return root
+        if child is None:
+            child = MappingNode(MAP, [], mark, mark)
+            node.value.append((ScalarNode(STR, part, mark, mark), child))
+        elif not isinstance(child, MappingNode):
+            line = int(child.start_mark.line) + 1
+            raise _refuse(
+                f"{setting.key}={setting.text}",
+                f"{here} is a value, not a section, in {source}:{line}",
+            )
+        node = child
+    raise AssertionError("unreachable: a key has at least one part")
+
+
+def owner(settings: Sequence[Setting], key_path: str) -> Setting | None:
+    """The last setting that gave ``key_path`` (or a section holding it), if any."""
+    for setting in reversed(settings):
+        key = setting.key
+        if key_path == key or key_path.startswith(key + "."):
+            return setting
+    return None
