@@ -13,8 +13,10 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,6 +25,7 @@ from hal.hot_path import HOT_PATH, PURE_ENV, RECORD_NAME, decide, install
 
 ROOT = Path(__file__).resolve().parent.parent
 SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
+PKGS = ("hal", "hpx")  # the packages of a test tree
 
 
 def _tree(tmp_path: Path, *, compiled: bool = True, tag: str | None = None) -> Path:
@@ -43,11 +46,12 @@ def _tree(tmp_path: Path, *, compiled: bool = True, tag: str | None = None) -> P
         "modules": {"hpx.mod": digest if compiled else None},
     }
     (tmp_path / "hal" / RECORD_NAME).write_text(json.dumps(record))
+    (tmp_path / "hal" / f"_hot__mypyc{SUFFIX}").write_bytes(b"the shared library's stand-in")
     return tmp_path
 
 
 def test_a_record_whose_sources_are_unchanged_runs_compiled(tmp_path: Path) -> None:
-    state = decide(_tree(tmp_path), {})
+    state = decide(_tree(tmp_path), {}, PKGS)
     assert state.compiled
     assert state.reason == ""
     assert state.modules == ("hpx.mod",)
@@ -56,8 +60,8 @@ def test_a_record_whose_sources_are_unchanged_runs_compiled(tmp_path: Path) -> N
 
 def test_gripperd_pure_forces_the_interpreted_modules(tmp_path: Path) -> None:
     root = _tree(tmp_path)
-    assert decide(root, {PURE_ENV: "0"}).compiled
-    state = decide(root, {PURE_ENV: "1"})
+    assert decide(root, {PURE_ENV: "0"}, PKGS).compiled
+    state = decide(root, {PURE_ENV: "1"}, PKGS)
     assert not state.compiled
     assert state.describe() == "interpreted (GRIPPERD_PURE=1)"
 
@@ -65,7 +69,7 @@ def test_gripperd_pure_forces_the_interpreted_modules(tmp_path: Path) -> None:
 def test_a_source_edited_since_the_build_runs_interpreted_and_names_it(tmp_path: Path) -> None:
     root = _tree(tmp_path)
     (root / "hpx" / "mod.py").write_text("WHERE = 'edited'\n")
-    state = decide(root, {})
+    state = decide(root, {}, PKGS)
     assert not state.compiled
     assert state.stale
     assert state.reason.startswith("hpx/mod.py changed since the build")
@@ -74,7 +78,7 @@ def test_a_source_edited_since_the_build_runs_interpreted_and_names_it(tmp_path:
 def test_a_missing_extension_runs_interpreted(tmp_path: Path) -> None:
     root = _tree(tmp_path)
     (root / "hpx" / f"mod{SUFFIX}").unlink()
-    assert not decide(root, {}).compiled
+    assert not decide(root, {}, PKGS).compiled
 
 
 @pytest.mark.parametrize(
@@ -89,7 +93,7 @@ def test_what_was_not_built_for_this_python_runs_interpreted_and_says_why(
     tmp_path: Path, make: Callable[[Path], Path], reason: str
 ) -> None:
     root = make(tmp_path)
-    state = decide(root, {})
+    state = decide(root, {}, PKGS)
     assert not state.compiled
     assert state.reason.startswith(reason)
 
@@ -115,11 +119,40 @@ def test_the_interpreted_modules_load_from_their_sources_ahead_of_the_extension(
     with pytest.raises(ImportError):
         __import__("hpx.mod")
     del sys.modules["hpx"]
-    state = install(root, {PURE_ENV: "1"})
+    state = install(root, {PURE_ENV: "1"}, PKGS)
     assert not state.compiled
     module = __import__("hpx.mod", fromlist=["WHERE"])
     assert module.WHERE == "source"
     assert module.__file__ == str(root / "hpx" / "mod.py")
+
+
+@pytest.mark.parametrize("record", [None, "garbage{", '{"compiled": true}'])
+def test_extensions_without_a_usable_record_are_not_loaded(
+    importable: Path, record: str | None
+) -> None:
+    """No record, or one that cannot be read: whatever the extensions are, the sources run."""
+    root = _tree(importable)
+    path = root / "hal" / RECORD_NAME
+    if record is None:
+        path.unlink()
+    else:
+        path.write_text(record)
+    state = install(root, {}, PKGS)
+    assert not state.compiled
+    assert state.modules == ("hpx.mod",)
+    assert __import__("hpx.mod", fromlist=["WHERE"]).WHERE == "source"
+
+
+def test_an_extension_the_build_did_not_make_runs_interpreted(importable: Path) -> None:
+    """A module taken off the list keeps its old extension in the tree: not trusted."""
+    root = _tree(importable)
+    (root / "hpx" / "other.py").write_text("WHERE = 'source'\n")
+    (root / "hpx" / f"other{SUFFIX}").write_bytes(b"not an ELF file")
+    state = install(root, {}, PKGS)
+    assert not state.compiled
+    assert state.stale
+    assert state.reason.startswith("hpx.other has an extension the build did not make")
+    assert __import__("hpx.other", fromlist=["WHERE"]).WHERE == "source"
 
 
 def test_a_stale_build_is_said_once_on_stderr(
@@ -127,7 +160,7 @@ def test_a_stale_build_is_said_once_on_stderr(
 ) -> None:
     root = _tree(importable)
     (root / "hpx" / "mod.py").write_text("WHERE = 'edited'\n")
-    install(root, {})
+    install(root, {}, PKGS)
     assert capsys.readouterr().err == (
         "gripperd: running the interpreted hot path: hpx/mod.py changed since the build "
         "(rebuild: make venv, or pip install -e .)\n"
@@ -158,38 +191,52 @@ def test_the_suite_runs_the_compiled_hot_path() -> None:
 
     assert str(hal.types.__file__).endswith(SUFFIX)
     assert str(hal.sim.plant.__file__).endswith(SUFFIX)
-    with (ROOT / "pyproject.toml").open("rb") as f:
-        import tomllib  # noqa: PLC0415
+    assert set(HOT_PATH.modules) == set(_listed())
 
-        listed = tomllib.load(f)["tool"]["gripperd"]["compiled"]
-    assert set(HOT_PATH.modules) == set(listed)
 
+#: The controllers compared: the shipped one, and the other coordinates, differentiators
+#: and the integral term (each compiled code path at least once).
+VARIANTS = {
+    "shipped": [],
+    "polar-levant": ["control.coordinates=polar", "estimator.kind=levant"],
+    "fd-integral": ["estimator.kind=filtered_difference", "control.integral_gain_per_s2=400"],
+}
 
 _TRACES = """
 import json, sys
 import numpy as np
 import hal
 from gripperd.commands.simulate import run_scenario
+from gripperd.config.settings import parse_setting
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import load_config
 
-cfg = load_config("config/sim.yaml")
+variants = json.loads(sys.argv[2])
 arrays = {}
-for name in ("step", "circle", "centre", "open_loop"):
-    r = run_scenario(cfg, load_scenario(f"config/scenarios/{name}.yaml"))
-    for field in ("t_s", "tilt", "tilt_meas", "tilt_ref", "tilt_target", "coil"):
-        arrays[f"{name}.{field}"] = getattr(r, field)
+for variant, settings in variants.items():
+    cfg = load_config("config/sim.yaml", [parse_setting(s) for s in settings])
+    for name in ("step", "circle", "centre", "open_loop"):
+        r = run_scenario(cfg, load_scenario(f"config/scenarios/{name}.yaml"))
+        for field in ("t_s", "tilt", "tilt_meas", "tilt_ref", "tilt_target", "coil"):
+            arrays[f"{variant}.{name}.{field}"] = getattr(r, field)
 np.savez(sys.argv[1], **arrays)
-print(json.dumps({"compiled": hal.hot_path.HOT_PATH.compiled}))
+files = {m: sys.modules[m].__file__ for m in json.loads(sys.argv[3])}
+print(json.dumps({"compiled": hal.hot_path.HOT_PATH.compiled, "files": files}))
 """
 
 
-def _traces(out: Path, pure: bool) -> tuple[bool, dict[str, np.ndarray]]:
+def _listed() -> list[str]:
+    with (ROOT / "pyproject.toml").open("rb") as f:
+        listed: list[str] = tomllib.load(f)["tool"]["gripperd"]["compiled"]
+    return listed
+
+
+def _traces(out: Path, pure: bool) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     env = {k: v for k, v in os.environ.items() if k != PURE_ENV}
     if pure:
         env[PURE_ENV] = "1"
     r = subprocess.run(
-        [sys.executable, "-c", _TRACES, str(out)],
+        [sys.executable, "-c", _TRACES, str(out), json.dumps(VARIANTS), json.dumps(_listed())],
         cwd=ROOT,
         env=env,
         capture_output=True,
@@ -198,22 +245,26 @@ def _traces(out: Path, pure: bool) -> tuple[bool, dict[str, np.ndarray]]:
         check=True,
     )
     with np.load(out) as data:
-        return json.loads(r.stdout)["compiled"], {k: data[k] for k in data.files}
+        return json.loads(r.stdout), {k: data[k] for k in data.files}
 
 
 @pytest.mark.process
 @pytest.mark.slow
 def test_compiled_and_interpreted_give_identical_traces(tmp_path: Path) -> None:
-    """Every shipped scenario, every recorded array, bit for bit (docs/hot-path.md says
-    why no tolerance is needed)."""
+    """Every shipped scenario under three controllers, every recorded array, bit for bit
+    (docs/hot-path.md says why no tolerance is needed); each process loaded every listed
+    module as it says (extensions, or sources)."""
     _expect_compiled()
     compiled, fast = _traces(tmp_path / "compiled.npz", pure=False)
     interpreted, slow = _traces(tmp_path / "interpreted.npz", pure=True)
-    assert compiled
-    assert not interpreted
+    assert compiled["compiled"]
+    assert not interpreted["compiled"]
+    assert all(f.endswith(SUFFIX) for f in compiled["files"].values()), compiled["files"]
+    assert all(f.endswith(".py") for f in interpreted["files"].values()), interpreted["files"]
     assert fast.keys() == slow.keys()
-    assert len(fast) == 24
+    assert len(fast) == 3 * 4 * 6
     for key in fast:
         assert fast[key].shape == slow[key].shape, key
         assert np.array_equal(fast[key], slow[key]), key
-    assert fast["circle.coil"].any()  # the runs did something
+    assert fast["shipped.circle.coil"].any()  # the runs did something
+    assert not np.array_equal(fast["shipped.step.tilt"], fast["polar-levant.step.tilt"])
