@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from gripperd.config.settings import MAX_SETTINGS, parse_setting, parse_settings
+from gripperd.config.settings import MAX_SETTINGS, Setting, graft, parse_setting
+from gripperd.config.yaml_source import compose
 from gripperd.control.config import ControlConfig
 from gripperd.errors import ConfigError
 from gripperd.schema import GripperdConfig, load_config_text
@@ -19,7 +20,7 @@ FILE = "control:\n  rate_hz: 2000\n  c_per_s: 60\nhal:\n  backend: sim\n"
 
 
 def _load(*settings: str, text: str = FILE) -> GripperdConfig:
-    return load_config_text(text, "g.yaml", parse_settings(settings))
+    return load_config_text(text, "g.yaml", [parse_setting(s) for s in settings])
 
 
 def _problems(*settings: str, text: str = FILE) -> list[str]:
@@ -53,6 +54,13 @@ def test_a_mapping_value_replaces_the_whole_section() -> None:
         ("control.rate_hz=-5", "--set control.rate_hz=-5: control.rate_hz: must be >= 100"),
         ("control.rat_hz=5", "--set control.rat_hz=5: control.rat_hz: unknown key; did you mean"),
         ("control.rate_hz=", "--set control.rate_hz=: control.rate_hz: must be a number, got "),
+        ("control.rate_hz=#5", "--set control.rate_hz=#5: control.rate_hz: must be a number, got "),
+        ("contrl.rate_hz=1", "--set contrl.rate_hz=1: contrl: unknown key; did you mean 'control'"),
+        (
+            "hal.sim.initial_pose_deg=[[10, 0], [10, 120], [10, x]]",
+            "--set hal.sim.initial_pose_deg=[[10, 0], [10, 120], [10, x]]: "
+            "hal.sim.initial_pose_deg[2][1]: must be a number",
+        ),
         ("control.rate_hz=[1", "--set control.rate_hz=[1: not valid YAML"),
         ("control.rate_hz.x=3", "--set control.rate_hz.x=3: control.rate_hz is a value, not a "),
         ("record.file_mode=0o777", "--set record.file_mode=0o777: record.file_mode: 0777"),
@@ -93,9 +101,59 @@ def test_a_setting_that_is_no_key_value_is_refused(argument: str, problem: str) 
     assert str(info.value).startswith("--set ")
 
 
+def test_a_key_under_a_value_names_where_the_value_came_from() -> None:
+    problems = _problems("control.rate_hz=1000", "control.rate_hz.x=1")
+    assert problems == [
+        "--set control.rate_hz.x=1: control.rate_hz is a value, not a section "
+        "(--set control.rate_hz=1000)"
+    ]
+    assert _problems("control.rate_hz.x=1")[0].endswith("(g.yaml:2)")
+
+
+def test_a_null_section_or_file_takes_settings() -> None:
+    assert _load("hal.sim.seed=3", text="hal: ~\n").hal.sim.seed == 3
+    assert _load("hal.sim.seed=3", text="~\n").hal.sim.seed == 3
+
+
+def test_a_setting_does_not_write_through_an_alias_of_the_file() -> None:
+    """The file's ``b`` is ``a`` (one node, twice): a setting of ``b`` leaves ``a`` alone."""
+    root = compose("a: &x {c: {d: 0}}\nb: *x\n", "g.yaml")
+    origins: dict[str, Setting] = {}
+    new = graft(root, parse_setting("b.c.d=5"), "g.yaml", origins)
+    new = graft(new, parse_setting("b.e=6"), "g.yaml", origins)
+    assert origins.keys() == {"b.c.d", "b.e"}
+    a_node = compose("a: &x {c: {d: 0}}\nb: *x\n", "g.yaml")
+    assert root is not None
+    assert a_node is not None
+    assert str(root.value[0][1]) == str(a_node.value[0][1])  # the file's tree, unchanged
+    b = {k.value: v for k, v in new.value}["b"]
+    assert {k.value for k, _ in b.value} == {"c", "e"}
+
+
+@pytest.mark.process
+def test_a_malformed_setting_is_a_usage_error() -> None:
+    r = _gripperd("check-config", "--config", "config/sim.yaml", "--set", "control.rate_hz")
+    assert r.returncode == 2
+    assert "argument --set: expected KEY=VALUE" in r.stderr
+
+
+@pytest.mark.process
 def test_settings_are_bounded_in_number() -> None:
-    with pytest.raises(ConfigError, match=f"more than {MAX_SETTINGS} settings"):
-        parse_settings([f"hal.sim.seed={i}" for i in range(MAX_SETTINGS + 1)])
+    settings = [arg for i in range(MAX_SETTINGS + 1) for arg in ("--set", f"hal.sim.seed={i}")]
+    r = _gripperd("check-config", "--config", "config/sim.yaml", *settings)
+    assert r.returncode == 2
+    assert f"--set: at most {MAX_SETTINGS} settings" in r.stderr
+
+
+def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "gripperd", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
 
 
 # -- every subcommand that takes a configuration, through its real entry point -------------------

@@ -10,7 +10,7 @@ import argparse
 import math
 from typing import Any
 
-from gripperd.commands.config_options import add_config_options, load_from_args
+from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig
 from hal.can.config import describe_budget
@@ -77,7 +77,8 @@ def handle(args: argparse.Namespace) -> int:
         args.parser.error("give the configuration file once: --config FILE")  # exits 2
     path = args.config if args.config is not None else args.file
     cfg = load_from_args(args, path)
-    print(f"{path}: valid")
+    given = settings_text(args)
+    print(f"{path}{' with --set ' + ', '.join(given) if given else ''}: valid")
     for line in describe(cfg):
         print(f"  {line}")
     return EXIT_OK

@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from gripperd.config.settings import parse_settings
+from gripperd.config.settings import MAX_SETTINGS, Setting, parse_setting
+from gripperd.errors import ConfigError, GripperdError
 from gripperd.schema import GripperdConfig, load_config
 
 SET_HELP = (
@@ -15,14 +16,45 @@ SET_HELP = (
 )
 
 
+def _setting(argument: str) -> Setting:
+    """argparse's type for ``--set``: a malformed one is a usage error (exit status 2)."""
+    try:
+        return parse_setting(argument)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.problems[0].message) from None
+
+
 def add_config_options(p: Any, *, required: bool = True) -> None:
     """``--config FILE`` (``required``) and the repeatable ``--set KEY=VALUE``."""
     p.add_argument("--config", required=required, metavar="FILE", help="YAML configuration file")
     p.add_argument(
-        "--set", dest="settings", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        type=_setting,
+        metavar="KEY=VALUE",
+        help=SET_HELP,
     )
 
 
 def load_from_args(args: argparse.Namespace, path: str | None = None) -> GripperdConfig:
     """The configuration of ``--config`` (or ``path``) with its ``--set`` values."""
-    return load_config(args.config if path is None else path, parse_settings(args.settings))
+    settings: list[Setting] = args.settings
+    if len(settings) > MAX_SETTINGS:
+        raise GripperdError(f"--set: at most {MAX_SETTINGS} settings, got {len(settings)}")
+    return load_config(args.config if path is None else path, settings)
+
+
+def settings_text(args: argparse.Namespace) -> list[str]:
+    """The ``--set`` of the command line as ``KEY=VALUE`` (for logs and summaries)."""
+    return [setting.option.removeprefix("--set ") for setting in args.settings]
+
+
+def source_of(args: argparse.Namespace, key: str) -> str:
+    """Where ``key``'s value came from: the last ``--set`` of it (or of a section holding
+    it), else the file."""
+    for setting in reversed(args.settings):
+        if key == setting.key or key.startswith(setting.key + "."):
+            return str(setting.option)
+    return str(args.config)

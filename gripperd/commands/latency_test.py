@@ -20,7 +20,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.commands.config_options import add_config_options, load_from_args
+from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.config.overrides import with_keys
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime, warn_refusals
@@ -445,6 +445,7 @@ def _result(
         runs_out[-1]["safe"] = period_us >= rec.budget_us
     return {
         "config": str(args.config),
+        "settings": settings_text(args),
         "machine": machine_info(),
         "seconds_per_rate": args.seconds,
         "tick": args.tick,

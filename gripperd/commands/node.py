@@ -15,7 +15,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.commands.config_options import add_config_options, load_from_args
+from gripperd.commands.config_options import add_config_options, load_from_args, source_of
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, GripperdError
 from gripperd.logs import configure_logging
 from gripperd.schema import GripperdConfig
@@ -87,7 +87,9 @@ def handle(args: argparse.Namespace) -> int:
     config = load_from_args(args)
     problems = node_config_problems(config)
     if problems:
-        raise NodeConfigError("\n".join(f"{args.config}: {key}: {msg}" for key, msg in problems))
+        raise NodeConfigError(
+            "\n".join(f"{source_of(args, key)}: {key}: {msg}" for key, msg in problems)
+        )
     configure_logging(config.log.level, config.log.format)
     log = structlog.get_logger("gripperd.node")
     for warning in node_config_warnings(config):

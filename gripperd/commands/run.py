@@ -20,7 +20,7 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.commands.config_options import add_config_options, load_from_args
+from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.daemon.channel import ChannelEnd
 from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
@@ -246,7 +246,7 @@ class _Run:
             self.signals,
             self.notifier,
             str(self.args.config),
-            list(self.args.settings),
+            settings_text(self.args),
             max_ticks,
         )
         return EXIT_FAILURE if daemon.failure is not None else EXIT_OK

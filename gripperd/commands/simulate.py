@@ -25,7 +25,7 @@ from gripperd import compose
 from gripperd.batch.metrics import summarize
 from gripperd.batch.output import trace_columns, write_summary, write_trace
 from gripperd.batch.simulation import BatchParts, SimResult, simulate
-from gripperd.commands.config_options import add_config_options, load_from_args
+from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.errors import GripperdError
 from gripperd.plot import PlotUnavailableError, plot_trace
 from gripperd.progress import Progress
@@ -99,6 +99,7 @@ def handle(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     summary = summarize(result)
     summary["config"] = str(args.config)
+    summary["settings"] = settings_text(args)
     summary["scenario"] = str(args.scenario)
     write_trace(result, out / "trace.csv")
     timing["trace_s"] = time.perf_counter() - t

@@ -64,16 +64,17 @@ class _StopError(GripperdError):
 class _Context:
     """Where values come from, and the problems found so far."""
 
-    def __init__(self, source: str, settings: Sequence[Setting] = ()) -> None:
+    def __init__(self, source: str, origins: dict[str, Setting] | None = None) -> None:
         self.source = source
-        self.settings = settings  # the command line's --set, grafted into the tree
+        # The key paths the command line's --set made or replaced (settings.graft).
+        self.origins = origins or {}
         self.problems: list[ConfigProblem] = []
         self.lines: dict[str, int] = {}
         self.invalid: set[str] = set()
         self.visits = 0
 
     def problem(self, line: int | None, key_path: str, message: str) -> None:
-        setting = owner(self.settings, key_path) if self.settings else None
+        setting = owner(self.origins, key_path) if self.origins else None
         if setting is None:
             self.problems.append(ConfigProblem(self.source, line, key_path, message))
         else:  # the value came from the command line: its problem names the option
@@ -493,9 +494,10 @@ def load_text(cls: type[T], text: str, source: str, settings: Sequence[Setting] 
     """Validate YAML ``text`` (named ``source`` in errors), with the command line's
     ``settings`` grafted in, into ``cls``; or raise ``ConfigError``."""
     node = compose(text, source)
+    origins: dict[str, Setting] = {}
     for setting in settings:
-        node = graft(node, setting, source)
-    ctx = _Context(source, settings)
+        node = graft(node, setting, source, origins)
+    ctx = _Context(source, origins)
     try:
         obj = _build(ctx, cls, node, "")
     except _StopError as exc:

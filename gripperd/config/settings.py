@@ -12,14 +12,13 @@ one key win over earlier ones and over the file.
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 from yaml.nodes import MappingNode, Node, ScalarNode
 
 from gripperd.config.text import shorten
-from gripperd.config.yaml_source import MAP, STR, compose
+from gripperd.config.yaml_source import MAP, NULL, STR, compose
 from gripperd.errors import ConfigError, ConfigProblem
 
 OPTION: Final = "--set"
@@ -64,31 +63,36 @@ def parse_setting(argument: str) -> Setting:
     return Setting(key, text)
 
 
-def parse_settings(arguments: Sequence[str]) -> list[Setting]:
-    """Every ``--set`` of a command line (at most ``MAX_SETTINGS``)."""
-    if len(arguments) > MAX_SETTINGS:
-        raise _refuse(arguments[MAX_SETTINGS], f"more than {MAX_SETTINGS} settings")
-    return [parse_setting(a) for a in arguments]
+def graft(
+    root: Node | None, setting: Setting, source: str, origins: dict[str, Setting]
+) -> MappingNode:
+    """``root`` (the file's tree, ``source``) with ``setting``'s value at its key.
 
-
-def graft(root: Node | None, setting: Setting, source: str) -> MappingNode:
-    """``root`` (the file's tree, ``source``) with ``setting``'s value at its key."""
+    The mappings on the way are copied, not changed (an alias of the file may share one);
+    a null section counts as an empty one.  ``origins`` gets the key paths this setting
+    made or replaced, so that their problems are said of it.
+    """
     try:
-        value = compose(setting.text if setting.text.strip() else "~", setting.option)  # "": null
+        value = compose(setting.text, setting.option)
     except ConfigError as exc:  # not YAML: said of the option, without a line of its own
         raise _refuse(f"{setting.key}={setting.text}", exc.problems[0].message) from None
-    assert value is not None  # "~" composes to a node
+    if value is None:  # empty, or only a comment: null
+        value = compose("~", setting.option)
+        assert value is not None  # "~" composes to a node
     mark = value.start_mark
-    if root is None:
-        root = MappingNode(MAP, [], mark, mark)
-    if not isinstance(root, MappingNode):
+    top = _as_mapping(root, mark)
+    if top is None:
         raise _refuse(f"{setting.key}={setting.text}", f"{source} is not a mapping of sections")
-    node = root
+    node = top
     parts = setting.key.split(".")
     for depth, part in enumerate(parts):
         here = ".".join(parts[: depth + 1])
-        child = next(
-            (v for k, v in reversed(node.value) if isinstance(k, ScalarNode) and k.value == part),
+        index = next(
+            (
+                i
+                for i in range(len(node.value) - 1, -1, -1)
+                if isinstance(node.value[i][0], ScalarNode) and node.value[i][0].value == part
+            ),
             None,
         )
         if depth == len(parts) - 1:
@@ -96,24 +100,43 @@ def graft(root: Node | None, setting: Setting, source: str) -> MappingNode:
                 (k, v) for k, v in node.value if not (isinstance(k, ScalarNode) and k.value == part)
             ]
             node.value.append((ScalarNode(STR, part, mark, mark), value))
-            return root
+            origins[here] = setting
+            return top
+        child = None if index is None else _as_mapping(node.value[index][1], mark)
+        if index is not None and child is None:
+            given = node.value[index][1]
+            by = origins.get(here)
+            where = by.option if by is not None else f"{source}:{int(given.start_mark.line) + 1}"
+            raise _refuse(
+                f"{setting.key}={setting.text}", f"{here} is a value, not a section ({where})"
+            )
         if child is None:
             child = MappingNode(MAP, [], mark, mark)
+            origins[here] = setting
             node.value.append((ScalarNode(STR, part, mark, mark), child))
-        elif not isinstance(child, MappingNode):
-            line = int(child.start_mark.line) + 1
-            raise _refuse(
-                f"{setting.key}={setting.text}",
-                f"{here} is a value, not a section, in {source}:{line}",
-            )
+        else:
+            node.value[index] = (node.value[index][0], child)
         node = child
     raise AssertionError("unreachable: a key has at least one part")
 
 
-def owner(settings: Sequence[Setting], key_path: str) -> Setting | None:
-    """The last setting that gave ``key_path`` (or a section holding it), if any."""
-    for setting in reversed(settings):
-        key = setting.key
-        if key_path == key or key_path.startswith(key + "."):
+def _as_mapping(node: Node | None, mark: Any) -> MappingNode | None:
+    """A copy of ``node`` to change if it is a mapping, an empty one for null (or no
+    node); None for anything else."""
+    if node is None or (isinstance(node, ScalarNode) and node.tag == NULL):
+        return MappingNode(MAP, [], mark, mark)
+    if isinstance(node, MappingNode):
+        return MappingNode(node.tag, list(node.value), node.start_mark, node.end_mark)
+    return None
+
+
+def owner(origins: dict[str, Setting], key_path: str) -> Setting | None:
+    """The setting that gave ``key_path``, or a section or list holding it, if any."""
+    path = key_path
+    while path:
+        setting = origins.get(path)
+        if setting is not None:
             return setting
+        cut = max(path.rfind("."), path.rfind("["))
+        path = path[:cut] if cut > 0 else ""
     return None
