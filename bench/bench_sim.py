@@ -140,6 +140,8 @@ def _best(runs: Sequence[tuple[float, float, float]]) -> tuple[float, float, flo
 
 #: Target of the earlier issues: batch simulation, three fingers at 2 kHz [x real time].
 BATCH_TARGET_X = 20.0
+#: Issue 12's, for the compiled hot path.
+BATCH_COMPILED_TARGET_X = 50.0
 
 
 def batch_speed(rates: Sequence[float], repeats: int) -> list[dict[str, float]]:

@@ -231,9 +231,30 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                 "controller compute, three fingers, median < 30 us",
                 f"{c50:.1f} us",
                 _verdict(ok),
-                "pure-Python controller, ~5 us per finger"
+                f"hot path {_get(sections, 'compute', 'hot_path')}"
                 if ok
                 else "slower than on the development machine: load?",
+            )
+        )
+    pure = _get(sections, "compute", "interpreted")
+    if c50 is not None and pure is not None:
+        ratio = pure["controller"][0] / c50
+        out.append(
+            (
+                "controller, compiled: p50 at least 5x faster than interpreted",
+                f"{ratio:.1f}x ({c50:.1f} against {pure['controller'][0]:.1f} us)",
+                _verdict(ratio >= 5.0),
+                "the same modules, compiled by mypyc (docs/hot-path.md)",
+            )
+        )
+    tick = _get(sections, "compute", "whole_tick_p50_us")
+    if tick is not None:
+        out.append(
+            (
+                "whole tick on sim (ControlTick, supervisor included): p50 under 15 us",
+                f"{tick:.1f} us",
+                _verdict(tick < 15.0),
+                f"hot path {_get(sections, 'compute', 'hot_path')}",
             )
         )
     step = _get(sections, "quality", "target_step")
@@ -273,16 +294,19 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
     closed = _get(sections, "speed", "closed_loop") or []
     two = next((c for c in closed if c["rate_hz"] == 2000.0), None)
     if two is not None:
-        ok = two["best"] >= bench_sim.BATCH_TARGET_X
-        out.append(
-            (
-                "batch >= 20x real time, three fingers at 2 kHz",
-                f"{two['best']:.1f}x",
-                _verdict(ok),
-                "pure-Python plant (~25 us per tick) and controller (~15 us): ~40 us "
-                "per simulated 500 us",
+        pure_speed = _get(sections, "speed", "closed_loop_interpreted") or []
+        pure_two = next((c for c in pure_speed if c["rate_hz"] == 2000.0), None)
+        beside = f"; interpreted {pure_two['best']:.1f}x" if pure_two else ""
+        why = f"hot path {_get(sections, 'speed', 'hot_path')}{beside}"
+        for target in (bench_sim.BATCH_TARGET_X, bench_sim.BATCH_COMPILED_TARGET_X):
+            out.append(
+                (
+                    f"batch >= {target:g}x real time, three fingers at 2 kHz (supervisor included)",
+                    f"{two['best']:.1f}x",
+                    _verdict(two["best"] >= target),
+                    why,
+                )
             )
-        )
     for layout in ("classic", "fd"):
         v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
         e50, e99 = bench_vcan.EARLIER[layout]

@@ -44,7 +44,9 @@ null).  It is checked exactly as the file's keys are, and its problems name the 
 
 A setting replaces the value at its key: a mapping VALUE (`--set 'hal.sim={{seed: 3}}'`)
 replaces the whole section, so set keys one by one to keep the file's others.  The last
-setting of a key wins.  `gripperd run` logs its settings in the `started` event.
+setting of a key wins.  `gripperd run` logs its settings in the `started` event, and
+`simulate` and `latency-test` write them into their summaries.  gripperctl reads
+`control_socket.path` from the file: give it `--socket` for a path set with `--set`.
 
 SI units inside (metres, radians, seconds, newtons); angles of poses are in degrees.
 Every number has a lower and an upper bound (the safety limits' are what the hardware

@@ -35,8 +35,12 @@ def _plan(target: str, venv: Path) -> list[str]:
 def test_make_run_on_a_fresh_machine_installs_no_extras(tmp_path: Path) -> None:
     plan = _plan("run", tmp_path / "venv")
     installs = [line for line in plan if " -m pip install " in line]
-    assert installs[-1].endswith("pip install --quiet -e .")
-    assert not any("[" in line for line in installs), installs  # no extras
+    assert installs[1].endswith("pip install --quiet -e .")  # compiles the hot path
+    # ... and recompiles only where that can help (a source edited since), never here.
+    assert installs[2].startswith("if ")
+    assert "--no-deps -e ." in installs[2]
+    assert not any("optional-dependencies" in line for line in installs), installs  # no extras
+    assert f"{tmp_path / 'venv'}/bin/gripperd --version" in plan  # says what runs
     assert plan[-1] == f"exec {tmp_path / 'venv'}/bin/gripperd run --config config/sim.yaml"
 
 
@@ -56,6 +60,6 @@ def test_make_test_on_a_fresh_machine_installs_the_test_extras(tmp_path: Path) -
 def test_make_run_after_make_test_installs_nothing(tmp_path: Path) -> None:
     venv = tmp_path / "venv"
     venv.mkdir()
-    (venv / ".installed-run").touch()  # both newer than pyproject.toml: up to date
-    (venv / ".installed").touch()
+    for stamp in (".installed-run", ".installed", ".compiled"):
+        (venv / stamp).touch()  # newer than pyproject.toml and every source: up to date
     assert _plan("run", venv) == [f"exec {venv}/bin/gripperd run --config config/sim.yaml"]

@@ -155,7 +155,7 @@ def status_table(status: StatusReply) -> str:
     lines = [
         f"state      {status.state} (backend {status.backend}, up {num(status.uptime_s, '.1f')} s)",
         f"fault      {fault_text(status.fault)}",
-        f"hot path   {status.hot_path}",
+        f"hot path   {status.hot_path or 'not said (a gripperd older than this gripperctl)'}",
         "",
         "  ".join(title.rjust(width) for title, _, width in _COLUMNS) + "  settled",
     ]

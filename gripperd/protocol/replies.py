@@ -193,15 +193,17 @@ class StatusReply:
 
     state: DaemonState = doc("the daemon's state")
     backend: str = doc("the backend's name")
-    hot_path: str = doc(
-        "what runs the tick: compiled (mypyc) or interpreted, and why (docs/hot-path.md)"
-    )
     uptime_s: float = doc("since the loop started")
     fault: FaultStatus | None = doc("the latched fault, null if none")
     fingers: tuple[FingerStatus, ...] = doc("one per finger, in order")
     loop: LoopStatus = doc("the loop's figures")
     recording: RecordingStatus | None = doc("the recording under way or the last one")
     diagnostics: Mapping[str, Any] | None = doc("the backend's diagnostics", None)
+    hot_path: str | None = doc(
+        "what runs the tick: compiled (mypyc) or interpreted, and why (docs/hot-path.md); "
+        "null from a gripperd older than the field",
+        None,
+    )
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if len(self.fingers) != N_FINGERS:
