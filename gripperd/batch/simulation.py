@@ -11,6 +11,7 @@ says which fault latched at which tick.  ``gripperd.commands.simulate`` builds t
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -157,13 +158,24 @@ class BatchTick:
             self.backend.report_fault(str(fault), estop=fault is Fault.ESTOP)
 
     def run(self) -> float:
-        """Open the backend, start from its first measurement, run every tick; wall [s]."""
+        """Open the backend, start from its first measurement, run every tick; wall [s].
+
+        The garbage collector is off while the ticks run: they make no reference cycles,
+        and its passes over the growing record cost time in proportion to it (a run is
+        bounded; the daemon, which runs for days, freezes its start-up objects instead).
+        """
         with self.backend:
             self.tick.start()
             self.driver.start()
-            wall0 = time.perf_counter()
-            self.loop.run(self.ticks)
-            return time.perf_counter() - wall0
+            collecting = gc.isenabled()
+            gc.disable()
+            try:
+                wall0 = time.perf_counter()
+                self.loop.run(self.ticks)
+                return time.perf_counter() - wall0
+            finally:
+                if collecting:
+                    gc.enable()
 
 
 def simulate(
