@@ -3,8 +3,6 @@ the option (gripperd/config/settings.py)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +12,7 @@ from gripperd.config.yaml_source import compose
 from gripperd.control.config import ControlConfig
 from gripperd.errors import ConfigError
 from gripperd.schema import GripperdConfig, load_config_text
+from tests.daemon_harness import run_gripperd
 
 ROOT = Path(__file__).resolve().parent.parent
 FILE = "control:\n  rate_hz: 2000\n  c_per_s: 60\nhal:\n  backend: sim\n"
@@ -132,7 +131,7 @@ def test_a_setting_does_not_write_through_an_alias_of_the_file() -> None:
 
 @pytest.mark.process
 def test_a_malformed_setting_is_a_usage_error() -> None:
-    r = _gripperd("check-config", "--config", "config/sim.yaml", "--set", "control.rate_hz")
+    r = run_gripperd("check-config", "--config", "config/sim.yaml", "--set", "control.rate_hz")
     assert r.returncode == 2
     assert "argument --set: expected KEY=VALUE" in r.stderr
 
@@ -140,20 +139,9 @@ def test_a_malformed_setting_is_a_usage_error() -> None:
 @pytest.mark.process
 def test_settings_are_bounded_in_number() -> None:
     settings = [arg for i in range(MAX_SETTINGS + 1) for arg in ("--set", f"hal.sim.seed={i}")]
-    r = _gripperd("check-config", "--config", "config/sim.yaml", *settings)
+    r = run_gripperd("check-config", "--config", "config/sim.yaml", *settings)
     assert r.returncode == 2
     assert f"--set: at most {MAX_SETTINGS} settings" in r.stderr
-
-
-def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gripperd", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
 
 
 # -- every subcommand that takes a configuration, through its real entry point -------------------
@@ -170,23 +158,7 @@ def _gripperd(*args: str) -> subprocess.CompletedProcess[str]:
 )
 def test_every_subcommand_checks_its_settings(command: list[str], tmp_path: Path) -> None:
     args = [str(tmp_path) if a == "OUT" else a for a in command]
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gripperd",
-            *args,
-            "--config",
-            "config/sim.yaml",
-            "--set",
-            "control.rate_hz=-5",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    r = run_gripperd(*args, "--config", "config/sim.yaml", "--set", "control.rate_hz=-5")
     assert r.returncode == 78, r.stderr
     assert "--set control.rate_hz=-5: control.rate_hz: must be >= 100, got -5" in r.stderr
     assert "Traceback" not in r.stderr
@@ -194,22 +166,16 @@ def test_every_subcommand_checks_its_settings(command: list[str], tmp_path: Path
 
 @pytest.mark.process
 def test_check_config_shows_what_a_setting_changed() -> None:
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gripperd",
-            "check-config",
-            "config/sim.yaml",
-            "--set",
-            "control.rate_hz=1000",
-            "--set",
-            "loop.sleep=sleep",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=True,
+    r = run_gripperd(
+        "check-config",
+        "config/sim.yaml",
+        "--set",
+        "control.rate_hz=1000",
+        "--set",
+        "loop.sleep=sleep",
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(
+        "config/sim.yaml with --set control.rate_hz=1000, loop.sleep=sleep: valid"
     )
     assert "loop           1000 Hz (period 1000 us), sleep strategy sleep" in r.stdout
