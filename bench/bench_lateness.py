@@ -32,13 +32,14 @@ from pathlib import Path
 from typing import Any
 
 from bench.bench_loop import Case, Runner, _timer_slack_ns
-from bench.common import Section, Stopwatch, base_config, machine_line, table, variant
+from bench.common import Section, Stopwatch, base_config, interpreted, machine_line, table, variant
 from gripperd import compose
 from gripperd.daemon.config import RealtimeConfig
 from gripperd.daemon.realtime import RealtimeReport, apply_realtime, undo_realtime
 from gripperd.loop import SleepStrategy
 from gripperd.loop.tick import ControlTick
 from gripperd.schema import GripperdConfig
+from hal.hot_path import HOT_PATH
 from hal.sim.backend import SimBackend
 
 FIFO_PRIORITY = 80
@@ -145,11 +146,15 @@ def _row(case: Case, why: str | None, runner: Runner | None) -> dict[str, Any]:
 
 
 def measure(
-    rates: Sequence[int], seconds: float, block_s: float
+    rates: Sequence[int],
+    seconds: float,
+    block_s: float,
+    cases: list[tuple[Case, str | None]] | None = None,
 ) -> tuple[list[dict[str, Any]], RealtimeReport | None]:
-    """Every case, interleaved; rows as dicts, and the first real-time report."""
+    """Every case (``plan(rates)`` unless given), interleaved; rows as dicts, and the
+    first real-time report."""
     base = base_config()
-    cases = plan(rates)
+    cases = plan(rates) if cases is None else cases
     sims: list[SimLoop] = []
     runners: list[Runner | None] = []
     try:
@@ -165,6 +170,20 @@ def measure(
             sim.backend.close()
     rows = [_row(c, why, r) for (c, why), r in zip(cases, runners, strict=True)]
     return rows, report
+
+
+def default_wait(rate_hz: int, seconds: float, block_s: float) -> dict[str, float]:
+    """The default wait (``sleep_spin`` 500 us, no real-time set-up) at ``rate_hz`` alone:
+    p99 lateness [us] and overruns per 1e5 ticks, for the interpreted figure beside."""
+    rows, _ = measure(
+        [], seconds, block_s, [(Case(rate_hz, "sleep_spin", 500e-6, True, None, False), None)]
+    )
+    row = rows[0]
+    return {
+        "p99_us": row["p99_us"],
+        "overruns_per_1e5": row["overruns_per_1e5"],
+        "ticks": row["ticks"],
+    }
 
 
 HEADER = (
@@ -266,6 +285,21 @@ def section(quick: bool = False, out: Path | None = None) -> Section:
         None,
     )
     best = min(two, key=lambda r: r["p99_us"]) if two else None
+    five = next(
+        (
+            r
+            for r in rows
+            if r["rate_hz"] == 5000
+            and r["strategy"] == "sleep_spin"
+            and r["spin_us"] == 500
+            and not r["realtime"]
+            and not r["note"]
+        ),
+        None,
+    )
+    pure_two: dict[str, float] | None = interpreted(
+        "bench.bench_lateness", "default_wait", 2000, seconds, block
+    )
     lines = [
         f"`ControlTick` on the simulated gripper (what `gripperd run --config config/sim.yaml` "
         f"runs), {seconds:g} s per case in {block:g} s blocks, round-robin over all cases. "
@@ -302,6 +336,21 @@ def section(quick: bool = False, out: Path | None = None) -> Section:
             "label": best["label"],
             "realtime": best["realtime"],
             "p99_us": best["p99_us"],
+        }
+    if five is not None and pure_two is not None:
+        fewer = five["overruns_per_1e5"] < pure_two["overruns_per_1e5"]
+        lines += [
+            "",
+            f"Hot path {HOT_PATH.describe()}.  5 kHz here against 2 kHz interpreted "
+            "(`GRIPPERD_PURE=1`, another process, the default wait alone): overruns per 1e5 "
+            f"ticks {five['overruns_per_1e5']:.0f} against {pure_two['overruns_per_1e5']:.0f}, "
+            f"p99 {five['p99_us']:.1f} against {pure_two['p99_us']:.1f} us: "
+            f"**{'fewer' if fewer else 'not fewer'}**.",
+        ]
+        data["compiled_5khz_vs_interpreted_2khz"] = {
+            "five_khz": {k: five[k] for k in ("p99_us", "overruns_per_1e5", "ticks")},
+            "interpreted_two_khz": pure_two,
+            "fewer": fewer,
         }
     plots = []
     if out is not None and plot(rows, 2000, out / "lateness_2khz.png"):

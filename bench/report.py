@@ -291,6 +291,18 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                 "2-CPU machine, see CPU and steal %); re-measure on a quiet machine",
             )
         )
+    versus = _get(sections, "lateness", "compiled_5khz_vs_interpreted_2khz")
+    if versus is not None:
+        five, pure_two = versus["five_khz"], versus["interpreted_two_khz"]
+        out.append(
+            (
+                "5 kHz loop on sim: fewer overruns than the interpreted 2 kHz loop",
+                f"{five['overruns_per_1e5']:.0f} against {pure_two['overruns_per_1e5']:.0f} "
+                "per 1e5 ticks",
+                _verdict(versus["fewer"]),
+                "default wait, no RT set-up; the interpreted loop in another process",
+            )
+        )
     closed = _get(sections, "speed", "closed_loop") or []
     two = next((c for c in closed if c["rate_hz"] == 2000.0), None)
     if two is not None:
