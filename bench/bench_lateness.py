@@ -29,7 +29,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from bench.bench_loop import Case, Runner, _timer_slack_ns
 from bench.common import Section, Stopwatch, base_config, interpreted, machine_line, table, variant
@@ -172,18 +172,23 @@ def measure(
     return rows, report
 
 
+#: The default wait (``loop.sleep: sleep_spin``, ``loop.spin_s`` 500 us), no RT set-up.
+DEFAULT_WAIT: Final = ("sleep_spin", 500e-6)
+
+
+def default_wait_row(rows: list[dict[str, Any]], rate_hz: int) -> dict[str, Any] | None:
+    """The row of the default wait at ``rate_hz`` without the real-time set-up, if run."""
+    want = (rate_hz, DEFAULT_WAIT[0], DEFAULT_WAIT[1] * 1e6, False, None)
+    keys = ("rate_hz", "strategy", "spin_us", "realtime", "note")
+    return next((r for r in rows if tuple(r[k] for k in keys) == want), None)
+
+
 def default_wait(rate_hz: int, seconds: float, block_s: float) -> dict[str, float]:
-    """The default wait (``sleep_spin`` 500 us, no real-time set-up) at ``rate_hz`` alone:
-    p99 lateness [us] and overruns per 1e5 ticks, for the interpreted figure beside."""
-    rows, _ = measure(
-        [], seconds, block_s, [(Case(rate_hz, "sleep_spin", 500e-6, True, None, False), None)]
-    )
-    row = rows[0]
-    return {
-        "p99_us": row["p99_us"],
-        "overruns_per_1e5": row["overruns_per_1e5"],
-        "ticks": row["ticks"],
-    }
+    """The default wait alone at ``rate_hz``: p99 lateness [us] and overruns per 1e5
+    ticks, for the interpreted figure beside."""
+    case = Case(rate_hz, DEFAULT_WAIT[0], DEFAULT_WAIT[1], True, None, False)
+    row = measure([], seconds, block_s, [(case, None)])[0][0]
+    return {k: row[k] for k in ("p99_us", "overruns_per_1e5", "ticks")}
 
 
 HEADER = (
@@ -276,27 +281,9 @@ def section(quick: bool = False, out: Path | None = None) -> Section:
     applied = "; ".join(f"`{k}`: {v}" for k, v in rt["applied"].items()) or "nothing"
     refused = "; ".join(f"`{k}`: {v}" for k, v in rt["refused"].items()) or "nothing"
     two = [r for r in rows if r["rate_hz"] == 2000 and not r["note"]]
-    default = next(
-        (
-            r
-            for r in two
-            if r["strategy"] == "sleep_spin" and r["spin_us"] == 500 and not r["realtime"]
-        ),
-        None,
-    )
+    default = default_wait_row(rows, 2000)
     best = min(two, key=lambda r: r["p99_us"]) if two else None
-    five = next(
-        (
-            r
-            for r in rows
-            if r["rate_hz"] == 5000
-            and r["strategy"] == "sleep_spin"
-            and r["spin_us"] == 500
-            and not r["realtime"]
-            and not r["note"]
-        ),
-        None,
-    )
+    five = default_wait_row(rows, 5000)
     pure_two: dict[str, float] | None = interpreted(
         "bench.bench_lateness", "default_wait", 2000, seconds, block
     )

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from gripperd.config.settings import MAX_SETTINGS, Setting, parse_setting
+from gripperd.config.settings import MAX_SETTINGS, Setting, owner, parse_setting
 from gripperd.errors import ConfigError, GripperdError
 from gripperd.schema import GripperdConfig, load_config
 
@@ -54,7 +54,5 @@ def settings_text(args: argparse.Namespace) -> list[str]:
 def source_of(args: argparse.Namespace, key: str) -> str:
     """Where ``key``'s value came from: the last ``--set`` of it (or of a section holding
     it), else the file."""
-    for setting in reversed(args.settings):
-        if key == setting.key or key.startswith(setting.key + "."):
-            return str(setting.option)
-    return str(args.config)
+    setting = owner({s.key: s for s in args.settings}, key)  # later settings win
+    return str(args.config) if setting is None else setting.option

@@ -83,41 +83,45 @@ def graft(
     top = _as_mapping(root, mark)
     if top is None:
         raise _refuse(f"{setting.key}={setting.text}", f"{source} is not a mapping of sections")
-    node = top
     parts = setting.key.split(".")
-    for depth, part in enumerate(parts):
+    node = top
+    for depth, part in enumerate(parts[:-1]):
         here = ".".join(parts[: depth + 1])
-        index = next(
-            (
-                i
-                for i in range(len(node.value) - 1, -1, -1)
-                if isinstance(node.value[i][0], ScalarNode) and node.value[i][0].value == part
-            ),
-            None,
-        )
-        if depth == len(parts) - 1:
-            node.value = [
-                (k, v) for k, v in node.value if not (isinstance(k, ScalarNode) and k.value == part)
-            ]
-            node.value.append((ScalarNode(STR, part, mark, mark), value))
-            origins[here] = setting
-            return top
-        child = None if index is None else _as_mapping(node.value[index][1], mark)
-        if index is not None and child is None:
-            given = node.value[index][1]
-            by = origins.get(here)
-            where = by.option if by is not None else f"{source}:{int(given.start_mark.line) + 1}"
-            raise _refuse(
-                f"{setting.key}={setting.text}", f"{here} is a value, not a section ({where})"
-            )
-        if child is None:
+        index = _index(node, part)
+        if index is None:
             child = MappingNode(MAP, [], mark, mark)
             origins[here] = setting
             node.value.append((ScalarNode(STR, part, mark, mark), child))
         else:
-            node.value[index] = (node.value[index][0], child)
+            key_node, given = node.value[index]
+            copy = _as_mapping(given, mark)
+            if copy is None:
+                by = origins.get(here)
+                at = by.option if by is not None else f"{source}:{given.start_mark.line + 1}"
+                raise _refuse(
+                    f"{setting.key}={setting.text}", f"{here} is a value, not a section ({at})"
+                )
+            node.value[index] = (key_node, copy)
+            child = copy
         node = child
-    raise AssertionError("unreachable: a key has at least one part")
+    last = parts[-1]
+    node.value = [(k, v) for k, v in node.value if not _is_key(k, last)]
+    node.value.append((ScalarNode(STR, last, mark, mark), value))
+    origins[setting.key] = setting
+    return top
+
+
+def _is_key(node: Node, name: str) -> bool:
+    return isinstance(node, ScalarNode) and node.value == name
+
+
+def _index(mapping: MappingNode, name: str) -> int | None:
+    """The index of the last entry of ``mapping`` whose key is ``name`` (it wins)."""
+    found = None
+    for i, (key_node, _) in enumerate(mapping.value):
+        if _is_key(key_node, name):
+            found = i
+    return found
 
 
 def _as_mapping(node: Node | None, mark: Any) -> MappingNode | None:
