@@ -2,7 +2,7 @@
 
     python -m bench.bench_quality [--quick] [--workers 2] [--seeds 3] [--out DIR]
 
-Every combination runs ``gripperd.commands.simulate.run_scenario`` (the daemon's tick and
+Every combination runs ``gripperd.compose.run_scenario`` (the daemon's tick and
 supervisor on the simulated gripper and clock, as fast as the machine allows) on
 ``config/sim.yaml``'s plant (coil lag 1 ms, one tick of dead time, LVDT quantisation) with:
 
@@ -59,7 +59,7 @@ from bench.common import (
     variant,
 )
 from gripperd.batch.metrics import summarize_finger
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.scenario.format import Scenario, load_scenario
 from gripperd.schema import GripperdConfig
 

@@ -34,7 +34,7 @@ from bench.common import (
     table,
     variant,
 )
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.scenario.format import load_scenario
 from hal.hot_path import HOT_PATH
 from hal.model.geometry import TORQUE_DIRECTIONS

@@ -16,7 +16,7 @@ import numpy as np
 
 from bench.common import ROOT, base_config, machine_line, table, variant
 from gripperd.batch.metrics import summarize_finger
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import GripperdConfig
 

@@ -8,10 +8,12 @@ hands them out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from gripperd.batch.simulation import BatchParts, SimResult, simulate
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.config import DaemonSetup
 from gripperd.safety.supervisor import Supervisor
@@ -22,6 +24,7 @@ from hal.registry import create_backend
 if TYPE_CHECKING:
     import can
 
+    from gripperd.scenario.format import Scenario
     from gripperd.schema import GripperdConfig
     from hal.node.node import GripperNode
     from hal.sim.backend import SimBackend
@@ -86,3 +89,27 @@ def node(config: GripperdConfig, send: Callable[[can.Message], None]) -> Gripper
     return GripperNode(
         sim_backend(config), config.hal.can, send, summary_interval_s=config.log.status_interval_s
     )
+
+
+def batch_parts(config: GripperdConfig, scenario: Scenario) -> BatchParts:
+    """The components of ``config`` for a batch run: the sim backend (at the scenario's
+    initial pose if it has one), the controller and the daemon's supervisor."""
+    if scenario.initial_pose_deg is not None:
+        sim = dataclasses.replace(config.hal.sim, initial_pose_deg=scenario.initial_pose_deg)
+        config = dataclasses.replace(config, hal=dataclasses.replace(config.hal, sim=sim))
+    return BatchParts(
+        backend=sim_backend(config),
+        controller=controller(config),
+        supervisor=supervisor(config),
+        rate_hz=config.control.rate_hz,
+        c_per_s=config.control.c_per_s,
+    )
+
+
+def run_scenario(
+    config: GripperdConfig,
+    scenario: Scenario,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Simulate ``scenario`` on the simulated gripper of ``config`` (see ``simulate``)."""
+    return simulate(batch_parts(config, scenario), scenario, progress)

@@ -19,7 +19,7 @@ import pytest
 from gripperd import compose
 from gripperd.batch.metrics import polar_deg, summarize
 from gripperd.batch.simulation import SimResult
-from gripperd.commands.simulate import batch_parts, run_scenario
+from gripperd.compose import batch_parts, run_scenario
 from gripperd.config.overrides import with_keys
 from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier

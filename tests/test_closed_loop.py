@@ -14,7 +14,7 @@ import pytest
 
 from gripperd.batch.metrics import summarize_finger, tip_angle_deg
 from gripperd.batch.simulation import SimResult
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.config.overrides import with_keys
 from gripperd.scenario.format import Scenario, ScenarioEvent
 from gripperd.schema import GripperdConfig

@@ -206,7 +206,7 @@ _TRACES = """
 import json, sys
 import numpy as np
 import hal
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.config.settings import parse_setting
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import load_config

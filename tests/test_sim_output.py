@@ -18,7 +18,7 @@ import pytest
 from gripperd import display
 from gripperd.batch.metrics import plane_deg, polar_deg, tip_angle_deg
 from gripperd.batch.output import TRACE_COLUMNS, trace_columns, trace_csv
-from gripperd.commands.simulate import run_scenario
+from gripperd.compose import run_scenario
 from gripperd.plot import defined_phi_deg, figure, unwrap_segments_deg
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import load_config

@@ -1,7 +1,7 @@
 """``gripperd simulate``: a scenario on the simulated gripper, as fast as the machine allows.
 
-``run_scenario`` wires the configuration's components into the batch run
-(``gripperd.batch.simulation``: the daemon's tick and supervisor on the simulated clock).
+``gripperd.compose.run_scenario`` wires the configuration's components into the batch
+run (``gripperd.batch.simulation``: the daemon's tick and supervisor on the simulated clock).
 Progress goes to stderr while it runs (``gripperd.progress``; ``--quiet`` turns it off).
 The last lines say what each time figure is: the simulated time, the loop's wall time
 (the simulation proper, the realtime factor's denominator) and the whole command's wall
@@ -13,51 +13,23 @@ after the trace, summary and plot are written.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gripperd import compose
 from gripperd.batch.metrics import summarize
 from gripperd.batch.output import trace_columns, write_summary, write_trace
-from gripperd.batch.simulation import BatchParts, SimResult, simulate
 from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
+from gripperd.compose import run_scenario
 from gripperd.errors import GripperdError
 from gripperd.plot import PlotUnavailableError, plot_trace
 from gripperd.progress import Progress
-from gripperd.scenario.format import Scenario, load_scenario
-from gripperd.schema import GripperdConfig
+from gripperd.scenario.format import load_scenario
 
 #: Exit status of a run whose supervisor latched a fault ("failed while running").
 EXIT_FAULT = 1
-
-
-def batch_parts(config: GripperdConfig, scenario: Scenario) -> BatchParts:
-    """The components of ``config`` for a batch run: the sim backend (at the scenario's
-    initial pose if it has one), the controller and the daemon's supervisor."""
-    if scenario.initial_pose_deg is not None:
-        sim = dataclasses.replace(config.hal.sim, initial_pose_deg=scenario.initial_pose_deg)
-        config = dataclasses.replace(config, hal=dataclasses.replace(config.hal, sim=sim))
-    return BatchParts(
-        backend=compose.sim_backend(config),
-        controller=compose.controller(config),
-        supervisor=compose.supervisor(config),
-        rate_hz=config.control.rate_hz,
-        c_per_s=config.control.c_per_s,
-    )
-
-
-def run_scenario(
-    config: GripperdConfig,
-    scenario: Scenario,
-    progress: Callable[[float], None] | None = None,
-) -> SimResult:
-    """Simulate ``scenario`` on the simulated gripper of ``config`` (see ``simulate``)."""
-    return simulate(batch_parts(config, scenario), scenario, progress)
 
 
 def add_parser(sub: Any) -> None:
