@@ -72,12 +72,8 @@ def unwrap_segments_deg(phi_deg: Array, near_deg: Array | None = None) -> Array:
     return out
 
 
-def figure(columns: Columns, fingers: list[int], title: str = "") -> Any:
-    """The matplotlib figure of ``fingers`` (close it with ``matplotlib.pyplot.close``).
-
-    Its axes are five per finger, in the order of this module's docstring.  Raises
-    ``PlotUnavailableError`` without matplotlib.
-    """
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` on the file-only Agg backend, or ``PlotUnavailableError``."""
     try:
         import matplotlib  # noqa: PLC0415 - the optional plot extra
 
@@ -85,6 +81,27 @@ def figure(columns: Columns, fingers: list[int], title: str = "") -> Any:
         import matplotlib.pyplot as plt  # noqa: PLC0415
     except ImportError as exc:
         raise PlotUnavailableError("plots need matplotlib: pip install 'gripperd[plot]'") from exc
+    return plt
+
+
+def png(fig: Any, dpi: int) -> bytes:
+    """``fig`` as PNG bytes; the figure is closed."""
+    plt = pyplot()
+    try:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def figure(columns: Columns, fingers: list[int], title: str = "") -> Any:
+    """The matplotlib figure of ``fingers`` (close it with ``matplotlib.pyplot.close``).
+
+    Its axes are five per finger, in the order of this module's docstring.  Raises
+    ``PlotUnavailableError`` without matplotlib.
+    """
+    plt = pyplot()
     fig, axes = plt.subplots(len(fingers), 5, figsize=(21, 3.4 * len(fingers)), squeeze=False)
     try:
         for row, finger in enumerate(fingers):
@@ -101,15 +118,7 @@ def figure(columns: Columns, fingers: list[int], title: str = "") -> Any:
 
 def figure_png(columns: Columns, fingers: list[int], title: str = "", dpi: int = 80) -> bytes:
     """``figure`` as PNG bytes."""
-    fig = figure(columns, fingers, title)
-    import matplotlib.pyplot as plt  # noqa: PLC0415 - there: figure() has imported it
-
-    try:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
-    finally:
-        plt.close(fig)
-    return buf.getvalue()
+    return png(figure(columns, fingers, title), dpi)
 
 
 def plot_trace(columns: Columns, out: Path, title: str = "") -> None:

@@ -1,4 +1,5 @@
-"""Progress of long work on stderr: ``gripperd latency-test``, ``simulate``, ``gripperctl record``.
+"""Progress of long work on stderr: ``gripperd latency-test``, ``simulate``, ``sweep``,
+``gripperctl record``.
 
 On a terminal, one line rewritten in place (at most every ``TTY_EVERY_S``): what is done
 of the total, the share, and the time left.  Anywhere else (systemd's journal, a log file,
@@ -24,6 +25,8 @@ LOG_MAX_GAP_S: Final = 60.0
 """Longest time without a plain line while the work goes on [s]."""
 LOG_STEP: Final = 0.1
 """A plain line when another tenth of the work is done (within the two gaps above)."""
+BAR_CHARS: Final = 24
+"""Width of the bar drawn for work counted in items (``unit``)."""
 
 
 def duration_text(seconds: float) -> str:
@@ -39,7 +42,8 @@ def duration_text(seconds: float) -> str:
 
 
 class Progress:
-    """Reports ``done`` of ``total`` seconds of work (simulated, measured, recorded).
+    """Reports ``done`` of ``total`` seconds of work (simulated, measured, recorded), or
+    of ``total`` items with ``unit`` (``runs``: a bar, the count and the rate).
 
     ``label`` starts every line (``latency-test``); ``update(done, note)`` reports, and
     decides by itself whether to write; ``close()`` clears the terminal line so that the
@@ -56,8 +60,10 @@ class Progress:
         enabled: bool = True,
         tty: bool | None = None,
         clock: Callable[[], float] = time.monotonic,
+        unit: str = "s",
     ) -> None:
         self.label = label
+        self.unit = unit
         self.total_s = total_s
         self.stream: TextIO = sys.stderr if stream is None else stream
         self.enabled = enabled
@@ -82,6 +88,14 @@ class Progress:
         elapsed = self._clock() - self._t0
         left = elapsed * (total - done_s) / done_s if done_s > 0 else math.inf
         extra = f", {note}" if note else ""
+        if self.unit != "s":
+            filled = round(BAR_CHARS * share)
+            rate = f"{done_s / elapsed:.3g}" if elapsed > 0 and done_s > 0 else "-"
+            return (
+                f"{self.label}: [{'#' * filled}{'.' * (BAR_CHARS - filled)}] "
+                f"{done_s:.0f} / {total:.0f} {self.unit} ({100 * share:.0f} %){extra}, "
+                f"{rate} {self.unit}/s, {duration_text(left)} left"
+            )
         return (
             f"{self.label}: {done_s:.1f} / {total:.1f} s ({100 * share:.0f} %){extra}, "
             f"{duration_text(left)} left"

@@ -33,15 +33,17 @@ _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
 @dataclass(frozen=True, slots=True)
 class Setting:
-    """One ``--set KEY=VALUE``: the dotted ``key`` and its YAML ``text``."""
+    """One ``--set KEY=VALUE``: the dotted ``key`` and its YAML ``text``; ``flag`` is the
+    option that gave it (``gripperd sweep``'s ``--grid`` gives settings too)."""
 
     key: str
     text: str
+    flag: str = OPTION
 
     @property
     def option(self) -> str:
         """How the command line said it (the source of its problems)."""
-        return f"{OPTION} {self.key}={shorten(self.text, 60)}"
+        return f"{self.flag} {self.key}={shorten(self.text, 60)}"
 
 
 def _refuse(argument: str, message: str) -> ConfigError:

@@ -1,0 +1,143 @@
+"""A sweep: runs of one scenario over grid points and seeds, on a pool, into ``DIR``.
+
+``prepare`` loads each grid point's configuration once (the file, its ``--set`` and the
+point's values, validated as ``gripperd simulate`` would; a point that does not load is
+a row with the error for each of its seeds, not a lost sweep).  ``execute`` sends the
+runs not yet in ``results.csv`` to the pool and appends each row as it ends; Ctrl-C
+stops it with what ended kept; the same sweep again resumes.  docs/sweep.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gripperd.config.overrides import with_keys
+from gripperd.config.settings import Setting
+from gripperd.errors import GripperdError
+from gripperd.scenario.format import Scenario
+from gripperd.schema import GripperdConfig, load_config
+from gripperd.sweep.grid import SEED_KEY, Run, point_settings
+from gripperd.sweep.pools import Pool, Task
+from gripperd.sweep.results import STATUS_ERROR, ResultsFile, check_identity
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What is swept: the configuration file and its settings, the scenario, the runs."""
+
+    config_path: str
+    settings: tuple[Setting, ...]
+    scenario_path: str
+    scenario: Scenario
+    keys: tuple[str, ...]
+    runs: tuple[Run, ...]
+
+    def identity(self) -> dict[str, Any]:
+        """What makes two sweeps the same (``sweep.json``): the configuration file's
+        contents and settings, the scenario, the swept keys (not their values or the
+        seeds: a sweep may grow)."""
+        try:
+            text = Path(self.config_path).read_bytes()
+        except OSError as exc:
+            raise GripperdError(f"{self.config_path}: cannot read: {exc.strerror}") from None
+        return {
+            "config": self.config_path,
+            "config_sha256": hashlib.sha256(text).hexdigest(),
+            "settings": [f"{s.key}={s.text}" for s in self.settings],
+            "scenario": self.scenario_path,
+            "scenario_sha256": hashlib.sha256(repr(self.scenario).encode()).hexdigest(),
+            "keys": list(self.keys),
+        }
+
+
+@dataclass
+class Prepared:
+    """Each grid point's configuration, or the problem that stopped it loading."""
+
+    configs: dict[tuple[str, ...], GripperdConfig] = field(default_factory=dict)
+    problems: dict[tuple[str, ...], str] = field(default_factory=dict)
+
+
+def prepare(spec: SweepSpec, on_point: Callable[[int, int], None] | None = None) -> Prepared:
+    """Load every grid point (``on_point(done, total)`` after each)."""
+    out = Prepared()
+    point_list = list(dict.fromkeys(run.point for run in spec.runs))
+    seeds = [run.seed for run in spec.runs]
+    for i, point in enumerate(point_list):
+        settings = [*spec.settings, *point_settings(spec.keys, point)]
+        # The highest seed too: then every seed of the sweep is within hal.sim.seed's bounds.
+        settings.append(Setting(SEED_KEY, str(max(seeds, default=0)), "--seeds"))
+        try:
+            out.configs[point] = load_config(spec.config_path, settings)
+        except GripperdError as exc:
+            out.problems[point] = " ".join(str(exc).split())
+        if on_point is not None:
+            on_point(i + 1, len(point_list))
+    return out
+
+
+def config_for(prepared: Prepared, run: Run) -> GripperdConfig:
+    """The configuration of one run: its grid point's, with its seed."""
+    return with_keys(prepared.configs[run.point], hal={"sim": {"seed": run.seed}})
+
+
+@dataclass
+class Outcome:
+    """How ``execute`` ended."""
+
+    done_before: int  # runs found in results.csv, not run again
+    ran: int = 0  # runs that ended now
+    interrupted: bool = False
+
+
+def execute(
+    spec: SweepSpec,
+    prepared: Prepared,
+    out: Path,
+    pool: Pool,
+    on_row: Callable[[int, int], None] | None = None,
+) -> tuple[ResultsFile, Outcome]:
+    """Run what ``results.csv`` in ``out`` lacks (and its failed runs again) on ``pool``.
+
+    ``on_row(done, total)`` after each row.  Ctrl-C (``KeyboardInterrupt``) cancels the
+    runs not started, lets those in flight end, and returns with ``interrupted`` set.
+    """
+    check_identity(out, spec.identity())
+    results = ResultsFile(out, spec.keys)
+    results.load()
+    wanted = set(spec.runs)
+    keep = [
+        run
+        for run in results.rows
+        if run not in wanted or results.rows[run]["status"] != STATUS_ERROR
+    ]
+    results.start(keep)
+    todo = [run for run in spec.runs if run not in results.rows]
+    outcome = Outcome(done_before=len(spec.runs) - len(todo))
+    for run in todo:  # a grid point that does not load: a row per seed, run by no one
+        problem = prepared.problems.get(run.point)
+        if problem is not None:
+            results.append(run, {"error": f"configuration: {problem}"})
+            outcome.ran += 1
+    tasks: list[Task] = [
+        (i, config_for(prepared, run), spec.scenario)
+        for i, run in enumerate(todo)
+        if run.point in prepared.configs
+    ]
+    total = len(spec.runs)
+    if on_row is not None:
+        on_row(outcome.done_before + outcome.ran, total)
+    try:
+        for tag, row in pool.results(tasks):
+            results.append(todo[tag], row)
+            outcome.ran += 1
+            if on_row is not None:
+                on_row(outcome.done_before + outcome.ran, total)
+    except KeyboardInterrupt:
+        pool.cancel()
+        outcome.interrupted = True
+    return results, outcome
