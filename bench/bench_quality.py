@@ -2,9 +2,11 @@
 
     python -m bench.bench_quality [--quick] [--workers 2] [--seeds 3] [--out DIR]
 
-Every combination runs ``gripperd.compose.run_scenario`` (the daemon's tick and
-supervisor on the simulated gripper and clock, as fast as the machine allows) on
-``config/sim.yaml``'s plant (coil lag 1 ms, one tick of dead time, LVDT quantisation) with:
+Every combination is a run of ``gripperd sweep``'s engine (``gripperd.sweep``: one sweep
+per scenario over the keys of ``KEYS``, its ``results.csv`` in ``OUT/quality_sweeps/``),
+that is ``gripperd simulate``'s run (the daemon's tick and supervisor on the simulated
+gripper and clock, as fast as the machine allows) on ``config/sim.yaml``'s plant (coil
+lag 1 ms, one tick of dead time, LVDT quantisation) with:
 
 * scenarios: ``step`` (config/scenarios/step.yaml, (10, 0) -> (20, 60) deg, 0.6 s),
   ``circle`` (config/scenarios/circle.yaml cut to 1.5 s: the move to the start and one
@@ -32,13 +34,13 @@ coil's dissipation at full force for joules).  Over seeds: mean (min-max).
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import csv
 import dataclasses
 import functools
 import math
-import multiprocessing
+import shutil
 import sys
+import tempfile
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -56,12 +58,12 @@ from bench.common import (
     machine_line,
     spread,
     table,
-    variant,
 )
-from gripperd.batch.metrics import summarize_finger
-from gripperd.compose import run_scenario
 from gripperd.scenario.format import Scenario, load_scenario
 from gripperd.schema import GripperdConfig
+from gripperd.sweep.grid import Run
+from gripperd.sweep.pools import LocalPool
+from gripperd.sweep.sweep import SweepSpec, execute, prepare
 
 #: name -> (file, duration override [s] or None)
 SCENARIOS: dict[str, tuple[Path, float | None]] = {
@@ -162,52 +164,92 @@ def _scenario(name: str) -> Scenario:
     return sc if duration is None else dataclasses.replace(sc, duration_s=duration)
 
 
-def config_of(case: Case) -> GripperdConfig:
+#: The configuration keys the matrix sweeps (``gripperd sweep``'s grid), in a run's order.
+KEYS = (
+    "control.rate_hz",
+    "hal.sim.lvdt_noise_m",
+    "hal.sim.coil_gain_error_max",
+    "control.coordinates",
+    "estimator.kind",
+    "control.integral_gain_per_s2",
+)
+CONFIG = ROOT / "config" / "sim.yaml"
+
+
+def run_of(case: Case) -> Run:
+    """The sweep's run of ``case``: its values as YAML texts, as on a command line."""
     noise, gain = CONDITIONS[case.condition]
-    return variant(
-        _base(),
-        control={
-            "rate_hz": float(case.rate_hz),
-            "coordinates": case.coordinates,
-            "integral_gain_per_s2": INTEGRAL_GAIN if case.integral else 0.0,
-        },
-        estimator={"kind": case.estimator},
-        hal={"sim": {"lvdt_noise_m": noise, "coil_gain_error_max": gain, "seed": case.seed}},
+    values = (
+        str(case.rate_hz),
+        f"{noise:.6e}",  # with a dot: YAML reads 2e-06 as a string
+        f"{gain:.6e}",
+        case.coordinates,
+        case.estimator,
+        f"{INTEGRAL_GAIN if case.integral else 0.0:g}",
     )
+    return Run(values, case.seed)
 
 
-def run_case(case: Case) -> dict[str, Any]:
-    """Simulate ``case``; per-finger figures and the run's speed (runs in a worker)."""
-    cfg = config_of(case)
-    result = run_scenario(cfg, _scenario(case.scenario))
-    fingers = [summarize_finger(result, f) for f in range(result.coil.shape[1])]
-    dt = cfg.control.period_s
-    ff2 = cfg.control.force_fraction**2
-    energy = [float(np.count_nonzero(result.coil[:, f])) * ff2 * dt for f in range(len(fingers))]
+def _result(case: Case, row: dict[str, Any]) -> dict[str, Any]:
+    """One sweep row as this matrix's figures per finger, and the run's speed."""
+    if row.get("error"):
+        raise RuntimeError(f"{case}: {row['error']}")
+    ff2 = _base().control.force_fraction ** 2
+    ticks_s = float(row["ticks"]) / float(case.rate_hz)  # the scenario's ticks times dt
+    per = {
+        name: [row[f"f{f}_{name}"] for f in range(3)]
+        for name in (
+            "settling_time_s",
+            "rms_error_deg",
+            "max_error_deg",
+            "tracking_rms_deg",
+            "switching_rate_hz",
+            "coil_on_fraction",
+        )
+    }
     return {
         "case": case,
-        "settling_s": [f.settling_time_s for f in fingers],
-        "rms_deg": [f.rms_error_deg for f in fingers],
-        "max_deg": [f.max_error_deg for f in fingers],
-        "tracking_rms_deg": [f.tracking_rms_deg for f in fingers],
-        "switching_hz": [f.switching_rate_hz for f in fingers],
-        "energy_s": energy,
-        "realtime_factor": result.realtime_factor,
-        "wall_s": result.wall_s,
+        "settling_s": per["settling_time_s"],
+        "rms_deg": per["rms_error_deg"],
+        "max_deg": per["max_error_deg"],
+        "tracking_rms_deg": per["tracking_rms_deg"],
+        "switching_hz": per["switching_rate_hz"],
+        "energy_s": [on * ticks_s * ff2 for on in per["coil_on_fraction"]],
+        "realtime_factor": row["realtime_factor"],
+        "wall_s": row["wall_s"],
     }
 
 
-def run_all(todo: Sequence[Case], workers: int) -> list[dict[str, Any]]:
-    """Every case, on ``workers`` processes (in this one if 1), in ``todo``'s order."""
-    ordered = sorted(todo, key=lambda c: -c.cost())
-    if workers <= 1:
-        done = [run_case(c) for c in ordered]
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            done = list(pool.map(run_case, ordered, chunksize=4))
-    by_case = {r["case"]: r for r in done}
-    return [by_case[c] for c in todo]
+def run_all(todo: Sequence[Case], workers: int, out: Path) -> list[dict[str, Any]]:
+    """Every case through ``gripperd sweep``'s engine (one sweep per scenario in
+    ``out/<scenario>``, started afresh), on ``workers`` processes, in ``todo``'s order."""
+    by_scenario: dict[str, list[Case]] = defaultdict(list)
+    for case in sorted(todo, key=lambda c: -c.cost()):  # the longest first: no idle tail
+        by_scenario[case.scenario].append(case)
+    done: dict[Case, dict[str, Any]] = {}
+    prepared = None
+    with LocalPool(workers) as pool:
+        for name, group in by_scenario.items():
+            runs = {run_of(c): c for c in group}
+            path, duration = SCENARIOS[name]
+            spec = SweepSpec(
+                str(CONFIG),
+                (),
+                str(path) if duration is None else f"{path} (cut to {duration:g} s)",
+                _scenario(name),
+                KEYS,
+                tuple(runs),
+            )
+            if prepared is None or set(prepared.configs) < {r.point for r in runs}:
+                prepared = prepare(spec)
+            directory = out / name.replace(" ", "_")
+            shutil.rmtree(directory, ignore_errors=True)
+            directory.mkdir(parents=True)
+            results, outcome = execute(spec, prepared, directory, pool)
+            if outcome.interrupted:
+                raise KeyboardInterrupt
+            done.update({runs[run]: _result(runs[run], row) for run, row in results.rows.items()})
+    return [done[c] for c in todo]
 
 
 # -- aggregation -----------------------------------------------------------------------------------
@@ -451,12 +493,15 @@ def section(quick: bool = False, out: Path | None = None, workers: int = 2) -> S
     watch = Stopwatch()
     s = settings(quick)
     todo = cases(s["scenarios"], s["rates"], s["conditions"], s["variants"], s["seeds"])
-    results = run_all(todo, 1 if quick else workers)
+    with tempfile.TemporaryDirectory() as scratch:
+        sweeps = (out if out is not None else Path(scratch)) / "quality_sweeps"
+        results = run_all(todo, 1 if quick else workers, sweeps)
     rows = aggregate(results)
     durations = {name: _scenario(name).duration_s for name in s["scenarios"]}
     lines = [
-        f"{len(todo)} simulations ({len(rows)} rows) on {1 if quick else workers} worker "
-        f"process(es) in {watch.seconds:.0f} s. Scenario lengths: "
+        f"{len(todo)} simulations ({len(rows)} rows) through `gripperd sweep`'s engine, one "
+        "sweep per scenario (`quality_sweeps/<scenario>/results.csv` beside this report), on "
+        f"{1 if quick else workers} worker process(es) in {watch.seconds:.0f} s. Scenario lengths: "
         + ", ".join(f"{k} {v:g} s" for k, v in durations.items())
         + f". Seeds {s['seeds']} for the random conditions, one run for `ideal`. "
         "Each cell is the mean over seeds, (min-max) when they differ; `settled` counts "

@@ -9,6 +9,7 @@ only their config modules (not python-can).
 
 from __future__ import annotations
 
+import functools
 import importlib
 from importlib.metadata import entry_points
 from typing import Any, Final
@@ -25,11 +26,19 @@ BACKENDS: Final[dict[str, str]] = {
 ENTRY_POINT_GROUP: Final = "gripperd.backends"
 
 
+@functools.cache
+def _registered() -> tuple[tuple[str, str], ...]:
+    """The entry points of the group, read once per process: reading them scans every
+    installed distribution (most of a configuration load's time, which a sweep repeats
+    per grid point), and a process does not see packages installed after its start."""
+    return tuple((ep.name, ep.value) for ep in entry_points(group=ENTRY_POINT_GROUP))
+
+
 def available_backends() -> dict[str, str]:
     """Built-in backends plus those registered by installed distributions."""
     found = dict(BACKENDS)
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        found.setdefault(ep.name, ep.value)
+    for name, value in _registered():
+        found.setdefault(name, value)
     return found
 
 
