@@ -22,9 +22,9 @@ from gripperd.schema import GripperdConfig
 CONFIG_HEADER = f"""# gripperd configuration reference
 
 One YAML file configures gripperd (`gripperd run --config FILE`, `gripperd simulate`,
-`gripperd check-config --config FILE`).  Every key is optional: a missing key takes the
-default below.  Unknown keys are errors, so a typo is never silently ignored.  Errors name
-the file, the line and the key path, e.g.
+`gripperd sweep`, `gripperd check-config --config FILE`).  Every key is optional: a
+missing key takes the default below.  Unknown keys are errors, so a typo is never
+silently ignored.  Errors name the file, the line and the key path, e.g.
 
     config/sim.yaml:14: control.rate_hz: must be >= 100, got -5
 
@@ -35,8 +35,8 @@ and a rule about a key the file does not set says so, with the default it checke
 Every gripperd command that reads a file exits with status 78 (`EX_CONFIG`) when the
 file cannot run, 2 on a usage error.
 
-On the command line, `--set KEY=VALUE` (repeatable; `run`, `simulate`, `check-config`,
-`node`, `latency-test`) sets one key on top of the file: KEY is dotted
+On the command line, `--set KEY=VALUE` (repeatable; `run`, `simulate`, `sweep`,
+`check-config`, `node`, `latency-test`) sets one key on top of the file: KEY is dotted
 (`control.rate_hz`, `hal.sim.seed`), VALUE is YAML (`1000`, `sleep`, `[1, 2]`; empty is
 null).  It is checked exactly as the file's keys are, and its problems name the option:
 
@@ -45,7 +45,8 @@ null).  It is checked exactly as the file's keys are, and its problems name the 
 A setting replaces the value at its key: a mapping VALUE (`--set 'hal.sim={{seed: 3}}'`)
 replaces the whole section, so set keys one by one to keep the file's others.  The last
 setting of a key wins.  `gripperd run` logs its settings in the `started` event, and
-`simulate` and `latency-test` write them into their summaries.  gripperctl reads
+`simulate`, `sweep` and `latency-test` write them into their summaries (`gripperd sweep
+--grid KEY=V1,V2` gives a key several values, docs/sweep.md).  gripperctl reads
 `control_socket.path` from the file: give it `--socket` for a path set with `--set`.
 
 SI units inside (metres, radians, seconds, newtons); angles of poses are in degrees.
