@@ -263,12 +263,26 @@ def _wait_for_rows(path: Path, n: int, proc: subprocess.Popen[str], timeout_s: f
 @pytest.mark.slow
 def test_ctrl_c_keeps_what_is_done_and_the_same_sweep_resumes(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
+    # 80 runs of the circle (4000 ticks each): seconds of work, so that the interrupt,
+    # sent as soon as 3 rows are on disk, comes long before the end
     args = [
         *GRIPPERD,
-        *_sweep_args(
-            out, "--grid", "control.c_per_s=40,60", "--seeds", "1-12", "--jobs", "2", "--no-plot"
-        ),
+        "sweep",
+        "--config",
+        CONFIG,
+        "--scenario",
+        "config/scenarios/circle.yaml",
+        "--out",
+        str(out),
+        "--grid",
+        "control.c_per_s=40,60",
+        "--seeds",
+        "1-40",
+        "--jobs",
+        "2",
+        "--no-plot",
     ]
+    total = 80
     proc = subprocess.Popen(
         args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
@@ -278,19 +292,19 @@ def test_ctrl_c_keeps_what_is_done_and_the_same_sweep_resumes(tmp_path: Path) ->
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr
     before = _csv(out / "results.csv")
-    assert 3 <= len(before) < 24
+    assert 3 <= len(before) < total
     assert all(x["status"] == "ok" for x in before)  # whole rows, none cut
-    assert f"interrupted with {len(before)} of 24 runs done" in stderr
+    assert f"interrupted with {len(before)} of {total} runs done" in stderr
     assert "summary.md" in stdout  # the summary of what is done
+    assert f"{len(before)} of {total} runs done" in (out / "summary.md").read_text()
     r = run_gripperd(*args[len(GRIPPERD) :])
     assert r.returncode == 0, r.stderr
     assert f"{len(before)} from an earlier run of this sweep" in r.stdout
     after = _csv(out / "results.csv")
-    assert len(after) == 24
+    assert len(after) == total
     assert after[: len(before)] == before  # kept as they were
-    assert {(x["control.c_per_s"], x["seed"]) for x in after} == {
-        (c, str(s)) for c in ("40", "60") for s in range(1, 13)
-    }
+    runs = {(x["control.c_per_s"], x["seed"]) for x in after}
+    assert runs == {(c, str(s)) for c in ("40", "60") for s in range(1, 41)}
 
 
 @pytest.fixture(scope="module")
