@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -307,6 +308,27 @@ def test_ctrl_c_keeps_what_is_done_and_the_same_sweep_resumes(tmp_path: Path) ->
     assert runs == {(c, str(s)) for c in ("40", "60") for s in range(1, 41)}
 
 
+@pytest.mark.process
+def test_a_progress_bar_on_a_terminal_and_none_with_quiet(tmp_path: Path) -> None:
+    import pexpect  # type: ignore[import-untyped]  # noqa: PLC0415
+
+    argv = _sweep_args(tmp_path / "x", "--grid", "control.c_per_s=40,60", "--no-plot")
+    for quiet in (False, True):
+        child = pexpect.spawn(
+            GRIPPERD[0],
+            [*GRIPPERD[1:], *argv, *(["--quiet"] if quiet else [])],
+            cwd=ROOT,
+            encoding="utf-8",
+            timeout=120,
+        )
+        child.expect(pexpect.EOF)
+        child.close()
+        assert child.exitstatus == 0, child.before
+        bar = re.search(r"\rsweep: \[\.{24}\] 0 / 2 runs \(0 %\), - runs/s, \? left", child.before)
+        assert (bar is None) == quiet, child.before
+        assert "sweep: 2 of 2 runs" in child.before
+
+
 @pytest.fixture(scope="module")
 def dask_scheduler() -> Iterator[str]:
     distributed = pytest.importorskip("distributed")
@@ -339,6 +361,12 @@ def test_the_same_sweep_on_a_local_dask_cluster_gives_the_same_rows(
 
     assert rows("dask") == rows("local")
     assert len(rows("dask")) == 4
+    # the local sweep grows on the cluster: only the new seed's runs go there
+    more = ["--grid", "control.c_per_s=40,80", "--seeds", "1-3", "--no-plot"]
+    grown = run_gripperd(*_sweep_args(tmp_path / "local", *more, "--scheduler", dask_scheduler))
+    assert grown.returncode == 0, grown.stderr
+    assert "sweep: 6 of 6 runs (6 ok, 0 faulted, 0 failed; 4 from an earlier run" in grown.stdout
+    assert len(rows("local")) == 6
 
 
 def test_the_interpreter_is_this_one() -> None:  # the e2e tests run this checkout's gripperd
