@@ -20,7 +20,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,21 +30,31 @@ import yaml
 from bench.common import ROOT, base_config, machine_line, percentiles_us, table
 from gripperd.commands.run import _daemon
 from gripperd.daemon.sdnotify import Notifier
+from gripperd.daemon.service import Daemon
 from gripperd.daemon.shared import SharedRegion
+from gripperd.loop import FixedRateLoop
+from hal.types import N_FINGERS
 from tests.daemon_harness import Client, connect_when_ready
 
 
 def _durations(fn: Callable[[int, float], object], ticks: int, slot: list[int]) -> list[float]:
     """Each call's duration [us]; ``slot`` continues across blocks of the same ``fn``, so
-    its schedule checks see no jump."""
+    its schedule checks see no jump.
+
+    Each call's deadline is ``time.monotonic()`` taken just before it: the clock the
+    daemon's tick checks its write against (``ControlTick.clock``), so that the tick is
+    on time, as in the loop, and not stalled since a deadline of 0.
+    """
     out = [0.0] * ticks
     clock = time.perf_counter_ns
+    deadline = time.monotonic
     k = slot[0]
     gc.disable()
     try:
         for i in range(ticks):
+            due_s = deadline()
             t0 = clock()
-            fn(k + i, 0.0)
+            fn(k + i, due_s)
             out[i] = (clock() - t0) / 1e3
     finally:
         gc.enable()
@@ -51,33 +62,112 @@ def _durations(fn: Callable[[int, float], object], ticks: int, slot: list[int]) 
     return out
 
 
-def tick_costs(ticks: int, blocks: int = 10) -> list[list[object]]:
-    """Per-tick cost with and without the daemon around the tick, in alternating blocks."""
-    rows: list[list[object]] = []
+@dataclass(frozen=True)
+class TickCost:
+    """p50/p99 [us] of ``ControlTick`` alone and of the ``Daemon`` around it, timed in
+    alternating blocks; ``fault`` says why the figures are void (None: they hold)."""
+
+    state: str
+    control_tick_us: tuple[float, float]
+    daemon_us: tuple[float, float]
+    #: The daemon publishes its status every ``publish_every`` ticks: p50 [us] of the
+    #: daemon's ticks that published, and of the others.
+    publish_every: int
+    publishing_p50_us: float
+    quiet_p50_us: float
+    fault: str | None
+
+    @property
+    def added_p50_us(self) -> float:
+        return self.daemon_us[0] - self.control_tick_us[0]
+
+    def row(self) -> list[object]:
+        """A row of ``HEADER``."""
+        if self.fault is not None:
+            return [self.state, *["-"] * (len(HEADER) - 2), f"void: {self.fault}"]
+        b, w = self.control_tick_us, self.daemon_us
+        publishing = f"{self.publishing_p50_us:.1f} / {self.quiet_p50_us:.1f}"
+        return [self.state, b[0], b[1], w[0], w[1], publishing, self.added_p50_us]
+
+
+HEADER = (
+    "state",
+    "ControlTick p50",
+    "p99",
+    "Daemon p50",
+    "p99",
+    "Daemon p50 publishing / not",
+    "added p50",
+)
+
+
+#: Where ``tick_costs`` jogs the three fingers (as ``bench_compute.whole_tick_rows``).
+TARGETS_DEG = tuple((20.0, 60.0 + 120.0 * f) for f in range(N_FINGERS))
+
+
+def tick_costs(
+    ticks: int, blocks: int = 10, states: Sequence[str] = ("enabled", "disabled")
+) -> list[TickCost]:
+    """Per-tick cost with and without the daemon around the tick, in alternating blocks.
+
+    The daemon is ``gripperd run``'s (``_daemon``: the tick's clock ``time.monotonic``)
+    with its loop object attached but not running; no control process (no channel).
+    ``enabled``: enabled and the three fingers jogged to ``TARGETS_DEG``.  At the end the
+    daemon must still be in that state with no fault latched, else the figures are void.
+    """
+    out: list[TickCost] = []
     cfg = base_config()
-    for enabled in (True, False):
+    for state in states:
         shared = SharedRegion(cfg.loop.stats_window, 0)
         daemon = _daemon(cfg, None, None, Notifier(None), shared, None)
+        daemon.loop = FixedRateLoop.from_config(
+            cfg.control.period_s,
+            daemon,
+            cfg.loop,
+            shared_stats=(shared.lateness, shared.compute),
+        )
         tick = daemon.tick
         with tick.backend:
             tick.start()
             daemon.started()
-            if enabled:
+            if state == "enabled":
                 daemon.apply({"cmd": "enable"})
-                for f in range(3):
-                    daemon.apply({"cmd": "jog", "finger": f, "alpha_deg": 20.0, "phi_deg": 60.0})
+                for f, (alpha, phi) in enumerate(TARGETS_DEG):
+                    daemon.apply({"cmd": "jog", "finger": f, "alpha_deg": alpha, "phi_deg": phi})
             bare: list[float] = []
             wrapped: list[float] = []
             bare_slot, daemon_slot = [0], [0]
             for _ in range(blocks):
                 bare += _durations(tick, ticks // blocks, bare_slot)
                 wrapped += _durations(daemon, ticks // blocks, daemon_slot)
+            fault = _void(daemon, state)
             daemon.stopped()
-        b = percentiles_us(bare, 1.0)
-        w = percentiles_us(wrapped, 1.0)
-        state = "enabled" if enabled else "disabled"
-        rows.append([state, b[0], b[1], w[0], w[1], w[0] - b[0]])
-    return rows
+        # Publications at slots 0, every, 2 every, ... (the enable made the next one due).
+        every = daemon._publish_every
+        publishing = [d for i, d in enumerate(wrapped) if i % every == 0]
+        quiet = [d for i, d in enumerate(wrapped) if i % every != 0] or publishing
+        out.append(
+            TickCost(
+                state,
+                percentiles_us(bare, 1.0),
+                percentiles_us(wrapped, 1.0),
+                every,
+                percentiles_us(publishing, 1.0)[0],
+                percentiles_us(quiet, 1.0)[0],
+                fault,
+            )
+        )
+    return out
+
+
+def _void(daemon: Daemon, state: str) -> str | None:
+    """Why a timed daemon is not the one meant (a fault latched, another state), or None."""
+    sup = daemon.tick.supervisor
+    if sup.fault is not None:
+        return f"fault {sup.fault} latched while timing: {sup.message}"
+    if str(daemon.state) != state:
+        return f"the daemon ended {daemon.state}, not {state}"
+    return None
 
 
 def round_trips(seconds: float) -> list[list[object]]:
@@ -217,8 +307,8 @@ def main() -> None:
     print("\nPer tick on sim, three fingers [us]:\n")
     print(
         table(
-            ["state", "ControlTick p50", "p99", "Daemon p50", "p99", "added p50"],
-            tick_costs(args.ticks),
+            HEADER,
+            [c.row() for c in tick_costs(args.ticks)],
         )
     )
     print("\nControl socket round trips against gripperd run at 2 kHz, one client [ms],")

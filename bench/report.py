@@ -34,7 +34,7 @@ from bench import (
     bench_sim,
     bench_vcan,
 )
-from bench.common import ROOT, Section, Stopwatch, table
+from bench.common import ROOT, Section, Stopwatch, ratio, table
 from gripperd.loop.latency import machine_info
 
 #: Section keys in the report's order, with their titles (also what the test checks).
@@ -115,8 +115,8 @@ def _lat(r: dict[str, Any] | None) -> str:
     )
 
 
-def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
-    """(figure, value) rows: the numbers a user chooses a rate and settings from."""
+def _compute_headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """The headline's compute rows: controller, ControlTick, the daemon's tick."""
     rows: list[tuple[str, str]] = []
     c50, c99 = (
         _get(sections, "compute", "controller_p50_us"),
@@ -137,6 +137,20 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
                     f"p50 {r['p50_us']:.1f} us, p99 {r['p99_us']:.1f} us",
                 )
             )
+    daemon = _get(sections, "compute", "daemon_tick_us")
+    if daemon is not None:
+        rows.append(
+            (
+                "whole daemon tick on sim (Daemon around ControlTick, enabled)",
+                f"p50 {daemon[0]:.1f} us, p99 {daemon[1]:.1f} us",
+            )
+        )
+    return rows
+
+
+def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """(figure, value) rows: the numbers a user chooses a rate and settings from."""
+    rows = _compute_headline(sections)
     for label, rt, what in (
         (
             "sleep_spin 500 us",
@@ -216,6 +230,47 @@ def _rms_why(sections: dict[str, Section], step: dict[str, Any]) -> str:
     return text
 
 
+def _daemon_tick_targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
+    """Issue 12's whole daemon tick, and the ControlTick alone that this target used to
+    measure (a figure of its own now)."""
+    if "compute" not in sections or sections["compute"].skipped:
+        return []
+    limit = bench_compute.DAEMON_TICK_TARGET_US
+    pure = _get(sections, "compute", "interpreted") or {}
+    out: list[tuple[str, str, str, str]] = []
+    daemon = _get(sections, "compute", "daemon_tick_us")
+    what = (
+        "whole daemon tick on sim (Daemon around ControlTick, supervisor included): "
+        f"p50 under {limit:g} us"
+    )
+    if daemon is None:
+        out.append((what, "void", "-", str(_get(sections, "compute", "daemon_tick_why"))))
+    else:
+        beside = pure.get("daemon_tick")
+        measured = f"{daemon[0]:.1f} us" + (
+            f" (interpreted {beside[0]:.1f} us, {ratio(daemon[0], beside[0])})" if beside else ""
+        )
+        ok = daemon[0] < limit
+        why = _get(sections, "compute", "daemon_tick_why")
+        out.append((what, measured, _verdict(ok), why if not ok else f"hot path compiled; {why}"))
+    tick = _get(sections, "compute", "whole_tick_p50_us")
+    if tick is not None:
+        beside = pure.get("whole_tick")
+        measured = f"{tick:.1f} us" + (
+            f" (interpreted {beside[0]:.1f} us, {ratio(tick, beside[0])})" if beside else ""
+        )
+        out.append(
+            (
+                f"ControlTick alone on sim (read + supervisor + controller + write): p50 under "
+                f"{limit:g} us (this target's figure before the daemon was included)",
+                measured,
+                _verdict(tick < limit),
+                f"hot path {_get(sections, 'compute', 'hot_path')}",
+            )
+        )
+    return out
+
+
 def _verdict(ok: bool | None) -> str:
     return "-" if ok is None else ("**met**" if ok else "**not met**")
 
@@ -238,25 +293,16 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
         )
     pure = _get(sections, "compute", "interpreted")
     if c50 is not None and pure is not None:
-        ratio = pure["controller"][0] / c50
+        speedup = pure["controller"][0] / c50
         out.append(
             (
                 "controller, compiled: p50 at least 5x faster than interpreted",
-                f"{ratio:.1f}x ({c50:.1f} against {pure['controller'][0]:.1f} us)",
-                _verdict(ratio >= 5.0),
+                f"{speedup:.1f}x ({c50:.1f} against {pure['controller'][0]:.1f} us)",
+                _verdict(speedup >= 5.0),
                 "the same modules, compiled by mypyc (docs/hot-path.md)",
             )
         )
-    tick = _get(sections, "compute", "whole_tick_p50_us")
-    if tick is not None:
-        out.append(
-            (
-                "whole tick on sim (ControlTick, supervisor included): p50 under 15 us",
-                f"{tick:.1f} us",
-                _verdict(tick < 15.0),
-                f"hot path {_get(sections, 'compute', 'hot_path')}",
-            )
-        )
+    out += _daemon_tick_targets(sections)
     step = _get(sections, "quality", "target_step")
     if step:
         out.append(

@@ -77,6 +77,14 @@ def test_sections_have_their_tables(report: Path) -> None:
     for rate in ("| 1000 | sleep | off |", "| 2000 | sleep | on |", "| 5000 | sleep_spin 100 us |"):
         assert rate in text, rate
     assert "Real-time set-up applied: " in text
+    # issue 12: the whole daemon tick, compiled beside interpreted, and its target row
+    assert "| whole daemon tick on sim | Daemon around ControlTick: " in text
+    assert "| whole daemon tick on sim (Daemon around ControlTick) | " in text
+    assert (
+        "| whole daemon tick on sim (Daemon around ControlTick, supervisor included): "
+        "p50 under 15 us | "
+    ) in text
+    assert "| ControlTick alone on sim (read + supervisor + controller + write): " in text
     # quick mode skips the VM and says so
     assert "skipped: --quick" in text
 
