@@ -148,6 +148,37 @@ def _compute_headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
     return rows
 
 
+def _vcan_headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """The headline's VM rows: latency per layout, the FD layout's overruns by cause."""
+    rows: list[tuple[str, str]] = []
+    for layout in ("classic", "fd"):
+        v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
+        if v is not None:
+            rows.append(
+                (
+                    f"CAN {layout} over vcan in the VM, LVDT in -> COMMAND out (1 kHz)",
+                    f"p50 {v[0]:.0f} us, p99 {v[1]:.0f} us",
+                )
+            )
+    fd = _get(sections, "vcan", "fd_control") or {}
+    runs = [(k, fd[k]) for k in ("compiled", "interpreted") if fd.get(k)]
+    if runs:
+        rows.append(
+            (
+                f"CAN fd at {fd['rate_hz']:g} Hz over vcan in the VM, ControlTick on the loop",
+                "; ".join(
+                    f"{k}: {r['overruns']} overruns in {r['ticks']} ticks, "
+                    f"{r['compute']} caused by compute"
+                    for k, r in runs
+                ),
+            )
+        )
+    skipped = _get(sections, "vcan", "skipped")
+    if skipped:
+        rows.append(("CAN over vcan in the VM", skipped.splitlines()[0]))
+    return rows
+
+
 def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
     """(figure, value) rows: the numbers a user chooses a rate and settings from."""
     rows = _compute_headline(sections)
@@ -167,18 +198,7 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
         r = _lateness_row(sections, 2000, label, rt)
         if r is not None:
             rows.append((what, _lat(r)))
-    for layout in ("classic", "fd"):
-        v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
-        if v is not None:
-            rows.append(
-                (
-                    f"CAN {layout} over vcan in the VM, LVDT in -> COMMAND out (1 kHz)",
-                    f"p50 {v[0]:.0f} us, p99 {v[1]:.0f} us",
-                )
-            )
-    skipped = _get(sections, "vcan", "skipped")
-    if skipped:
-        rows.append(("CAN over vcan in the VM", skipped.splitlines()[0]))
+    rows += _vcan_headline(sections)
     closed = _get(sections, "speed", "closed_loop") or []
     if closed:
         rows.append(
@@ -269,6 +289,46 @@ def _daemon_tick_targets(sections: dict[str, Section]) -> list[tuple[str, str, s
             )
         )
     return out
+
+
+def _fd_control_target(sections: dict[str, Section]) -> tuple[str, str, str, str]:
+    """Issue 12: the FD layout at its highest budgeted rate in the VM, overruns by cause."""
+    fd = _get(sections, "vcan", "fd_control")
+    rate = fd["rate_hz"] if fd else bench_vcan.fd_rate_hz()
+    what = (
+        f"CAN FD at its highest budgeted rate ({rate:g} Hz) on vcan in the VM: no overruns "
+        "caused by compute"
+    )
+    if not fd:
+        why = sections["vcan"].skipped or "the vcan section did not run"
+        return what, "skipped", "-", why.splitlines()[0]
+    runs = [(k, fd[k]) for k in ("compiled", "interpreted") if fd.get(k)]
+    measured = "; ".join(
+        f"{k}: {r['compute']} of {r['overruns']} overruns by compute, "
+        f"{r['overruns'] - r['compute']} by waits/scheduling ({r['ticks']} ticks)"
+        for k, r in runs
+    )
+    c = fd.get("compiled")
+    if fd["met"] is None or c is None:
+        why = fd["skipped"] or "the hot path is not compiled here: no compiled run to judge"
+        return what, measured or "-", "-", why.splitlines()[0]
+    period = c["period_us"]
+    if fd["met"]:
+        why = (
+            f"compiled compute p99 {c['compute_us'][1]:.0f} us (max {c['compute_us'][2]:.0f}) "
+            f"against the period {period:.0f} us; every overrun is the VM's I/O and "
+            f"scheduling (UML, one CPU: read + write p50 {c['io_us'][0]:.0f} us, slow system "
+            "calls); behaviour only, not the gripper computer's timing"
+        )
+    else:
+        why = (
+            f"{c['compute']} tick(s) spent more than the period ({period:.0f} us) between the "
+            f"backend's read and write with no preemption seen in the guest (compute max "
+            f"{c['compute_us'][2]:.0f} us, p99 {c['compute_us'][1]:.0f} us): the guest cannot "
+            "see the host deschedule the VM, which then counts as compute here; re-run on a "
+            "quiet host"
+        )
+    return what, measured, _verdict(fd["met"]), why
 
 
 def _verdict(ok: bool | None) -> str:
@@ -365,6 +425,8 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                     why,
                 )
             )
+    if "vcan" in sections:
+        out.append(_fd_control_target(sections))
     for layout in ("classic", "fd"):
         v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
         e50, e99 = bench_vcan.EARLIER[layout]

@@ -85,8 +85,11 @@ def test_sections_have_their_tables(report: Path) -> None:
         "p50 under 15 us | "
     ) in text
     assert "| ControlTick alone on sim (read + supervisor + controller + write): " in text
-    # quick mode skips the VM and says so
+    # quick mode skips the VM and says so, also in issue 12's target row for it
     assert "skipped: --quick" in text
+    assert (
+        "on vcan in the VM: no overruns caused by compute | skipped | - | skipped: --quick"
+    ) in text
 
 
 def test_results_csv_headline_and_plots(report: Path) -> None:
