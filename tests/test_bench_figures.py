@@ -1,10 +1,11 @@
-"""``bench.bench_can_latency``'s overrun classification and the FD layout's rate.
-
-No timing here: synthetic ticks whose causes are known, and the budget's arithmetic.
-"""
+"""What the benchmarks' figures stand on, without timing anything: the overrun
+classification of ``bench.bench_can_latency`` (synthetic ticks whose causes are known),
+the FD layout's rate (the budget's arithmetic), and ``bench.bench_daemon``'s check that
+the daemon it timed was enabled and unfaulted."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 from bench.bench_can_latency import (
@@ -13,6 +14,11 @@ from bench.bench_can_latency import (
     control_config,
     highest_budgeted_rate_hz,
 )
+from bench.bench_daemon import _void
+from bench.common import base_config
+from gripperd.commands.run import _daemon
+from gripperd.daemon.sdnotify import Notifier
+from gripperd.daemon.shared import SharedRegion
 from hal.can.config import budget_problems, can_budget
 
 PERIOD_S = 1e-3
@@ -69,3 +75,20 @@ def test_fd_rate_is_the_highest_the_budget_accepts() -> None:
     slower = replace(can, data_bitrate=2_000_000)
     assert highest_budgeted_rate_hz(slower) < rate
     assert abs(highest_budgeted_rate_hz(slower) - 2484) <= 1  # docs/can-protocol.md
+
+
+def test_a_daemon_that_faulted_while_timed_voids_its_figures() -> None:
+    cfg = base_config()
+    daemon = _daemon(cfg, None, None, Notifier(None), SharedRegion(cfg.loop.stats_window, 0), None)
+    with daemon.tick.backend:
+        daemon.tick.start()
+        daemon.started()
+        daemon.apply({"cmd": "enable"})
+        daemon(0, time.monotonic())
+        assert _void(daemon, "enabled") is None
+        assert _void(daemon, "disabled") == "the daemon ended enabled, not disabled"
+        daemon(1, 0.0)  # the deadline the bench once gave: the tick stalled since then
+        why = _void(daemon, "enabled")
+        daemon.stopped()
+    assert why is not None
+    assert why.startswith("fault stall latched while timing")
