@@ -34,7 +34,7 @@ from bench import (
     bench_sim,
     bench_vcan,
 )
-from bench.common import ROOT, Section, Stopwatch, table
+from bench.common import ROOT, Section, Stopwatch, ratio, table
 from gripperd.loop.latency import machine_info
 
 #: Section keys in the report's order, with their titles (also what the test checks).
@@ -115,8 +115,8 @@ def _lat(r: dict[str, Any] | None) -> str:
     )
 
 
-def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
-    """(figure, value) rows: the numbers a user chooses a rate and settings from."""
+def _compute_headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """The headline's compute rows: controller, ControlTick, the daemon's tick."""
     rows: list[tuple[str, str]] = []
     c50, c99 = (
         _get(sections, "compute", "controller_p50_us"),
@@ -137,6 +137,51 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
                     f"p50 {r['p50_us']:.1f} us, p99 {r['p99_us']:.1f} us",
                 )
             )
+    daemon = _get(sections, "compute", "daemon_tick_us")
+    if daemon is not None:
+        rows.append(
+            (
+                "whole daemon tick on sim (Daemon around ControlTick, enabled)",
+                f"p50 {daemon[0]:.1f} us, p99 {daemon[1]:.1f} us",
+            )
+        )
+    return rows
+
+
+def _vcan_headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """The headline's VM rows: latency per layout, the FD layout's overruns by cause."""
+    rows: list[tuple[str, str]] = []
+    for layout in ("classic", "fd"):
+        v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
+        if v is not None:
+            rows.append(
+                (
+                    f"CAN {layout} over vcan in the VM, LVDT in -> COMMAND out (1 kHz)",
+                    f"p50 {v[0]:.0f} us, p99 {v[1]:.0f} us",
+                )
+            )
+    fd = _get(sections, "vcan", "fd_control") or {}
+    runs = [(k, fd[k]) for k in ("compiled", "interpreted") if fd.get(k)]
+    if runs:
+        rows.append(
+            (
+                f"CAN fd at {fd['rate_hz']:g} Hz over vcan in the VM, ControlTick on the loop",
+                "; ".join(
+                    f"{k}: {r['overruns']} overruns in {r['ticks']} ticks, "
+                    f"{r['compute']} caused by compute"
+                    for k, r in runs
+                ),
+            )
+        )
+    skipped = _get(sections, "vcan", "skipped")
+    if skipped:
+        rows.append(("CAN over vcan in the VM", skipped.splitlines()[0]))
+    return rows
+
+
+def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
+    """(figure, value) rows: the numbers a user chooses a rate and settings from."""
+    rows = _compute_headline(sections)
     for label, rt, what in (
         (
             "sleep_spin 500 us",
@@ -153,18 +198,7 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
         r = _lateness_row(sections, 2000, label, rt)
         if r is not None:
             rows.append((what, _lat(r)))
-    for layout in ("classic", "fd"):
-        v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
-        if v is not None:
-            rows.append(
-                (
-                    f"CAN {layout} over vcan in the VM, LVDT in -> COMMAND out (1 kHz)",
-                    f"p50 {v[0]:.0f} us, p99 {v[1]:.0f} us",
-                )
-            )
-    skipped = _get(sections, "vcan", "skipped")
-    if skipped:
-        rows.append(("CAN over vcan in the VM", skipped.splitlines()[0]))
+    rows += _vcan_headline(sections)
     closed = _get(sections, "speed", "closed_loop") or []
     if closed:
         rows.append(
@@ -216,6 +250,87 @@ def _rms_why(sections: dict[str, Section], step: dict[str, Any]) -> str:
     return text
 
 
+def _daemon_tick_targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
+    """Issue 12's whole daemon tick, and the ControlTick alone that this target used to
+    measure (a figure of its own now)."""
+    if "compute" not in sections or sections["compute"].skipped:
+        return []
+    limit = bench_compute.DAEMON_TICK_TARGET_US
+    pure = _get(sections, "compute", "interpreted") or {}
+    out: list[tuple[str, str, str, str]] = []
+    daemon = _get(sections, "compute", "daemon_tick_us")
+    what = (
+        "whole daemon tick on sim (Daemon around ControlTick, supervisor included): "
+        f"p50 under {limit:g} us"
+    )
+    if daemon is None:
+        out.append((what, "void", "-", str(_get(sections, "compute", "daemon_tick_why"))))
+    else:
+        beside = pure.get("daemon_tick")
+        measured = f"{daemon[0]:.1f} us" + (
+            f" (interpreted {beside[0]:.1f} us, {ratio(daemon[0], beside[0])})" if beside else ""
+        )
+        ok = daemon[0] < limit
+        why = _get(sections, "compute", "daemon_tick_why")
+        out.append((what, measured, _verdict(ok), why if not ok else f"hot path compiled; {why}"))
+    tick = _get(sections, "compute", "whole_tick_p50_us")
+    if tick is not None:
+        beside = pure.get("whole_tick")
+        measured = f"{tick:.1f} us" + (
+            f" (interpreted {beside[0]:.1f} us, {ratio(tick, beside[0])})" if beside else ""
+        )
+        out.append(
+            (
+                f"ControlTick alone on sim (read + supervisor + controller + write): p50 under "
+                f"{limit:g} us (this target's figure before the daemon was included)",
+                measured,
+                _verdict(tick < limit),
+                f"hot path {_get(sections, 'compute', 'hot_path')}",
+            )
+        )
+    return out
+
+
+def _fd_control_target(sections: dict[str, Section]) -> tuple[str, str, str, str]:
+    """Issue 12: the FD layout at its highest budgeted rate in the VM, overruns by cause."""
+    fd = _get(sections, "vcan", "fd_control")
+    rate = fd["rate_hz"] if fd else bench_vcan.fd_rate_hz()
+    what = (
+        f"CAN FD at its highest budgeted rate ({rate:g} Hz) on vcan in the VM: no overruns "
+        "caused by compute"
+    )
+    if not fd:
+        why = sections["vcan"].skipped or "the vcan section did not run"
+        return what, "skipped", "-", why.splitlines()[0]
+    runs = [(k, fd[k]) for k in ("compiled", "interpreted") if fd.get(k)]
+    measured = "; ".join(
+        f"{k}: {r['compute']} of {r['overruns']} overruns by compute, "
+        f"{r['overruns'] - r['compute']} by waits/scheduling ({r['ticks']} ticks)"
+        for k, r in runs
+    )
+    c = fd.get("compiled")
+    if fd["met"] is None or c is None:
+        why = fd["skipped"] or "the hot path is not compiled here: no compiled run to judge"
+        return what, measured or "-", "-", why.splitlines()[0]
+    period = c["period_us"]
+    if fd["met"]:
+        why = (
+            f"compiled compute p99 {c['compute_us'][1]:.0f} us (max {c['compute_us'][2]:.0f}) "
+            f"against the period {period:.0f} us; every overrun is the VM's I/O and "
+            f"scheduling (UML, one CPU: read + write p50 {c['io_us'][0]:.0f} us, slow system "
+            "calls); behaviour only, not the gripper computer's timing"
+        )
+    else:
+        why = (
+            f"{c['compute']} tick(s) spent more than the period ({period:.0f} us) between the "
+            f"backend's read and write with no preemption seen in the guest (compute max "
+            f"{c['compute_us'][2]:.0f} us, p99 {c['compute_us'][1]:.0f} us): the guest cannot "
+            "see the host deschedule the VM, which then counts as compute here; re-run on a "
+            "quiet host"
+        )
+    return what, measured, _verdict(fd["met"]), why
+
+
 def _verdict(ok: bool | None) -> str:
     return "-" if ok is None else ("**met**" if ok else "**not met**")
 
@@ -238,25 +353,16 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
         )
     pure = _get(sections, "compute", "interpreted")
     if c50 is not None and pure is not None:
-        ratio = pure["controller"][0] / c50
+        speedup = pure["controller"][0] / c50
         out.append(
             (
                 "controller, compiled: p50 at least 5x faster than interpreted",
-                f"{ratio:.1f}x ({c50:.1f} against {pure['controller'][0]:.1f} us)",
-                _verdict(ratio >= 5.0),
+                f"{speedup:.1f}x ({c50:.1f} against {pure['controller'][0]:.1f} us)",
+                _verdict(speedup >= 5.0),
                 "the same modules, compiled by mypyc (docs/hot-path.md)",
             )
         )
-    tick = _get(sections, "compute", "whole_tick_p50_us")
-    if tick is not None:
-        out.append(
-            (
-                "whole tick on sim (ControlTick, supervisor included): p50 under 15 us",
-                f"{tick:.1f} us",
-                _verdict(tick < 15.0),
-                f"hot path {_get(sections, 'compute', 'hot_path')}",
-            )
-        )
+    out += _daemon_tick_targets(sections)
     step = _get(sections, "quality", "target_step")
     if step:
         out.append(
@@ -319,6 +425,8 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                     why,
                 )
             )
+    if "vcan" in sections:
+        out.append(_fd_control_target(sections))
     for layout in ("classic", "fd"):
         v = _get(sections, "vcan", f"{layout}_lvdt_cmd_us")
         e50, e99 = bench_vcan.EARLIER[layout]
