@@ -43,8 +43,11 @@ FAULTS: Final = tuple(Fault)
 
 #: How often the loop looks at the command pipe even without a hint [s].
 _POLL_EVERY_S: Final = 0.1
-#: Shortest interval between two publications of the status [s].
-_PUBLISH_EVERY_S: Final = 0.001
+#: Shortest interval between two publications of the status [s] (between them, a change of
+#: state, a fault or a command's reply publishes at once).  A publication costs about 5 us,
+#: a third of a quiet tick: every 5 ms keeps the snapshot fresher than any client reads it
+#: (gripperctl polls at 10 Hz at most) at a tenth of a tick's cost at 2 kHz.
+_PUBLISH_EVERY_S: Final = 0.005
 #: How often the backend's diagnostics go to the control process [s] (a few Hz: they
 #: allocate, and ``status`` shows them; never per tick).
 DIAGNOSTICS_EVERY_S: Final = 0.25
