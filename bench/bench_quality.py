@@ -63,7 +63,8 @@ from gripperd.scenario.format import Scenario, load_scenario
 from gripperd.schema import GripperdConfig
 from gripperd.sweep.grid import Run
 from gripperd.sweep.pools import LocalPool
-from gripperd.sweep.sweep import SweepSpec, execute, prepare
+from gripperd.sweep.sweep import SweepSpec, execute, open_results, prepare
+from gripperd.sweep.task import FINGER_FIGURES, FINGERS
 
 #: name -> (file, duration override [s] or None)
 SCENARIOS: dict[str, tuple[Path, float | None]] = {
@@ -196,17 +197,7 @@ def _result(case: Case, row: dict[str, Any]) -> dict[str, Any]:
         raise RuntimeError(f"{case}: {row['error']}")
     ff2 = _base().control.force_fraction ** 2
     ticks_s = float(row["ticks"]) / float(case.rate_hz)  # the scenario's ticks times dt
-    per = {
-        name: [row[f"f{f}_{name}"] for f in range(3)]
-        for name in (
-            "settling_time_s",
-            "rms_error_deg",
-            "max_error_deg",
-            "tracking_rms_deg",
-            "switching_rate_hz",
-            "coil_on_fraction",
-        )
-    }
+    per = {name: [row[f"f{f}_{name}"] for f in range(FINGERS)] for name in FINGER_FIGURES}
     return {
         "case": case,
         "settling_s": per["settling_time_s"],
@@ -240,14 +231,17 @@ def run_all(todo: Sequence[Case], workers: int, out: Path) -> list[dict[str, Any
                 KEYS,
                 tuple(runs),
             )
-            if prepared is None or set(prepared.configs) < {r.point for r in runs}:
-                prepared = prepare(spec)
+            if prepared is None or not {r.point for r in runs} <= set(prepared.configs):
+                prepared = prepare(spec)  # once: the scenarios share the grid points
             directory = out / name.replace(" ", "_")
             shutil.rmtree(directory, ignore_errors=True)
             directory.mkdir(parents=True)
-            results, outcome = execute(spec, prepared, directory, pool)
+            results = open_results(spec, directory)
+            outcome = execute(spec, prepared, results, pool)
             if outcome.interrupted:
                 raise KeyboardInterrupt
+            if outcome.stopped:
+                raise RuntimeError(outcome.stopped)
             done.update({runs[run]: _result(runs[run], row) for run, row in results.rows.items()})
     return [done[c] for c in todo]
 

@@ -21,6 +21,7 @@ from gripperd.config.overrides import with_keys
 from gripperd.loop.latency import machine_info
 from gripperd.loop.latency import machine_line as _machine_line
 from gripperd.schema import GripperdConfig, load_config
+from gripperd.sweep.summary import spread_text
 from hal.hot_path import HOT_PATH, PURE_ENV
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -85,12 +86,9 @@ def time_calls(fn: Callable[..., object], calls: int, *args: object) -> tuple[fl
 
 
 def spread(values: Sequence[float | None], digits: int = 3) -> str:
-    """``mean (min-max)`` of the values that exist; the mean alone if they all print alike."""
-    vals = [float(v) for v in values if v is not None and math.isfinite(v)]
-    if not vals:
-        return "-"
-    mean, lo, hi = (f"{x:.{digits}g}" for x in (sum(vals) / len(vals), min(vals), max(vals)))
-    return mean if lo == hi else f"{mean} ({lo}-{hi})"
+    """``mean (min-max)`` of the values that exist; the mean alone if they all print alike
+    (``gripperd sweep``'s cells, with fewer digits)."""
+    return spread_text(values, digits)
 
 
 @dataclass

@@ -67,17 +67,20 @@ class Progress:
         self.total_s = total_s
         self.stream: TextIO = sys.stderr if stream is None else stream
         self.enabled = enabled
-        self.tty = _isatty(self.stream) if tty is None else tty
+        self.tty = isatty(self.stream) if tty is None else tty
         self._clock = clock
         self._t0 = self._last_write = 0.0
+        self._base = 0.0  # work done before the clock started (a resumed sweep's rows)
         self.restart()
         self._last_step = 0
         self._drawn = False
         self.lines = 0
         """Lines written (terminal redraws count one each)."""
 
-    def restart(self) -> None:
-        """Count the time from now (the work proper starts after some preparation)."""
+    def restart(self, done_s: float = 0.0) -> None:
+        """Count the time from now (the work proper starts after some preparation), with
+        ``done_s`` already done: the rate and the time left count only what follows."""
+        self._base = done_s
         self._t0 = self._clock()
         self._last_write = self._t0 if not self.tty else -math.inf
 
@@ -86,11 +89,12 @@ class Progress:
         total = self.total_s
         share = min(1.0, done_s / total) if total > 0 else 1.0
         elapsed = self._clock() - self._t0
-        left = elapsed * (total - done_s) / done_s if done_s > 0 else math.inf
+        now_done = done_s - self._base
+        left = elapsed * (total - done_s) / now_done if now_done > 0 else math.inf
         extra = f", {note}" if note else ""
         if self.unit != "s":
             filled = round(BAR_CHARS * share)
-            rate = f"{done_s / elapsed:.3g}" if elapsed > 0 and done_s > 0 else "-"
+            rate = f"{now_done / elapsed:.3g}" if elapsed > 0 and now_done > 0 else "-"
             return (
                 f"{self.label}: [{'#' * filled}{'.' * (BAR_CHARS - filled)}] "
                 f"{done_s:.0f} / {total:.0f} {self.unit} ({100 * share:.0f} %){extra}, "
@@ -137,7 +141,8 @@ class Progress:
         self.lines += 1
 
 
-def _isatty(stream: TextIO) -> bool:
+def isatty(stream: TextIO) -> bool:
+    """Whether ``stream`` is a terminal (False for a closed or odd one)."""
     try:
         return stream.isatty()
     except (AttributeError, ValueError):

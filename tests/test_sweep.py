@@ -16,12 +16,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
 from gripperd.config.settings import Setting
+from gripperd.errors import GripperdError
 from gripperd.progress import Progress
 from gripperd.sweep.grid import (
     MAX_SEED,
@@ -33,7 +34,8 @@ from gripperd.sweep.grid import (
     parse_seeds,
     product,
 )
-from gripperd.sweep.results import ResultsFile, columns
+from gripperd.sweep.pools import DaskPool, SchedulerAddressError
+from gripperd.sweep.results import ResultsFile, check_identity, columns
 from gripperd.sweep.summary import number_text
 from gripperd.sweep.task import FIGURES, HAND_FIGURES
 from tests.daemon_harness import GRIPPERD, ROOT, run_gripperd
@@ -128,6 +130,90 @@ def test_another_sweeps_columns_are_refused(tmp_path: Path) -> None:
     (tmp_path / "results.csv").write_text(",".join(columns(["a.x"])) + "\n")
     with pytest.raises(SweepUsageError, match="another sweep"):
         ResultsFile(tmp_path, ["b.y"]).load()
+
+
+def test_a_line_cut_inside_its_last_number_is_not_a_row(tmp_path: Path) -> None:
+    results = ResultsFile(tmp_path, ["control.c_per_s"])
+    results.start([])
+    results.append(Run(("40",), 1), _row(1.5))
+    whole = results.path.read_text()
+    results.path.write_text(whole + whole.splitlines()[1][:-2])  # "...,1.5" cut to "...,1"
+    again = ResultsFile(tmp_path, ["control.c_per_s"])
+    again.load()
+    assert list(again.rows) == [Run(("40",), 1)]
+
+
+def test_a_row_with_an_unknown_status_is_refused_with_its_line(tmp_path: Path) -> None:
+    results = ResultsFile(tmp_path, ["a.x"])
+    results.start([])
+    results.append(Run(("1",), 1), _row(1.0))
+    results.path.write_text(results.path.read_text().replace(",ok,", ",weird,"))
+    with pytest.raises(GripperdError, match=r"results.csv:2: status 'weird' is not one of"):
+        ResultsFile(tmp_path, ["a.x"]).load()
+
+
+def test_a_figure_that_is_not_a_number_is_kept_as_none_as_the_file_has_it(
+    tmp_path: Path,
+) -> None:
+    results = ResultsFile(tmp_path, ["a.x"])
+    results.start([])
+    results.append(Run(("1",), 1), _row(float("nan")))
+    assert results.rows[Run(("1",), 1)]["rms_error_deg"] is None
+    again = ResultsFile(tmp_path, ["a.x"])
+    again.load()
+    assert again.rows == results.rows
+
+
+def test_a_swept_key_named_like_a_column_is_refused() -> None:
+    with pytest.raises(SweepUsageError, match="--grid status: the name of a column"):
+        columns(["status"])
+
+
+def test_a_directory_is_one_sweeps_at_a_time(tmp_path: Path) -> None:
+    first = ResultsFile(tmp_path, ["a.x"])
+    first.lock()
+    with pytest.raises(SweepUsageError, match="in use by another gripperd sweep"):
+        ResultsFile(tmp_path, ["a.x"]).lock()
+
+
+def test_an_identity_that_is_not_a_mapping_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "sweep.json").write_text("[1]")
+    with pytest.raises(GripperdError, match="not a sweep's identity"):
+        check_identity(tmp_path, {"keys": []})
+
+
+def test_the_paths_are_not_compared_the_contents_are(tmp_path: Path) -> None:
+    same = {"config": "config/sim.yaml", "config_sha256": "a", "keys": ["x"]}
+    check_identity(tmp_path, same)
+    check_identity(tmp_path, {**same, "config": "./config/sim.yaml"})  # the same file
+    with pytest.raises(SweepUsageError, match=r"\(config_sha256 differ\)"):
+        check_identity(tmp_path, {**same, "config_sha256": "b"})
+
+
+def test_a_huge_grid_is_refused_before_any_run_is_made() -> None:
+    axes = [Axis(f"k.x{i}", tuple(str(v) for v in range(1000))) for i in range(3)]
+    with pytest.raises(SweepUsageError, match="1000000000 runs, at most"):
+        product(axes, (1,))
+
+
+@pytest.mark.parametrize(
+    "address", ["", "foo", "http://x:1", "tcp://[::1", "ucx://h:1", "tcp://h:0", "tcp://h:x"]
+)
+def test_a_scheduler_address_is_checked_before_any_connection(address: str) -> None:
+    with pytest.raises(SchedulerAddressError, match="--scheduler"):
+        DaskPool(address)
+    DaskPool("tcp://10.0.0.5:8786")  # no connection until entered
+    DaskPool("tls://scheduler.example:8786")
+
+
+def test_a_resumed_sweeps_rate_counts_only_the_runs_of_this_run() -> None:
+    now = [0.0]
+    p = Progress("sweep", 80, stream=io.StringIO(), tty=True, clock=lambda: now[0], unit="runs")
+    p.restart(70)  # 70 rows from the earlier run
+    now[0] = 5.0
+    text = p.text(75)
+    assert "1 runs/s" in text
+    assert "5 s left" in text
 
 
 # -- the command, end to end ------------------------------------------------------------------
@@ -327,6 +413,168 @@ def test_a_progress_bar_on_a_terminal_and_none_with_quiet(tmp_path: Path) -> Non
         bar = re.search(r"\rsweep: \[\.{24}\] 0 / 2 runs \(0 %\), - runs/s, \? left", child.before)
         assert (bar is None) == quiet, child.before
         assert "sweep: 2 of 2 runs" in child.before
+
+
+def _circle(tmp: Path, duration_s: float) -> Path:
+    """The shipped circle, turning for ``duration_s``: runs of a chosen length."""
+    text = (ROOT / "config" / "scenarios" / "circle.yaml").read_text()
+    path = tmp / f"circle_{duration_s:g}s.yaml"
+    path.write_text(text.replace("duration_s: 2.0", f"duration_s: {duration_s}"))
+    return path
+
+
+def _group_sweep(out: Path, scenario: Path, *extra: str) -> subprocess.Popen[str]:
+    """The sweep in a process group of its own, as a shell's foreground job: a signal to
+    the group reaches its workers too, as Ctrl-C on a terminal does."""
+    args = ["sweep", "--config", CONFIG, "--scenario", str(scenario), "--out", str(out)]
+    return subprocess.Popen(
+        [*GRIPPERD, *args, "--no-plot", *extra],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def _workers(pid: int) -> list[int]:
+    """The sweep's worker processes (spawned interpreters, not the resource tracker)."""
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+    found = []
+    for child in children:
+        try:
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"spawn_main" in cmdline:
+            found.append(int(child))
+    return found
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time of process ``pid`` so far [s] (user + system; 0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def _session_empty(sid: int, timeout_s: float = 20.0) -> bool:
+    """Whether session ``sid`` has no process left within ``timeout_s`` (the resource
+    tracker of multiprocessing ends a moment after the command)."""
+    deadline = time.monotonic() + timeout_s
+    while _session_alive(sid):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def _session_alive(sid: int) -> list[int]:
+    """Processes still in session ``sid``."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[3]) == sid:  # field 6 of stat: the session
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+def _wait_for(
+    what: Callable[[], object], proc: subprocess.Popen[str], timeout_s: float = 120
+) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not what():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, f"not within {timeout_s} s"
+        time.sleep(0.02)
+
+
+@pytest.mark.process
+@pytest.mark.slow
+def test_ctrl_c_on_the_group_keeps_the_runs_in_flight_without_a_traceback(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "sweep"
+    proc = _group_sweep(
+        out,
+        _circle(tmp_path, 10.0),
+        "--grid",
+        "control.c_per_s=40,60",
+        "--seeds",
+        "1-20",
+        "--jobs",
+        "2",
+    )
+    _wait_for(
+        lambda: len(_csv(out / "results.csv")) >= 2 if (out / "results.csv").exists() else False,
+        proc,
+    )
+    rows_at_signal = len(_csv(out / "results.csv"))
+    os.killpg(proc.pid, signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr  # nor from a worker: they ignore Ctrl-C
+    waited = re.search(r"waiting for the (\d+) run\(s\) in flight", stderr)
+    in_flight = int(waited.group(1)) if waited else 0
+    assert in_flight <= 2
+    rows = _csv(out / "results.csv")
+    assert len(rows) >= rows_at_signal + in_flight  # those in flight ended as rows
+    assert all(x["status"] == "ok" for x in rows)
+    assert f"interrupted with {len(rows)} of 40 runs done" in stderr
+    assert _session_empty(proc.pid), _session_alive(proc.pid)
+
+
+@pytest.mark.process
+@pytest.mark.slow
+def test_a_second_ctrl_c_drops_the_runs_in_flight_at_once(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    # runs of minutes: only a stop that does not wait for them can end within the timeout
+    proc = _group_sweep(out, _circle(tmp_path, 3000.0), "--seeds", "1-4", "--jobs", "2")
+    # both workers simulating: more CPU time than starting a worker takes (< 1 s)
+    _wait_for(lambda: len(_workers(proc.pid)) == 2, proc)
+    _wait_for(lambda: min(_cpu_s(w) for w in _workers(proc.pid)) > 2.0, proc)
+    assert proc.stderr is not None
+    os.killpg(proc.pid, signal.SIGINT)
+    line = proc.stderr.readline()  # the first line on stderr says what it waits for
+    assert "sweep: stopping: waiting for the 2 run(s) in flight (Ctrl-C again" in line
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 30
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert "interrupted with 0 of 4 runs done" in stderr
+    assert "0 of 4 runs done" in (out / "summary.md").read_text()
+    assert _session_empty(proc.pid), _session_alive(proc.pid)  # no worker left behind
+
+
+@pytest.mark.process
+@pytest.mark.slow
+def test_a_worker_that_dies_fails_its_run_alone(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    proc = _group_sweep(out, _circle(tmp_path, 20.0), "--seeds", "1-6", "--jobs", "2")
+    _wait_for(lambda: len(_workers(proc.pid)) == 2, proc)
+    victim = _workers(proc.pid)[0]
+    os.kill(victim, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=600)
+    rows = _csv(out / "results.csv")
+    assert len(rows) == 6, stderr  # no run lost
+    failed = [x for x in rows if x["status"] == "error"]
+    # It had its run (it gets one at its start), which fails alone; killed in the instant
+    # between two runs, it had none, and a fresh worker takes the next.
+    assert len(failed) <= 1
+    assert proc.returncode == len(failed), stderr  # 1: a run failed
+    if failed:
+        assert "its process ended with exit status -9" in failed[0]["error"]
+        assert "sweep: 6 of 6 runs (5 ok, 0 faulted, 1 failed" in stdout
 
 
 @pytest.fixture(scope="module")

@@ -12,17 +12,35 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from gripperd.commands.config_options import add_config_options, load_from_args
 from gripperd.errors import EXIT_FAILURE, EXIT_OK, GripperdError
 from gripperd.plot import PlotUnavailableError
-from gripperd.progress import Progress
+from gripperd.progress import Progress, isatty
 from gripperd.scenario.format import load_scenario
-from gripperd.sweep.grid import check_axes, parse_axis, parse_seeds, point_text, product
+from gripperd.sweep.grid import (
+    Axis,
+    Run,
+    SweepUsageError,
+    check_axes,
+    parse_axis,
+    parse_seeds,
+    point_text,
+    product,
+)
 from gripperd.sweep.pools import MAX_JOBS, DaskPool, LocalPool, Pool
-from gripperd.sweep.results import RESULTS, STATUS_ERROR, STATUS_FAULT, STATUS_OK
+from gripperd.sweep.results import (
+    RESULTS,
+    STATUS_ERROR,
+    STATUS_FAULT,
+    STATUS_OK,
+    STATUSES,
+    columns,
+)
 from gripperd.sweep.summary import (
     DEFAULT_RANK,
     SUMMARY,
@@ -31,7 +49,7 @@ from gripperd.sweep.summary import (
     summary_text,
     write_summary,
 )
-from gripperd.sweep.sweep import SweepSpec, execute, prepare
+from gripperd.sweep.sweep import SweepSpec, execute, open_results, prepare
 from gripperd.sweep.task import HAND_FIGURES
 
 EXIT_INTERRUPTED = 130
@@ -110,21 +128,15 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(handler=handle)
 
 
-def _is_terminal() -> bool:
-    try:
-        return sys.stderr.isatty()
-    except (AttributeError, ValueError):
-        return False
-
-
-def handle(args: argparse.Namespace) -> int:
-    t0 = time.monotonic()
+def _spec(args: argparse.Namespace) -> tuple[SweepSpec, list[Axis], tuple[int, ...]]:
+    """The sweep of the command line (usage and configuration errors raised here)."""
     axes = [parse_axis(g) for g in args.grid]
     check_axes(axes, args.settings)
+    keys = tuple(a.key for a in axes)
+    columns(keys)  # a key that clashes with a column: refused before any work
     base = load_from_args(args)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else (base.hal.sim.seed,)
     scenario = load_scenario(args.scenario)
-    keys = tuple(a.key for a in axes)
     spec = SweepSpec(
         str(args.config),
         tuple(args.settings),
@@ -133,12 +145,49 @@ def handle(args: argparse.Namespace) -> int:
         keys,
         tuple(product(axes, seeds)),
     )
+    return spec, axes, seeds
+
+
+def _outputs(
+    args: argparse.Namespace,
+    spec: SweepSpec,
+    axes: list[Axis],
+    seeds: tuple[int, ...],
+    rows: dict[Run, dict[str, Any]],
+    pool: Pool,
+) -> list[str]:
+    """Write summary.md and the plots; the names of the files written."""
     out = Path(args.out)
+    notes = [
+        f"`gripperd sweep` of `{spec.scenario_path}` on `{spec.config_path}`"
+        + "".join(f" `--set {s.key}={s.text}`" for s in spec.settings)
+        + f"; grid {', '.join(f'{a.key} = {list(a.values)}' for a in axes) or 'none'}; "
+        f"seeds {_seeds_text(seeds)}; on {pool.where} ({pool.workers})."
+    ]
+    summary = summary_text(
+        f"Sweep of {spec.scenario_path}", spec.keys, spec.runs, rows, args.rank, notes
+    )
+    _written(out / SUMMARY, lambda path: write_summary(path, summary))
+    written = [RESULTS, SUMMARY]
+    if args.no_plot or not rows:
+        return written
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise GripperdError(f"{out}: cannot create output directory: {exc.strerror}") from None
-    show = not args.quiet and _is_terminal()
+        for i, axis in enumerate(axes):
+            draw = partial(
+                plot_key, keys=spec.keys, axis=i, values=axis.values, runs=spec.runs, rows=rows
+            )
+            _written(out / plot_name(axis.key), draw)
+            written.append(plot_name(axis.key))
+    except PlotUnavailableError as exc:
+        print(f"plots skipped: {exc}", file=sys.stderr)
+    return written
+
+
+def handle(args: argparse.Namespace) -> int:
+    t0 = time.monotonic()
+    spec, axes, seeds = _spec(args)
+    keys = spec.keys
+    show = not args.quiet and isatty(sys.stderr)
     loading = Progress("sweep: loading grid points", 1, enabled=show, unit="points")
     try:
         prepared = prepare(spec, lambda done, total: _count(loading, done, total))
@@ -146,39 +195,43 @@ def handle(args: argparse.Namespace) -> int:
         loading.close()
     for point, problem in prepared.problems.items():
         print(f"sweep: grid point {point_text(keys, point)}: {problem}", file=sys.stderr)
+    if not prepared.configs:
+        raise SweepUsageError("sweep: no grid point has a configuration that loads (above)")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise GripperdError(f"{out}: cannot create output directory: {exc.strerror}") from None
+    results = open_results(spec, out)
     pool: Pool = DaskPool(args.scheduler) if args.scheduler else LocalPool(args.jobs)
     progress = Progress("sweep", len(spec.runs), enabled=show, unit="runs")
+
+    def interrupted(in_flight: int) -> None:
+        progress.close()
+        if in_flight:
+            print(
+                f"sweep: stopping: waiting for the {in_flight} run(s) in flight "
+                "(Ctrl-C again to drop them)",
+                file=sys.stderr,
+                flush=True,
+            )
+
     with pool:
-        progress.restart()
+        progress.restart(len(results.rows.keys() & set(spec.runs)))
         try:
-            results, outcome = execute(
-                spec, prepared, out, pool, lambda done, _total: progress.update(done)
+            outcome = execute(
+                spec,
+                prepared,
+                results,
+                pool,
+                on_row=lambda done, _total: progress.update(done),
+                on_interrupt=interrupted,
             )
         finally:
             progress.close()
     rows = {run: results.rows[run] for run in spec.runs if run in results.rows}
-    tally = {
-        s: sum(1 for r in rows.values() if r["status"] == s)
-        for s in (STATUS_OK, STATUS_FAULT, STATUS_ERROR)
-    }
-    notes = [
-        f"`gripperd sweep` of `{spec.scenario_path}` on `{spec.config_path}`"
-        + "".join(f" `--set {s.key}={s.text}`" for s in spec.settings)
-        + f"; grid {', '.join(f'{a.key} = {list(a.values)}' for a in axes) or 'none'}; "
-        f"seeds {_seeds_text(seeds)}; on {pool.where}."
-    ]
-    write_summary(
-        out / SUMMARY,
-        summary_text(f"Sweep of {spec.scenario_path}", keys, spec.runs, rows, args.rank, notes),
-    )
-    written = [RESULTS, SUMMARY]
-    if not args.no_plot and rows:
-        try:
-            for i, axis in enumerate(axes):
-                plot_key(out / plot_name(axis.key), keys, i, axis.values, list(spec.runs), rows)
-                written.append(plot_name(axis.key))
-        except PlotUnavailableError as exc:
-            print(f"plots skipped: {exc}", file=sys.stderr)
+    tally = {s: sum(1 for r in rows.values() if r["status"] == s) for s in STATUSES}
+    written = _outputs(args, spec, axes, seeds, rows, pool)
     done = len(rows)
     print(
         f"sweep: {done} of {len(spec.runs)} runs ({tally[STATUS_OK]} ok, "
@@ -186,14 +239,30 @@ def handle(args: argparse.Namespace) -> int:
         f"{outcome.done_before} from an earlier run of this sweep) in "
         f"{time.monotonic() - t0:.1f} s on {pool.where}; wrote {', '.join(written)} to {out}"
     )
+    left = len(spec.runs) - done
     if outcome.interrupted:
         print(
             f"sweep: interrupted with {done} of {len(spec.runs)} runs done, kept in "
-            f"{out / RESULTS}; the same command again runs the other {len(spec.runs) - done}",
+            f"{out / RESULTS}; the same command again runs the other {left}",
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
+    if outcome.stopped or left:
+        print(
+            f"sweep: {outcome.stopped or 'the pool stopped'}: {left} of {len(spec.runs)} "
+            "runs not done",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
     return EXIT_FAILURE if tally[STATUS_ERROR] else EXIT_OK
+
+
+def _written(path: Path, write: Callable[[Path], None]) -> None:
+    """``write(path)``, a failure to write said of the path."""
+    try:
+        write(path)
+    except OSError as exc:
+        raise GripperdError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def _count(progress: Progress, done: int, total: int) -> None:

@@ -46,8 +46,8 @@ class Setting:
         return f"{self.flag} {self.key}={shorten(self.text, 60)}"
 
 
-def _refuse(argument: str, message: str) -> ConfigError:
-    return ConfigError([ConfigProblem(f"{OPTION} {shorten(argument, 80)}", None, "", message)])
+def _refuse(argument: str, message: str, flag: str = OPTION) -> ConfigError:
+    return ConfigError([ConfigProblem(f"{flag} {shorten(argument, 80)}", None, "", message)])
 
 
 def parse_setting(argument: str) -> Setting:
@@ -77,14 +77,18 @@ def graft(
     try:
         value = compose(setting.text, setting.option)
     except ConfigError as exc:  # not YAML: said of the option, without a line of its own
-        raise _refuse(f"{setting.key}={setting.text}", exc.problems[0].message) from None
+        raise _refuse(
+            f"{setting.key}={setting.text}", exc.problems[0].message, setting.flag
+        ) from None
     if value is None:  # empty, or only a comment: null
         value = compose("~", setting.option)
         assert value is not None  # "~" composes to a node
     mark = value.start_mark
     top = _as_mapping(root, mark)
     if top is None:
-        raise _refuse(f"{setting.key}={setting.text}", f"{source} is not a mapping of sections")
+        raise _refuse(
+            f"{setting.key}={setting.text}", f"{source} is not a mapping of sections", setting.flag
+        )
     parts = setting.key.split(".")
     node = top
     for depth, part in enumerate(parts[:-1]):
@@ -101,7 +105,9 @@ def graft(
                 by = origins.get(here)
                 at = by.option if by is not None else f"{source}:{given.start_mark.line + 1}"
                 raise _refuse(
-                    f"{setting.key}={setting.text}", f"{here} is a value, not a section ({at})"
+                    f"{setting.key}={setting.text}",
+                    f"{here} is a value, not a section ({at})",
+                    setting.flag,
                 )
             node.value[index] = (key_node, copy)
             child = copy

@@ -9,6 +9,7 @@ run is one grid point (one value per axis, in the axes' order) and one seed
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
@@ -111,11 +112,11 @@ def check_axes(axes: Sequence[Axis], settings: Sequence[Setting]) -> None:
 
 def product(axes: Sequence[Axis], seeds: Sequence[int]) -> list[Run]:
     """Every grid point with every seed: the first axis slowest, the seed fastest."""
+    count = math.prod(len(a.values) for a in axes) * len(seeds)
+    if count > MAX_RUNS:  # counted before any is made: 1000^3 points would not fit
+        raise SweepUsageError(f"--grid x --seeds: {count} runs, at most {MAX_RUNS}")
     points = itertools.product(*(a.values for a in axes))
-    runs = [Run(tuple(p), s) for p in points for s in seeds]
-    if len(runs) > MAX_RUNS:
-        raise SweepUsageError(f"--grid x --seeds: {len(runs)} runs, at most {MAX_RUNS}")
-    return runs
+    return [Run(tuple(p), s) for p in points for s in seeds]
 
 
 def point_settings(keys: Sequence[str], point: Sequence[str]) -> list[Setting]:

@@ -1,53 +1,127 @@
 """Where a sweep's runs execute: local worker processes, or a Dask distributed cluster.
 
 Both pools take ``(tag, config, scenario)`` tasks and yield ``(tag, row)`` as runs end,
-in the order they end; a run whose worker died is a row with the error.  ``cancel()``
-(Ctrl-C) drops the runs not started.  The local pool is the standard library's process
-pool (spawned workers that leave Ctrl-C to the parent); the Dask pool submits the same
-function to the scheduler at ``--scheduler ADDRESS`` (the optional ``cluster`` extra:
-``pip install 'gripperd[cluster]'``).  docs/sweep.md.
+in the order they end.  On Ctrl-C the sweep calls ``cancel()`` (no run starts any more;
+it returns how many are in flight), ``drain()`` (the rows of those, as they end) and, on
+a second Ctrl-C, ``terminate()``.  docs/sweep.md.
+
+The local pool is a small dispatcher over spawned worker processes, one run at a time
+each, rather than the standard library's process pool: it knows which run each worker
+has, so a worker that dies (a crash, the OOM killer) fails that run alone and is
+replaced, and the runs in flight can be waited for or the workers stopped at once.  The
+workers never take Ctrl-C (they start with it blocked: ``gripperd.sweep.interrupts``),
+so a Ctrl-C on the terminal, which reaches the whole process group, is the parent's
+alone.
+The Dask pool sends the same function to the scheduler at ``--scheduler ADDRESS`` (the
+optional ``cluster`` extra: ``pip install 'gripperd[cluster]'``).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import multiprocessing
+import multiprocessing.connection
+import signal
 from collections.abc import Iterator
+from multiprocessing import resource_tracker
 from typing import Any, Final, Protocol
 
-from gripperd.errors import GripperdError
+from gripperd import __version__
+from gripperd.errors import EXIT_USAGE, GripperdError
 from gripperd.scenario.format import Scenario
 from gripperd.schema import GripperdConfig
-from gripperd.sweep.task import ignore_interrupts, run_one
+from gripperd.sweep import interrupts
+from gripperd.sweep.task import run_one
+from hal.hot_path import HOT_PATH
 
 MAX_JOBS: Final = 256
 """Most local worker processes."""
 CONNECT_TIMEOUT_S: Final = 10.0
-"""How long to wait for the Dask scheduler [s]."""
+"""How long to wait for the Dask scheduler, and for its workers' first answer [s]."""
+STOP_TIMEOUT_S: Final = 5.0
+"""How long an idle worker may take to exit when told to [s]."""
 
 Task = tuple[int, GripperdConfig, Scenario]
+Rows = Iterator[tuple[int, dict[str, Any]]]
 
 
 class SchedulerError(GripperdError):
     """The Dask scheduler cannot be used (not installed, unreachable, no gripperd there)."""
 
 
+class SchedulerAddressError(SchedulerError):
+    """``--scheduler`` is not an address (a usage error)."""
+
+    exit_code: int = EXIT_USAGE
+
+
 class Pool(Protocol):
     """What the sweep needs of a pool (a context manager)."""
 
-    where: str  # for people: "2 local processes", "the Dask scheduler at ..."
+    where: str  # for people: "2 local worker processes", "the Dask scheduler at ..."
+    workers: str  # what the workers run ("gripperd 0.1.0, hot path ...")
 
     def __enter__(self) -> Pool: ...
 
     def __exit__(self, *exc: object) -> None: ...
 
-    def results(self, tasks: list[Task]) -> Iterator[tuple[int, dict[str, Any]]]: ...
+    def results(self, tasks: list[Task]) -> Rows: ...
 
-    def cancel(self) -> None: ...
+    def cancel(self) -> int: ...
+
+    def drain(self) -> Rows: ...
+
+    def terminate(self) -> None: ...
 
 
-def _died(exc: BaseException) -> dict[str, Any]:
-    return {"error": f"the worker running it failed: {type(exc).__name__}: {exc}"}
+def describe() -> str:
+    """What this process runs: the version and the hot path (workers report theirs)."""
+    return f"gripperd {__version__}, hot path {HOT_PATH.describe()}"
+
+
+def _died(why: str) -> dict[str, Any]:
+    return {"error": f"the worker running it failed: {why}"}
+
+
+def _work(conn: multiprocessing.connection.Connection) -> None:
+    """A local worker: runs each task it receives until it receives None."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            task = conn.recv()
+        except EOFError:  # the parent is gone
+            return
+        if task is None:
+            return
+        tag, config, scenario = task
+        conn.send((tag, run_one(config, scenario)))
+
+
+class _Worker:
+    """One worker process and its pipe; ``tag`` is the run it has, if any."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.conn, theirs = ctx.Pipe()
+        self.process = ctx.Process(target=_work, args=(theirs,), daemon=True)
+        # The first spawn starts multiprocessing's resource tracker, which unblocks SIGINT
+        # on its way out: started before, it leaves the block below alone.
+        resource_tracker.ensure_running()
+        with interrupts.held_from_children():
+            self.process.start()
+        theirs.close()
+        self.tag: int | None = None
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+
+    def kill(self) -> None:
+        self.process.terminate()
+        self.process.join(STOP_TIMEOUT_S)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
 
 
 class LocalPool:
@@ -58,59 +132,143 @@ class LocalPool:
             raise GripperdError(f"--jobs {jobs}: 1..{MAX_JOBS} worker processes")
         self.jobs = jobs
         self.where = "this process" if jobs == 1 else f"{jobs} local worker processes"
-        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self.workers = describe()
+        self._ctx = multiprocessing.get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._queue: list[Task] = []
         self._cancelled = False
 
     def __enter__(self) -> LocalPool:
-        if self.jobs > 1:
-            self._pool = concurrent.futures.ProcessPoolExecutor(
-                self.jobs,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=ignore_interrupts,
-            )
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        for w in self._workers:
+            w.stop()
+        for w in self._workers:
+            w.process.join(STOP_TIMEOUT_S)
+            w.kill()  # at once for those that exited
+        self._workers = []
 
-    def results(self, tasks: list[Task]) -> Iterator[tuple[int, dict[str, Any]]]:
-        if self._pool is None:
+    def results(self, tasks: list[Task]) -> Rows:
+        if self.jobs == 1:
             for tag, config, scenario in tasks:
-                if self._cancelled:
-                    return
-                yield tag, run_one(config, scenario)
+                yield tag, run_one(config, scenario)  # Ctrl-C: this run is not a row
             return
-        futures = {self._pool.submit(run_one, c, s): tag for tag, c, s in tasks}
-        for future in concurrent.futures.as_completed(futures):
-            if future.cancelled():
-                continue
-            exc = future.exception()
-            yield futures[future], (_died(exc) if exc is not None else future.result())
+        self._queue = list(reversed(tasks))  # popped from the end: in the given order
+        while len(self._workers) < min(self.jobs, len(tasks)):
+            self._workers.append(_Worker(self._ctx))
+        for w in list(self._workers):  # a copy: _dispatch replaces a worker found dead
+            self._dispatch(w)
+        yield from self._collect()
 
-    def cancel(self) -> None:
+    def _dispatch(self, w: _Worker) -> None:
+        """Give ``w`` the next run; one that died while idle is replaced first."""
+        if not self._queue or self._cancelled:
+            return
+        task = self._queue.pop()
+        try:
+            w.conn.send(task)
+        except OSError:  # it died idle (killed from outside): a fresh one takes the run
+            self._workers.remove(w)
+            w.kill()
+            w = _Worker(self._ctx)
+            self._workers.append(w)
+            w.conn.send(task)
+        w.tag = task[0]
+
+    def _collect(self) -> Rows:
+        """Rows as the busy workers finish; each finisher gets the next task."""
+        while True:
+            busy = [w for w in self._workers if w.tag is not None]
+            if not busy:
+                return
+            waiting: list[Any] = [w.conn for w in busy] + [w.process.sentinel for w in busy]
+            ready = set(multiprocessing.connection.wait(waiting))
+            for w in busy:
+                tag = w.tag
+                assert tag is not None
+                if w.conn in ready:
+                    with interrupts.deferred():  # a row received is a row yielded
+                        try:
+                            got_tag, row = w.conn.recv()
+                        except (EOFError, OSError):
+                            got = False  # it died after all: below
+                        else:
+                            got = True
+                            w.tag = None
+                            self._dispatch(w)
+                    if got:
+                        yield got_tag, row
+                        continue
+                if w.process.sentinel in ready or not w.process.is_alive():
+                    w.process.join()
+                    code = w.process.exitcode
+                    self._workers.remove(w)
+                    w.kill()
+                    yield tag, _died(f"its process ended with exit status {code}")
+                    if self._queue and not self._cancelled:
+                        fresh = _Worker(self._ctx)
+                        self._workers.append(fresh)
+                        self._dispatch(fresh)
+
+    def cancel(self) -> int:
         self._cancelled = True
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._queue = []
+        return sum(1 for w in self._workers if w.tag is not None)
+
+    def drain(self) -> Rows:
+        yield from self._collect()
+
+    def terminate(self) -> None:
+        for w in self._workers:
+            w.kill()
+        self._workers = []
 
 
 def _probe() -> str:
-    """Runs on a Dask worker: its gripperd and hot path."""
-    from gripperd import __version__  # noqa: PLC0415 - on the worker
-    from hal.hot_path import HOT_PATH  # noqa: PLC0415
+    """Runs on a Dask worker (sent by reference: the worker imports this module, so one
+    without gripperd fails here): what it runs."""
+    return describe()
 
-    return f"gripperd {__version__}, hot path {HOT_PATH.describe()}"
+
+def check_address(address: str) -> None:
+    """``tcp://host:port`` or ``tls://host:port`` (the schemes a Dask scheduler serves
+    to clients of other machines), else ``SchedulerAddressError``."""
+    scheme, sep, rest = address.partition("://")
+    host, colon, port = rest.rpartition(":")
+    bracketed = host.startswith("[") and host.endswith("]") and len(host) > 2  # IPv6
+    if (
+        not sep
+        or scheme not in ("tcp", "tls")
+        or not colon
+        or not host
+        or not port.isdigit()
+        or not (bracketed or ("[" not in host and "]" not in host and ":" not in host))
+    ):
+        raise SchedulerAddressError(
+            f"--scheduler {address[:80]!r}: expected tcp://HOST:PORT (or tls://), "
+            "e.g. tcp://10.0.0.5:8786"
+        )
+    if not 0 < int(port) < 65536:
+        raise SchedulerAddressError(f"--scheduler {address[:80]}: port {port} is not 1..65535")
 
 
 class DaskPool:
-    """The workers of the Dask distributed scheduler at ``address`` (``tcp://host:8786``)."""
+    """The workers of the Dask distributed scheduler at ``address`` (``tcp://host:8786``).
+
+    Each worker must run the same gripperd as this process (``describe``): figures of
+    another version would not be this sweep's.  On Ctrl-C the runs not done are
+    cancelled: the cluster cannot hand back a run in flight, so it runs again on resume.
+    """
 
     def __init__(self, address: str) -> None:
+        check_address(address)
         self.address = address
         self.where = f"the Dask scheduler at {address}"
-        self.workers = ""  # what the first worker runs, once connected
+        self.workers = ""
         self._client: Any = None
-        self._futures: list[Any] = []
+        self._futures: dict[Any, int] = {}
+        self._cancelled = False
 
     def __enter__(self) -> DaskPool:
         try:
@@ -123,45 +281,67 @@ class DaskPool:
             self._client = distributed.Client(
                 self.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False
             )
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # OSError, TimeoutError, and what the comm layer raises
             raise SchedulerError(
                 f"--scheduler {self.address}: cannot reach the Dask scheduler: {exc}"
             ) from None
         try:
-            self.workers = self._client.submit(_probe, pure=False).result(
-                timeout=CONNECT_TIMEOUT_S * 6
-            )
+            self._client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S * 6)
+            found = self._client.run(_probe)
         except Exception as exc:
-            self._client.close()
+            self._close()
             raise SchedulerError(
-                f"--scheduler {self.address}: a worker could not run gripperd "
+                f"--scheduler {self.address}: no worker could run gripperd "
                 f"(is it installed there?): {type(exc).__name__}: {exc}"
             ) from None
+        mine = describe()
+        other = {
+            addr: text for addr, text in found.items() if text.split(",")[0] != mine.split(",")[0]
+        }
+        if other:
+            addr, text = next(iter(other.items()))
+            self._close()
+            raise SchedulerError(
+                f"--scheduler {self.address}: worker {addr} runs {text}, this is {mine}: "
+                "install the same gripperd on every worker"
+            )
+        self.workers = "; ".join(sorted(set(found.values())))
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def _close(self) -> None:
         if self._client is not None:
-            self._client.close()
+            with contextlib.suppress(Exception):
+                self._client.close()
             self._client = None
 
-    def results(self, tasks: list[Task]) -> Iterator[tuple[int, dict[str, Any]]]:
+    def __exit__(self, *exc: object) -> None:
+        self._close()
+
+    def results(self, tasks: list[Task]) -> Rows:
         import distributed  # noqa: PLC0415 - imported by __enter__
 
         client = self._client
-        by_key: dict[str, int] = {}
-        for tag, config, scenario in tasks:
-            future = client.submit(run_one, config, scenario, pure=False)
-            by_key[future.key] = tag
-            self._futures.append(future)
+        if not tasks:
+            return
+        scenario = client.scatter(tasks[0][2], broadcast=True)  # one scenario per sweep
+        for tag, config, _ in tasks:
+            self._futures[client.submit(run_one, config, scenario, pure=False)] = tag
         try:
-            for future in distributed.as_completed(self._futures, loop=client.loop):
+            for future in distributed.as_completed(list(self._futures), loop=client.loop):
+                tag = self._futures.pop(future)
                 if future.cancelled():
-                    continue
-                tag = by_key[future.key]
+                    if self._cancelled:
+                        continue
+                    raise SchedulerError(
+                        f"--scheduler {self.address}: the cluster dropped the sweep's runs "
+                        "(the scheduler went away?); the runs that ended are kept, the same "
+                        "command again runs the others"
+                    )
                 try:
                     row = future.result()
                 except Exception as exc:  # the worker died, or the cluster lost the task
-                    row = _died(exc)
+                    row = _died(f"{type(exc).__name__}: {exc}")
+                future.release()
                 yield tag, row
         except (OSError, TimeoutError) as exc:  # CommClosedError is an OSError
             raise SchedulerError(
@@ -169,6 +349,16 @@ class DaskPool:
                 "ended are kept, the same command again runs the others"
             ) from None
 
-    def cancel(self) -> None:
+    def cancel(self) -> int:
+        self._cancelled = True
         if self._client is not None and self._futures:
-            self._client.cancel(self._futures)
+            with contextlib.suppress(Exception):
+                self._client.cancel(list(self._futures))
+        self._futures = {}
+        return 0
+
+    def drain(self) -> Rows:
+        return iter(())
+
+    def terminate(self) -> None:
+        self.cancel()

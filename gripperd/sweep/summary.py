@@ -34,9 +34,23 @@ PLOTTED: Final = (
 """The figures drawn against each swept key."""
 
 
-def number_text(value: float) -> str:
-    """Four significant digits (what ``summary.md`` prints)."""
-    return f"{value:.4g}"
+DIGITS: Final = 4
+"""Significant digits of the numbers of ``summary.md``."""
+
+
+def number_text(value: float, digits: int = DIGITS) -> str:
+    """``value`` to ``digits`` significant digits (what ``summary.md`` prints)."""
+    return f"{value:.{digits}g}"
+
+
+def spread_text(values: Sequence[float | None], digits: int = DIGITS) -> str:
+    """``mean (min-max)`` of the values that are numbers; the mean alone where they all
+    print alike; ``-`` if there are none."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return "-"
+    mean, lo, hi = (number_text(x, digits) for x in (sum(vals) / len(vals), min(vals), max(vals)))
+    return mean if lo == hi else f"{mean} ({lo}-{hi})"
 
 
 @dataclass
@@ -63,13 +77,11 @@ class Point:
         )
 
     def cell(self, name: str) -> str:
-        vals = [v for v in self.values.get(name, []) if v is not None]
-        if not vals:
-            return "-"
-        mean, lo, hi = (number_text(x) for x in (sum(vals) / len(vals), min(vals), max(vals)))
-        missing = len(self.values.get(name, [])) - len(vals)
-        text = mean if lo == hi else f"{mean} ({lo}-{hi})"
-        return text + (f" [{missing} none]" if missing else "")
+        """``summary.md``'s cell: the spread over the runs, and how many gave none."""
+        values = self.values.get(name, [])
+        missing = sum(1 for v in values if v is None)
+        text = spread_text(values)
+        return text + (f" [{missing} none]" if missing and text != "-" else "")
 
 
 def points(runs: Sequence[Run], rows: dict[Run, dict[str, Any]]) -> list[Point]:

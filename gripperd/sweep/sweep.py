@@ -2,24 +2,27 @@
 
 ``prepare`` loads each grid point's configuration once (the file, its ``--set`` and the
 point's values, validated as ``gripperd simulate`` would; a point that does not load is
-a row with the error for each of its seeds, not a lost sweep).  ``execute`` sends the
-runs not yet in ``results.csv`` to the pool and appends each row as it ends; Ctrl-C
-stops it with what ended kept; the same sweep again resumes.  docs/sweep.md.
+a row with the error for each of its seeds, not a lost sweep).  ``open_results`` takes
+the output directory (its lock, the sweep's identity, the rows there are); ``execute``
+sends the runs not yet in ``results.csv`` to the pool and appends each row as it ends;
+Ctrl-C stops it with what ended kept; the same sweep again resumes.  docs/sweep.md.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gripperd import __version__
 from gripperd.config.overrides import with_keys
 from gripperd.config.settings import Setting
 from gripperd.errors import GripperdError
 from gripperd.scenario.format import Scenario
 from gripperd.schema import GripperdConfig, load_config
+from gripperd.sweep import interrupts
 from gripperd.sweep.grid import SEED_KEY, Run, point_settings
 from gripperd.sweep.pools import Pool, Task
 from gripperd.sweep.results import STATUS_ERROR, ResultsFile, check_identity
@@ -38,8 +41,9 @@ class SweepSpec:
 
     def identity(self) -> dict[str, Any]:
         """What makes two sweeps the same (``sweep.json``): the configuration file's
-        contents and settings, the scenario, the swept keys (not their values or the
-        seeds: a sweep may grow)."""
+        contents and settings, the scenario's contents, the swept keys and gripperd's
+        version (not the grid's values or the seeds: a sweep may grow; the paths are
+        kept for people, not compared)."""
         try:
             text = Path(self.config_path).read_bytes()
         except OSError as exc:
@@ -51,6 +55,7 @@ class SweepSpec:
             "scenario": self.scenario_path,
             "scenario_sha256": hashlib.sha256(repr(self.scenario).encode()).hexdigest(),
             "keys": list(self.keys),
+            "gripperd": __version__,
         }
 
 
@@ -91,23 +96,17 @@ class Outcome:
 
     done_before: int  # runs found in results.csv, not run again
     ran: int = 0  # runs that ended now
-    interrupted: bool = False
+    interrupted: bool = False  # Ctrl-C
+    stopped: str = ""  # why the pool stopped before the end (the scheduler was lost)
 
 
-def execute(
-    spec: SweepSpec,
-    prepared: Prepared,
-    out: Path,
-    pool: Pool,
-    on_row: Callable[[int, int], None] | None = None,
-) -> tuple[ResultsFile, Outcome]:
-    """Run what ``results.csv`` in ``out`` lacks (and its failed runs again) on ``pool``.
-
-    ``on_row(done, total)`` after each row.  Ctrl-C (``KeyboardInterrupt``) cancels the
-    runs not started, lets those in flight end, and returns with ``interrupted`` set.
-    """
-    check_identity(out, spec.identity())
+def open_results(spec: SweepSpec, out: Path) -> ResultsFile:
+    """``out``'s results of this sweep, locked for this process (another sweep in the
+    directory, or this one running twice, is refused), its failed runs dropped to run
+    again."""
     results = ResultsFile(out, spec.keys)
+    results.lock()
+    check_identity(out, spec.identity())
     results.load()
     wanted = set(spec.runs)
     keep = [
@@ -116,6 +115,24 @@ def execute(
         if run not in wanted or results.rows[run]["status"] != STATUS_ERROR
     ]
     results.start(keep)
+    return results
+
+
+def execute(
+    spec: SweepSpec,
+    prepared: Prepared,
+    results: ResultsFile,
+    pool: Pool,
+    on_row: Callable[[int, int], None] | None = None,
+    on_interrupt: Callable[[int], None] | None = None,
+) -> Outcome:
+    """Run what ``results`` lacks on ``pool``, appending each row as it ends.
+
+    ``on_row(done, total)`` after each row.  Ctrl-C (``KeyboardInterrupt``): no run
+    starts any more, ``on_interrupt(in_flight)``, and the rows of the runs in flight are
+    kept as they end; a second Ctrl-C stops those at once.  Returns with ``interrupted``
+    set then, or ``stopped`` if the pool failed (the rows so far are kept either way).
+    """
     todo = [run for run in spec.runs if run not in results.rows]
     outcome = Outcome(done_before=len(spec.runs) - len(todo))
     for run in todo:  # a grid point that does not load: a row per seed, run by no one
@@ -123,21 +140,36 @@ def execute(
         if problem is not None:
             results.append(run, {"error": f"configuration: {problem}"})
             outcome.ran += 1
+        elif run.point not in prepared.configs:
+            raise ValueError(f"grid point {run.point} was not prepared")
     tasks: list[Task] = [
         (i, config_for(prepared, run), spec.scenario)
         for i, run in enumerate(todo)
         if run.point in prepared.configs
     ]
     total = len(spec.runs)
-    if on_row is not None:
-        on_row(outcome.done_before + outcome.ran, total)
-    try:
-        for tag, row in pool.results(tasks):
+
+    def add(rows: Iterator[tuple[int, dict[str, Any]]]) -> None:
+        for tag, row in rows:
             results.append(todo[tag], row)
             outcome.ran += 1
             if on_row is not None:
                 on_row(outcome.done_before + outcome.ran, total)
+
+    if on_row is not None:
+        on_row(outcome.done_before + outcome.ran, total)
+    try:
+        add(pool.results(tasks))
+    except GripperdError as exc:  # the pool cannot go on (a lost scheduler)
+        outcome.stopped = str(exc)
     except KeyboardInterrupt:
-        pool.cancel()
         outcome.interrupted = True
-    return results, outcome
+        try:
+            with interrupts.deferred():  # a second Ctrl-C right away: after this
+                in_flight = pool.cancel()
+                if on_interrupt is not None:
+                    on_interrupt(in_flight)
+            add(pool.drain())
+        except KeyboardInterrupt:
+            pool.terminate()
+    return outcome
