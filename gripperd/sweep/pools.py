@@ -1,9 +1,11 @@
 """Where a sweep's runs execute: local worker processes, or a Dask distributed cluster.
 
-Both pools take ``(tag, config, scenario)`` tasks and yield ``(tag, row)`` as runs end,
-in the order they end.  On Ctrl-C the sweep calls ``cancel()`` (no run starts any more;
-it returns how many are in flight), ``drain()`` (the rows of those, as they end) and, on
-a second Ctrl-C, ``terminate()``.  docs/sweep.md.
+Both pools take ``(tag, config, scenario)`` tasks and hand each ``(tag, row)`` to a
+``sink`` as its run ends, in the order they end; receiving a row and handing it on are
+one step that Ctrl-C does not cut (``gripperd.sweep.interrupts.deferred``).  On Ctrl-C
+the sweep calls ``cancel()`` (no run starts any more; it returns how many are in
+flight), ``drain(sink)`` (the rows of those, as they end) and, on a second Ctrl-C,
+``terminate()``.  docs/sweep.md.
 
 The local pool is a small dispatcher over spawned worker processes, one run at a time
 each, rather than the standard library's process pool: it knows which run each worker
@@ -22,7 +24,7 @@ import contextlib
 import multiprocessing
 import multiprocessing.connection
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable
 from multiprocessing import resource_tracker
 from typing import Any, Final, Protocol
 
@@ -42,7 +44,7 @@ STOP_TIMEOUT_S: Final = 5.0
 """How long an idle worker may take to exit when told to [s]."""
 
 Task = tuple[int, GripperdConfig, Scenario]
-Rows = Iterator[tuple[int, dict[str, Any]]]
+Sink = Callable[[int, dict[str, Any]], None]
 
 
 class SchedulerError(GripperdError):
@@ -65,11 +67,11 @@ class Pool(Protocol):
 
     def __exit__(self, *exc: object) -> None: ...
 
-    def results(self, tasks: list[Task]) -> Rows: ...
+    def run(self, tasks: list[Task], sink: Sink) -> None: ...
 
     def cancel(self) -> int: ...
 
-    def drain(self) -> Rows: ...
+    def drain(self, sink: Sink) -> None: ...
 
     def terminate(self) -> None: ...
 
@@ -149,17 +151,19 @@ class LocalPool:
             w.kill()  # at once for those that exited
         self._workers = []
 
-    def results(self, tasks: list[Task]) -> Rows:
+    def run(self, tasks: list[Task], sink: Sink) -> None:
         if self.jobs == 1:
             for tag, config, scenario in tasks:
-                yield tag, run_one(config, scenario)  # Ctrl-C: this run is not a row
+                row = run_one(config, scenario)  # Ctrl-C: this run is not a row
+                with interrupts.deferred():
+                    sink(tag, row)
             return
         self._queue = list(reversed(tasks))  # popped from the end: in the given order
         while len(self._workers) < min(self.jobs, len(tasks)):
             self._workers.append(_Worker(self._ctx))
         for w in list(self._workers):  # a copy: _dispatch replaces a worker found dead
             self._dispatch(w)
-        yield from self._collect()
+        self._collect(sink)
 
     def _dispatch(self, w: _Worker) -> None:
         """Give ``w`` the next run; one that died while idle is replaced first."""
@@ -176,7 +180,7 @@ class LocalPool:
             w.conn.send(task)
         w.tag = task[0]
 
-    def _collect(self) -> Rows:
+    def _collect(self, sink: Sink) -> None:
         """Rows as the busy workers finish; each finisher gets the next task."""
         while True:
             busy = [w for w in self._workers if w.tag is not None]
@@ -188,7 +192,7 @@ class LocalPool:
                 tag = w.tag
                 assert tag is not None
                 if w.conn in ready:
-                    with interrupts.deferred():  # a row received is a row yielded
+                    with interrupts.deferred():  # a row received is a row handed on
                         try:
                             got_tag, row = w.conn.recv()
                         except (EOFError, OSError):
@@ -196,16 +200,17 @@ class LocalPool:
                         else:
                             got = True
                             w.tag = None
+                            sink(got_tag, row)
                             self._dispatch(w)
                     if got:
-                        yield got_tag, row
                         continue
                 if w.process.sentinel in ready or not w.process.is_alive():
                     w.process.join()
                     code = w.process.exitcode
                     self._workers.remove(w)
                     w.kill()
-                    yield tag, _died(f"its process ended with exit status {code}")
+                    with interrupts.deferred():
+                        sink(tag, _died(f"its process ended with exit status {code}"))
                     if self._queue and not self._cancelled:
                         fresh = _Worker(self._ctx)
                         self._workers.append(fresh)
@@ -216,8 +221,8 @@ class LocalPool:
         self._queue = []
         return sum(1 for w in self._workers if w.tag is not None)
 
-    def drain(self) -> Rows:
-        yield from self._collect()
+    def drain(self, sink: Sink) -> None:
+        self._collect(sink)
 
     def terminate(self) -> None:
         for w in self._workers:
@@ -317,7 +322,7 @@ class DaskPool:
     def __exit__(self, *exc: object) -> None:
         self._close()
 
-    def results(self, tasks: list[Task]) -> Rows:
+    def run(self, tasks: list[Task], sink: Sink) -> None:
         import distributed  # noqa: PLC0415 - imported by __enter__
 
         client = self._client
@@ -337,12 +342,13 @@ class DaskPool:
                         "(the scheduler went away?); the runs that ended are kept, the same "
                         "command again runs the others"
                     )
-                try:
-                    row = future.result()
-                except Exception as exc:  # the worker died, or the cluster lost the task
-                    row = _died(f"{type(exc).__name__}: {exc}")
-                future.release()
-                yield tag, row
+                with interrupts.deferred():
+                    try:
+                        row = future.result()
+                    except Exception as exc:  # the worker died, or the cluster lost it
+                        row = _died(f"{type(exc).__name__}: {exc}")
+                    future.release()
+                    sink(tag, row)
         except (OSError, TimeoutError) as exc:  # CommClosedError is an OSError
             raise SchedulerError(
                 f"--scheduler {self.address}: lost the scheduler ({exc}); the runs that "
@@ -357,8 +363,8 @@ class DaskPool:
         self._futures = {}
         return 0
 
-    def drain(self) -> Rows:
-        return iter(())
+    def drain(self, sink: Sink) -> None:
+        pass  # cancel() dropped the runs in flight: a cluster cannot hand them back
 
     def terminate(self) -> None:
         self.cancel()

@@ -11,7 +11,7 @@ Ctrl-C stops it with what ended kept; the same sweep again resumes.  docs/sweep.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -149,17 +149,16 @@ def execute(
     ]
     total = len(spec.runs)
 
-    def add(rows: Iterator[tuple[int, dict[str, Any]]]) -> None:
-        for tag, row in rows:
-            results.append(todo[tag], row)
-            outcome.ran += 1
-            if on_row is not None:
-                on_row(outcome.done_before + outcome.ran, total)
+    def add(tag: int, row: dict[str, Any]) -> None:  # the pools call it with Ctrl-C held
+        results.append(todo[tag], row)
+        outcome.ran += 1
+        if on_row is not None:
+            on_row(outcome.done_before + outcome.ran, total)
 
     if on_row is not None:
         on_row(outcome.done_before + outcome.ran, total)
     try:
-        add(pool.results(tasks))
+        pool.run(tasks, add)
     except GripperdError as exc:  # the pool cannot go on (a lost scheduler)
         outcome.stopped = str(exc)
     except KeyboardInterrupt:
@@ -169,7 +168,7 @@ def execute(
                 in_flight = pool.cancel()
                 if on_interrupt is not None:
                     on_interrupt(in_flight)
-            add(pool.drain())
+            pool.drain(add)
         except KeyboardInterrupt:
             pool.terminate()
     return outcome
