@@ -331,6 +331,18 @@ def _fd_control_target(sections: dict[str, Section]) -> tuple[str, str, str, str
     return what, measured, _verdict(fd["met"]), why
 
 
+def _slow_machine(sections: dict[str, Section]) -> str:
+    """Why an absolute speed target can miss while the code is the same."""
+    c50 = _get(sections, "compute", "controller_p50_us")
+    pure = _get(sections, "compute", "interpreted")
+    ratio = f", {pure['controller'][0] / c50:.1f}x the interpreted" if pure and c50 else ""
+    at = f" (controller p50 {c50:.1f} us{ratio})" if c50 is not None else ""
+    return (
+        f"this machine's speed in this run{at}: compare the controller with the reference "
+        "figures of docs/benchmarks.md, and see the load average above"
+    )
+
+
 def _verdict(ok: bool | None) -> str:
     return "-" if ok is None else ("**met**" if ok else "**not met**")
 
@@ -406,7 +418,14 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                 f"{five['overruns_per_1e5']:.0f} against {pure_two['overruns_per_1e5']:.0f} "
                 "per 1e5 ticks",
                 _verdict(versus["fewer"]),
-                "default wait, no RT set-up; the interpreted loop in another process",
+                "default wait, no RT set-up; the interpreted loop in another process"
+                + (
+                    ""
+                    if versus["fewer"]
+                    else "; not in this run: both loops' overruns are the loop thread "
+                    "preempted (SCHED_OTHER on a shared machine; p99 compute is far below "
+                    "either period), a few per 1e4 ticks that compute does not set"
+                ),
             )
         )
     closed = _get(sections, "speed", "closed_loop") or []
@@ -422,7 +441,12 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                     f"batch >= {target:g}x real time, three fingers at 2 kHz (supervisor included)",
                     f"{two['best']:.1f}x",
                     _verdict(two["best"] >= target),
-                    why,
+                    why
+                    + (
+                        ""
+                        if two["best"] >= target
+                        else f"; not in this run: {_slow_machine(sections)}"
+                    ),
                 )
             )
     if "vcan" in sections:
