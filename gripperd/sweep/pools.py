@@ -1,21 +1,14 @@
 """Where a sweep's runs execute: local worker processes, or a Dask distributed cluster.
 
-Both pools take ``(tag, config, scenario)`` tasks and hand each ``(tag, row)`` to a
-``sink`` as its run ends, in the order they end; receiving a row and handing it on are
-one step that Ctrl-C does not cut (``gripperd.sweep.interrupts.deferred``).  On Ctrl-C
-the sweep calls ``cancel()`` (no run starts any more; it returns how many are in
-flight), ``drain(sink)`` (the rows of those, as they end) and, on a second Ctrl-C,
-``terminate()``.  docs/sweep.md.
-
-The local pool is a small dispatcher over spawned worker processes, one run at a time
-each, rather than the standard library's process pool: it knows which run each worker
-has, so a worker that dies (a crash, the OOM killer) fails that run alone and is
-replaced, and the runs in flight can be waited for or the workers stopped at once.  The
-workers never take Ctrl-C (they start with it blocked: ``gripperd.sweep.interrupts``),
-so a Ctrl-C on the terminal, which reaches the whole process group, is the parent's
-alone.
-The Dask pool sends the same function to the scheduler at ``--scheduler ADDRESS`` (the
-optional ``cluster`` extra: ``pip install 'gripperd[cluster]'``).
+Both pools hand each ``(tag, row)`` to a ``sink`` as its run ends; receiving a row and
+handing it on are one step Ctrl-C does not cut.  On Ctrl-C the sweep calls ``cancel()``
+(no run starts; it returns how many are in flight), ``drain(sink)`` (their rows) and, on
+a second Ctrl-C, ``terminate()``.  The local pool is a small dispatcher over spawned
+workers, one run each at a time, so that a worker that dies fails its own run alone and
+the runs in flight can be waited for or stopped (the standard library's pool cannot);
+its workers start with SIGINT blocked, so a terminal's Ctrl-C is the parent's alone.
+The Dask pool sends the same function to ``--scheduler ADDRESS`` (the ``cluster``
+extra).  Why, and the details: docs/sweep.md.
 """
 
 from __future__ import annotations
