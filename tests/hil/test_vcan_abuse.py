@@ -432,8 +432,13 @@ def test_a_rogue_sync_stream_latches_a_sequence_fault_on_both_sides(
     """An old SYNC after each of gripperd's made its COMMANDs stale at the node: a finger
     sagged 9 deg with gripperd 'enabled' and no fault."""
     dump = candump()
+    # Holding 10 deg, the node's envelope far: a coil held on by ignored COMMANDs while a
+    # loaded host slows the rogue's evidence must not reach the envelope trip first.
+    data = yaml.safe_load(hil_config.read_text())
+    data["hal"]["can"]["node_max_alpha_deg"] = 60.0
+    hil_config.write_text(yaml.safe_dump(data))
     node, run, client = start_connected(spawn, hil_config)
-    enable_and_move(client)
+    enable_and_hold(client, alpha_deg=10.0)
 
     def rogue(msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id == FrameId.SYNC:
