@@ -19,6 +19,7 @@ from gripperd.daemon.config import DaemonSetup
 from gripperd.safety.supervisor import Supervisor
 from hal.backend import Backend, BackendContext
 from hal.hot_path import HOT_PATH
+from hal.model.channels import ChannelMap, channel_map
 from hal.registry import create_backend
 
 if TYPE_CHECKING:
@@ -39,6 +40,7 @@ def backend_context(config: GripperdConfig) -> BackendContext:
         rate_hz=config.control.rate_hz,
         finger=config.finger,
         read_timeout_s=config.hal.read_timeout_s,
+        fingers=config.finger_params,
     )
 
 
@@ -69,10 +71,21 @@ def sim_backend(config: GripperdConfig) -> SimBackend:
 
 
 def controller(config: GripperdConfig) -> GripperController:
-    """The three fingers' controllers, from the finger, control and estimator sections."""
+    """The three fingers' controllers, from the finger, control and estimator sections,
+    with the coil gains of ``fingers:``."""
     return GripperController(
-        config.finger, config.control, config.reference, config.estimator, config.input_filter
+        config.finger,
+        config.control,
+        config.reference,
+        config.estimator,
+        config.input_filter,
+        coil_gains=[s.coil_gains for s in config.setups],
     )
+
+
+def channels(config: GripperdConfig) -> ChannelMap | None:
+    """The channel maps and LVDT calibration of ``fingers:`` (None: nothing to map)."""
+    return channel_map(config.setups)
 
 
 def supervisor(config: GripperdConfig) -> Supervisor:
@@ -101,6 +114,7 @@ def batch_parts(config: GripperdConfig, scenario: Scenario) -> BatchParts:
         backend=sim_backend(config),
         controller=controller(config),
         supervisor=supervisor(config),
+        channels=channels(config),
         rate_hz=config.control.rate_hz,
         c_per_s=config.control.c_per_s,
     )

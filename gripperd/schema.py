@@ -30,6 +30,7 @@ from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK
 from gripperd.safety.config import SupervisorConfig
 from hal.can.config import CanConfig, budget_problems
 from hal.keys import param, section, sections_of
+from hal.model.fingers import FingerSetup, finger_params, setups_of
 from hal.model.params import FingerParams
 from hal.registry import available_backends, plugin_sections
 from hal.sim.config import SimConfig
@@ -84,7 +85,15 @@ class HalConfig:
 class GripperdConfig:
     """The root of the YAML file."""
 
-    finger: FingerParams = section(FingerParams, doc="Physical parameters of each finger (SI)")
+    finger: FingerParams = section(
+        FingerParams, doc="Physical parameters of every finger (SI); fingers: overrides them"
+    )
+    fingers: tuple[FingerSetup, ...] = param(
+        (),
+        doc="Per finger (entry f = finger f): overrides of finger:'s dynamics, the coil and "
+        "LVDT channel maps, the LVDT calibration and the coil gains (docs/commissioning.md)",
+        max_length=3,
+    )
     control: ControlConfig = section(ControlConfig, doc="The simplex sliding-mode controller")
     reference: ReferenceConfig = section(ReferenceConfig, doc="Reference generation and envelope")
     estimator: EstimatorConfig = section(EstimatorConfig, doc="Velocity estimation")
@@ -103,6 +112,16 @@ class GripperdConfig:
     record: RecordConfig = section(RecordConfig, doc="Recordings of per-tick data")
     hal: HalConfig = section(HalConfig, doc="Hardware abstraction layer")
     log: LogConfig = section(LogConfig, doc="Logging")
+
+    @property
+    def setups(self) -> tuple[FingerSetup, FingerSetup, FingerSetup]:
+        """Every finger's entry of ``fingers:`` (the defaults where none is given)."""
+        return setups_of(self.fingers)
+
+    @property
+    def finger_params(self) -> tuple[FingerParams, FingerParams, FingerParams]:
+        """Every finger's parameters: ``finger:`` with its ``fingers:`` overrides."""
+        return finger_params(self.finger, self.fingers)
 
     def validate(self) -> list[tuple[str, str]]:
         problems = (
@@ -177,7 +196,7 @@ def _sensor_check_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
                 "ordinary lateness would latch STALL",
             )
         )
-    accel = cfg.finger.coil_acceleration_rad_s2 * cfg.control.force_fraction
+    accel = max(f.coil_acceleration_rad_s2 for f in cfg.finger_params) * cfg.control.force_fraction
     least_deg = math.degrees(JUMP_AUTHORITY_FACTOR * accel * period * period)
     if sup.max_jump_deg < least_deg:
         problems.append(
@@ -210,24 +229,37 @@ def _record_memory_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
 
 
 def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
-    """The reaching condition ``|tau_i| / 2 > |xi|`` (docs/design.md) for the worst reference.
+    """The reaching condition ``|tau_i| / 2 > |xi|`` (docs/design.md) for the worst reference,
+    on every finger, against its weakest coil (``fingers[f].coil_gains``).
 
     Half a coil torque must cover the elastic load at the envelope's edge, the oil damping
     at full reference speed, the centripetal term and the reference acceleration.
     """
-    f = cfg.finger
+    for n, (f, setup) in enumerate(zip(cfg.finger_params, cfg.setups, strict=True)):
+        problems = _finger_authority(cfg, f, min(setup.coil_gains))
+        if problems:
+            if cfg.fingers:
+                problems = [(key, f"finger {n}: {text}") for key, text in problems]
+            return problems
+    return []
+
+
+def _finger_authority(
+    cfg: GripperdConfig, f: FingerParams, weakest_gain: float
+) -> list[tuple[str, str]]:
     inertia = f.inertia_kgm2
-    half_coil = 0.5 * f.coil_torque_nm * cfg.control.force_fraction
+    half_coil = 0.5 * f.coil_torque_nm * cfg.control.force_fraction * weakest_gain
     alpha_max = math.radians(cfg.reference.max_alpha_deg)
     elastic = f.bending_stiffness_nm_per_rad * alpha_max * math.cos(alpha_max)
     if elastic >= half_coil:
+        holdable_rad = min(math.pi / 2, half_coil / f.bending_stiffness_nm_per_rad)
         return [
             (
                 "reference.max_alpha_deg",
                 f"the bellows' restoring torque at {cfg.reference.max_alpha_deg:g} deg "
                 f"({elastic:.4g} N m) exceeds half a coil torque ({half_coil:.4g} N m): "
                 f"the finger cannot be held there; lower it to at most "
-                f"{math.degrees(f.max_alpha_for_authority_rad() * 0.95):.1f} deg",
+                f"{math.degrees(holdable_rad * 0.95):.1f} deg",
             )
         ]
     v = cfg.reference.max_speed_rad_s

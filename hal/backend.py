@@ -33,8 +33,14 @@ class BackendContext:
     """What a backend is told besides its own section (``hal.<name>:``)."""
 
     rate_hz: float  # the control loop's rate: a tick-driven plant advances 1 / rate_hz
-    finger: FingerParams  # the finger's physics and its LVDTs' scale
+    finger: FingerParams  # the fingers' common physics and their LVDTs' scale
     read_timeout_s: float  # a read that brings no measurement within this fails
+    #: Each finger's configured parameters (``fingers:`` over ``finger:``); () = ``finger``.
+    fingers: tuple[FingerParams, ...] = ()
+
+    def finger_params(self, finger: int) -> FingerParams:
+        """Finger ``finger``'s configured parameters."""
+        return self.fingers[finger] if self.fingers else self.finger
 
     @property
     def period_s(self) -> float:

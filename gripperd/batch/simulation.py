@@ -28,6 +28,7 @@ from gripperd.safety.supervisor import Fault, Supervisor
 from gripperd.scenario.driver import ScenarioDriver
 from gripperd.scenario.format import Scenario
 from hal.errors import HalError
+from hal.model.channels import ChannelMap
 from hal.sim.backend import SimBackend
 from hal.types import N_FINGERS, CoilCommand
 
@@ -46,6 +47,7 @@ class BatchParts:
     supervisor: Supervisor
     rate_hz: float  # the control rate: the backend's plant advances 1 / rate_hz per read
     c_per_s: float  # the sliding surface's slope, for the metrics
+    channels: ChannelMap | None = None  # the maps and LVDT calibration of fingers:
 
     @property
     def period_s(self) -> float:
@@ -111,7 +113,9 @@ class BatchTick:
         self.supervisor = parts.supervisor
         self.period_s = parts.period_s
         clock = self.clock = SimulatedClock()
-        self.tick = ControlTick(parts.backend, parts.controller, parts.supervisor, clock.now)
+        self.tick = ControlTick(
+            parts.backend, parts.controller, parts.supervisor, clock.now, parts.channels
+        )
         self.driver = ScenarioDriver(scenario, parts.controller)
         if scenario.mode == "open_loop":
             self.tick.open_loop = CoilCommand()  # the scenario's coils, all off until told

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Iterable
 from typing import Any
 
 from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
+from gripperd.control.gripper import coil_levels
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig
 from hal.can.config import describe_budget
@@ -35,7 +37,7 @@ def add_parser(sub: Any) -> None:
 def describe(cfg: GripperdConfig) -> list[str]:
     """Human-readable lines: what this configuration runs, with derived figures."""
     f, c, r = cfg.finger, cfg.control, cfg.reference
-    accel = f.coil_acceleration_rad_s2 * c.force_fraction
+    accel = max(p.coil_acceleration_rad_s2 for p in cfg.finger_params) * c.force_fraction
     offset = accel * c.period_s / c.c_per_s
     est = cfg.estimator
     lines = [
@@ -48,8 +50,7 @@ def describe(cfg: GripperdConfig) -> list[str]:
         f", LVDT inverse {c.lvdt_inverse}",
         f"estimator      {est.kind}"
         + (f", input filter {cfg.input_filter.cutoff_hz:g} Hz" if cfg.input_filter.enabled else ""),
-        f"finger         I1 = {f.inertia_kgm2:.3e} kg m^2, d F = {f.coil_torque_nm:.3f} N m, "
-        f"coil acceleration {accel:.0f} rad/s^2",
+        *finger_lines(cfg),
         f"envelope       alpha <= {r.max_alpha_deg:g} deg (holdable up to "
         f"{math.degrees(f.max_alpha_for_authority_rad()):.1f} deg)",
         f"reference      <= {r.max_speed_rad_s:g} rad/s, <= {r.max_accel_rad_s2:g} rad/s^2",
@@ -70,6 +71,38 @@ def describe(cfg: GripperdConfig) -> list[str]:
             f"{s.dead_time_ticks} tick(s), LVDT noise {s.lvdt_noise_m * 1e6:g} um rms"
         )
     return lines
+
+
+def finger_lines(cfg: GripperdConfig) -> list[str]:
+    """What each finger gets: its parameters (``finger:`` with ``fingers:``), its channel
+    maps, its LVDT calibration and its coil levels."""
+    c = cfg.control
+    levels = coil_levels(c.force_fraction, [s.coil_gains for s in cfg.setups])
+    lines = []
+    for n, (f, s) in enumerate(zip(cfg.finger_params, cfg.setups, strict=True)):
+        accel = f.coil_acceleration_rad_s2 * c.force_fraction
+        lines.append(
+            f"finger {n}       I1 = {f.inertia_kgm2:.3e} kg m^2, d F = {f.coil_torque_nm:.3f} N m, "
+            f"k = {f.bending_stiffness_nm_per_rad:g} N m/rad, b = {f.damping_nms_per_rad:g} "
+            f"N m s/rad, coil acceleration {accel:.0f} rad/s^2"
+        )
+        fired = levels[4 * n + 1 : 4 * n + 4] if c.coil_compensation else [c.force_fraction] * 3
+        offsets_um = _floats(x * 1e6 for x in s.lvdt_offset_m)
+        lines.append(
+            f"                 bellows 1 2 3: coil channels {_ints(s.coil_channels)}, LVDT "
+            f"channels {_ints(s.lvdt_channels)} signs {_ints(s.lvdt_signs, sign=True)}, "
+            f"LVDT gains {_floats(s.lvdt_gain)}, offsets {offsets_um} um, "
+            f"coil gains {_floats(s.coil_gains)}, levels {_floats(fired)}"
+        )
+    return lines
+
+
+def _ints(values: Iterable[int], *, sign: bool = False) -> str:
+    return " ".join(f"{v:+d}" if sign else f"{v:d}" for v in values)
+
+
+def _floats(values: Iterable[float]) -> str:
+    return " ".join(f"{v:.3g}" for v in values)
 
 
 def handle(args: argparse.Namespace) -> int:

@@ -91,7 +91,9 @@ def _daemon(
     """The daemon on the configured backend, with its supervisor and scenario."""
     backend = compose.backend(config)
     controller = compose.controller(config)
-    tick = ControlTick(backend, controller, compose.supervisor(config), time.monotonic)
+    tick = ControlTick(
+        backend, controller, compose.supervisor(config), time.monotonic, compose.channels(config)
+    )
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
         compose.daemon_setup(config),

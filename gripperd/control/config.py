@@ -59,6 +59,11 @@ class ControlConfig:
     force_fraction: float = param(
         1.0, doc="Force level of a fired coil, as a fraction of finger.coil_force_n", gt=0, le=1
     )
+    coil_compensation: bool = param(
+        True,
+        doc="Fire each coil at the force level that equalises the three torques, from "
+        "fingers[f].coil_gains (the weakest coil at force_fraction, the others lower)",
+    )
     deadband_per_s: float = param(
         0.0,
         doc="No coil fires while |s*| is below this (0: always one coil)",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from gripperd.control.finger import FingerController
@@ -30,12 +31,19 @@ class GripperController:
         reference: ReferenceConfig,
         estimator: EstimatorConfig,
         input_filter: InputFilterConfig,
+        coil_gains: Sequence[Sequence[float]] | None = None,
     ) -> None:
+        """``coil_gains[f][b]``: the identified force of finger ``f``'s bellow ``b + 1``
+        coil relative to the rated one (``fingers:``); None: all equal."""
         self.fingers = tuple(
             FingerController(finger, control, reference, estimator, input_filter)
             for _ in range(N_FINGERS)
         )
         self._force_fraction = control.force_fraction
+        #: Per finger, the force level of no coil and of bellows 1, 2, 3's coils.
+        self._levels = coil_levels(
+            control.force_fraction, coil_gains if control.coil_compensation else None
+        )
         self._max_alpha_rad = math.radians(reference.max_alpha_deg)
         self._max_alpha_deg = reference.max_alpha_deg
 
@@ -96,5 +104,19 @@ class GripperController:
         coil[0] = f0.step(z[0], z[1], z[2])
         coil[1] = f1.step(z[3], z[4], z[5])
         coil[2] = f2.step(z[6], z[7], z[8])
-        ff = command.force_fraction
-        ff[0] = ff[1] = ff[2] = self._force_fraction
+        ff, levels = command.force_fraction, self._levels
+        ff[0] = levels[coil[0]]
+        ff[1] = levels[4 + coil[1]]
+        ff[2] = levels[8 + coil[2]]
+
+
+def coil_levels(force_fraction: float, coil_gains: Sequence[Sequence[float]] | None) -> list[float]:
+    """Per finger ``[level of no coil, of bellow 1's coil, 2's, 3's]``, flattened: with
+    gains, the weakest coil fires at ``force_fraction`` and each other one lower, so that
+    the three torques are equal (docs/commissioning.md, Coil-gain compensation)."""
+    levels: list[float] = []
+    for f in range(N_FINGERS):
+        gains = (1.0, 1.0, 1.0) if coil_gains is None else coil_gains[f]
+        weakest = min(gains)
+        levels += [force_fraction, *(force_fraction * weakest / g for g in gains)]
+    return levels

@@ -10,6 +10,7 @@ from gripperd.control.gripper import GripperController
 from gripperd.safety.supervisor import Supervisor
 from hal.backend import Backend
 from hal.errors import HalError, HalFaultError, HalTimeoutError
+from hal.model.channels import ChannelMap
 from hal.types import N_FINGERS, CoilCommand, Measurement
 
 
@@ -17,6 +18,8 @@ class ControlTick:
     """The tick callable the fixed-rate loop runs: owns the measurement and command buffers.
 
     Nothing is allocated per tick: the measurement and the command are filled in place.
+    With ``channels``, the measurement holds each bellow's calibrated LVDT right after the
+    read, and the command is on bellows until the write maps it to physical channels.
     A read timeout counts as a stale tick and a HAL fault trips the supervisor: the coils
     go off and the loop goes on, faulted; the next successful read tells the supervisor
     that the HAL's cause is gone.  Any other error propagates to the caller, which must
@@ -33,12 +36,14 @@ class ControlTick:
 
     __slots__ = (
         "backend",
+        "channels",
         "clock",
         "command",
         "controller",
         "enabled",
         "measurement",
         "open_loop",
+        "physical",
         "proposed",
         "supervisor",
         "written",
@@ -50,10 +55,16 @@ class ControlTick:
         controller: GripperController,
         supervisor: Supervisor,
         clock: Callable[[], float] | None = None,
+        channels: ChannelMap | None = None,
     ) -> None:
         """``clock``: the loop's clock, to check just before the write that the tick did
-        not stall since its deadline (None: no check, for ticks without a schedule)."""
+        not stall since its deadline (None: no check, for ticks without a schedule).
+        ``channels``: the channel maps and LVDT calibration of ``fingers:`` (None: the
+        physical channels are the bellows)."""
         self.backend = backend
+        self.channels = channels
+        #: The command on the physical coil channels, when ``channels`` maps them.
+        self.physical = CoilCommand()
         self.clock = clock
         self.controller = controller
         self.supervisor = supervisor
@@ -74,6 +85,8 @@ class ControlTick:
         seen the link come up needs a moment to answer.
         """
         self.backend.read(self.measurement, timeout_s)
+        if self.channels is not None:
+            self.channels.correct(self.measurement.lvdt_m)
         self.controller.reset(self.measurement)
 
     def _coils_off(self) -> None:
@@ -99,6 +112,9 @@ class ControlTick:
             sup.sensors_lost()
             self._coils_off()
             return True
+        channels = self.channels
+        if channels is not None:
+            channels.correct(m.lvdt_m)
         sup.hal_ok()
         sup.check_measurement(m, True)
         open_loop = self.open_loop
@@ -119,7 +135,11 @@ class ControlTick:
             sup.check_write(clock() - deadline_s)
         sup.apply(cmd)  # coils off while a fault is latched
         try:
-            self.backend.write(cmd)
+            if channels is None:
+                self.backend.write(cmd)
+            else:
+                channels.to_physical(cmd, self.physical)
+                self.backend.write(self.physical)
         except HalFaultError as exc:  # e.g. the link went down between read and write
             sup.trip_hal(exc.code, exc.message)
             self._coils_off()
