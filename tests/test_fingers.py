@@ -8,8 +8,8 @@ import math
 import pytest
 
 from gripperd import compose
-from gripperd.config.loader import ConfigError
 from gripperd.control.gripper import coil_levels
+from gripperd.errors import ConfigError
 from gripperd.schema import load_config_text
 from hal.model.channels import ChannelMap, channel_map
 from hal.model.fingers import FingerSetup
