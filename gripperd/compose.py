@@ -11,11 +11,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gripperd.batch.simulation import BatchParts, SimResult, simulate
+from gripperd.calibration import file as calfile
+from gripperd.calibration.file import CalibrationFile
+from gripperd.calibration.store import CalibrationStore
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.config import DaemonSetup
+from gripperd.errors import ConfigError, ConfigProblem
 from gripperd.safety.supervisor import Supervisor
 from hal.backend import Backend, BackendContext
 from hal.hot_path import HOT_PATH
@@ -50,7 +55,71 @@ def backend(config: GripperdConfig) -> Backend:
     return create_backend(name, config.hal.section(name), backend_context(config))
 
 
-def daemon_setup(config: GripperdConfig) -> DaemonSetup:
+def calibrated(
+    config: GripperdConfig, config_sha256: str = ""
+) -> tuple[GripperdConfig, CalibrationStore]:
+    """``config`` with its calibration file (``calibration:``) over ``fingers:``, and the
+    store the daemon writes new steps through; ``ConfigError`` naming the file when it
+    is bad or was measured on another layout."""
+    setting = config.calibration
+    path = setting.path(config.record.directory)
+    layout = calfile.layout_of(config.control.rate_hz, config.hal.backend, config.setups)
+    cal = calfile.read(path) if setting.load else None
+    base = config
+    if cal is not None:
+        calfile.check_layout(cal, path, layout)
+        config = _over(base, cal, path)
+
+    def check(new: CalibrationFile) -> list[tuple[str, str]]:
+        try:
+            _over(base, new, path)
+        except ConfigError as exc:
+            return [(p.key_path, p.message) for p in exc.problems]
+        return []
+
+    store = CalibrationStore(
+        path=path,
+        in_force=cal,
+        layout=layout,
+        config_sha256=config_sha256,
+        check=check,
+        max_pulse_level=setting.max_pulse_level,
+        max_pulse_s=setting.max_pulse_s,
+        effective=tuple(
+            {k: list(getattr(s, k)) for k in calfile.CALIBRATED if k in EFFECTIVE_KEYS}
+            for s in config.setups
+        ),
+    )
+    return config, store
+
+
+#: What ``status`` shows of each finger's setup in force (gripperctl calibrate builds on it).
+EFFECTIVE_KEYS = (
+    "lvdt_offset_m",
+    "lvdt_gain",
+    "lvdt_channels",
+    "lvdt_signs",
+    "coil_channels",
+    "coil_gains",
+)
+
+
+def _over(config: GripperdConfig, cal: CalibrationFile, path: Path) -> GripperdConfig:
+    """``config`` with ``cal``'s measurements, checked as the loader checks a file."""
+    new = dataclasses.replace(config, fingers=cal.over(config.setups))
+    problems = [
+        (f"fingers[{f}].{key}", text)
+        for f, s in enumerate(new.setups)
+        for key, text in s.validate()
+    ] + new.validate()
+    if problems:
+        raise ConfigError([ConfigProblem(str(path), None, key, text) for key, text in problems])
+    return new
+
+
+def daemon_setup(
+    config: GripperdConfig, calibration: CalibrationStore | None = None
+) -> DaemonSetup:
     """The daemon's own sections, and what it must know of the rest."""
     return DaemonSetup(
         rate_hz=config.control.rate_hz,
@@ -60,6 +129,7 @@ def daemon_setup(config: GripperdConfig) -> DaemonSetup:
         daemon=config.daemon,
         record=config.record,
         control_socket=config.control_socket,
+        calibration=calibration,
     )
 
 

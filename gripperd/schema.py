@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gripperd.calibration.config import CalibrationConfig
 from gripperd.config.loader import load_file, load_text
 from gripperd.config.settings import Setting
 from gripperd.control.config import ControlConfig, ReferenceConfig
@@ -110,6 +111,9 @@ class GripperdConfig:
         ControlSocketConfig, doc="The operators' control socket (docs/control-protocol.md)"
     )
     record: RecordConfig = section(RecordConfig, doc="Recordings of per-tick data")
+    calibration: CalibrationConfig = section(
+        CalibrationConfig, doc="The calibration file and the wiring pulses' limits"
+    )
     hal: HalConfig = section(HalConfig, doc="Hardware abstraction layer")
     log: LogConfig = section(LogConfig, doc="Logging")
 

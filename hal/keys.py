@@ -63,3 +63,11 @@ def sections_of(find: Callable[[], Mapping[str, type]], *, doc: str) -> Any:
     register): each is built and validated like any section, given in the file or not,
     and the field holds them by name."""
     return dataclasses.field(default_factory=dict, metadata={"doc": doc, "sections_of": find})
+
+
+def optional_like(cls: Any, name: str, *, doc: str) -> Any:
+    """A key that may be null, with the unit and bounds of ``cls``'s key ``name`` (an
+    override, or a value a calibration may or may not have measured)."""
+    meta = {f.name: f for f in dataclasses.fields(cls)}[name].metadata
+    bounds = ("unit", "gt", "ge", "lt", "le", "length", "inner_length", "max_length")
+    return param(None, doc=doc, **{k: meta[k] for k in bounds})

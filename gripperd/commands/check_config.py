@@ -11,6 +11,8 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
+from gripperd import compose
+from gripperd.calibration.store import CalibrationStore
 from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.control.gripper import coil_levels
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
@@ -105,13 +107,22 @@ def _floats(values: Iterable[float]) -> str:
     return " ".join(f"{v:.3g}" for v in values)
 
 
+def calibration_line(cfg: GripperdConfig, store: CalibrationStore) -> str:
+    """Which calibration gripperd run would start with (the finger lines include it)."""
+    if store.in_force is not None:
+        return f"calibration    {store.path}: {store.in_force.describe()}"
+    if not cfg.calibration.load:
+        return f"calibration    not loaded (calibration.load: false; the file is {store.path})"
+    return f"calibration    none yet ({store.path}: gripperctl calibrate writes it)"
+
+
 def handle(args: argparse.Namespace) -> int:
     if (args.config is None) == (args.file is None):
         args.parser.error("give the configuration file once: --config FILE")  # exits 2
     path = args.config if args.config is not None else args.file
-    cfg = load_from_args(args, path)
+    cfg, calibration = compose.calibrated(load_from_args(args, path))
     given = settings_text(args)
     print(f"{path}{' with --set ' + ', '.join(given) if given else ''}: valid")
-    for line in describe(cfg):
+    for line in [*describe(cfg), calibration_line(cfg, calibration)]:
         print(f"  {line}")
     return EXIT_OK

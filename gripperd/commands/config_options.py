@@ -4,6 +4,8 @@ takes it (``gripperd.config.settings``; config/README.md)."""
 from __future__ import annotations
 
 import argparse
+import hashlib
+from pathlib import Path
 from typing import Any
 
 from gripperd.config.settings import MAX_SETTINGS, Setting, owner, parse_setting
@@ -44,6 +46,15 @@ def load_from_args(args: argparse.Namespace, path: str | None = None) -> Gripper
     if len(settings) > MAX_SETTINGS:
         raise GripperdError(f"--set: at most {MAX_SETTINGS} settings, got {len(settings)}")
     return load_config(args.config if path is None else path, settings)
+
+
+def config_digest(args: argparse.Namespace) -> str:
+    """SHA-256 of the configuration file and the ``--set`` values (the calibration file
+    records what it was measured with)."""
+    digest = hashlib.sha256(Path(args.config).read_bytes())
+    for text in settings_text(args):
+        digest.update(b"\0" + text.encode())
+    return digest.hexdigest()
 
 
 def settings_text(args: argparse.Namespace) -> list[str]:

@@ -20,8 +20,15 @@ from typing import Any
 import structlog
 
 from gripperd import compose
-from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
+from gripperd.calibration.store import CalibrationStore
+from gripperd.commands.config_options import (
+    add_config_options,
+    config_digest,
+    load_from_args,
+    settings_text,
+)
 from gripperd.daemon.channel import ChannelEnd
+from gripperd.daemon.config import DaemonSetup
 from gripperd.daemon.control_process import ControlProcess
 from gripperd.daemon.realtime import apply_realtime, warn_refusals
 from gripperd.daemon.recorder import RecordBuffer, write_csv
@@ -87,8 +94,10 @@ def _daemon(
     notifier: Notifier,
     shared: SharedRegion,
     channel: ChannelEnd | None,
+    setup: DaemonSetup | None = None,
 ) -> Daemon:
-    """The daemon on the configured backend, with its supervisor and scenario."""
+    """The daemon on the configured backend, with its supervisor and scenario (and
+    ``setup``: the daemon's, with its calibration store)."""
     backend = compose.backend(config)
     controller = compose.controller(config)
     tick = ControlTick(
@@ -96,7 +105,7 @@ def _daemon(
     )
     driver = ScenarioDriver(scenario, controller) if scenario is not None else None
     return Daemon(
-        compose.daemon_setup(config),
+        compose.daemon_setup(config) if setup is None else setup,
         tick,
         notifier,
         shared,
@@ -149,7 +158,7 @@ def _run_loop(
 
 
 def handle(args: argparse.Namespace) -> int:
-    config = load_from_args(args)
+    config, calibration = compose.calibrated(load_from_args(args), config_digest(args))
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
     signals = SignalPolicy()
@@ -157,7 +166,7 @@ def handle(args: argparse.Namespace) -> int:
     # The handlers stay until the process exits: a stop signal on the way out (while the
     # control process writes its recording, say) is ignored, not a kill by default action.
     try:
-        return _Run(config, args, scenario, signals).run()
+        return _Run(config, calibration, args, scenario, signals).run()
     finally:
         signals.ignore_from_now()  # and through the interpreter's finalisation
 
@@ -168,11 +177,13 @@ class _Run:
     def __init__(
         self,
         config: GripperdConfig,
+        calibration: CalibrationStore,
         args: argparse.Namespace,
         scenario: Scenario | None,
         signals: SignalPolicy,
     ) -> None:
         self.config = config
+        self.setup = compose.daemon_setup(config, calibration)
         self.args = args
         self.scenario = scenario
         self.signals = signals
@@ -223,10 +234,10 @@ class _Run:
         # First the control process and its socket, while this process is a single
         # thread: a wrong group or path is found before the hardware is touched.
         if config.control_socket.enabled:
-            self.control = ControlProcess.spawn(compose.daemon_setup(config), shared)
+            self.control = ControlProcess.spawn(self.setup, shared)
         channel = self.control.channel if self.control is not None else None
         daemon = self.daemon = _daemon(
-            config, self.scenario, self.trace, self.notifier, shared, channel
+            config, self.scenario, self.trace, self.notifier, shared, channel, self.setup
         )
         loop = self.loop = FixedRateLoop.from_config(
             config.control.period_s,

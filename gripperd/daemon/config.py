@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gripperd.calibration.store import CalibrationStore
 from gripperd.config.modes import file_mode_problems
 from gripperd.protocol.config import ControlSocketConfig
 from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK
@@ -159,6 +160,7 @@ class DaemonSetup:
     daemon: DaemonConfig
     record: RecordConfig
     control_socket: ControlSocketConfig
+    calibration: CalibrationStore | None = None  # the calibration file (gripperd run)
 
     @property
     def period_s(self) -> float:

@@ -428,9 +428,12 @@ class ControlRouter:
         cmd = request["cmd"]
         if cmd == "status":
             values, text = await self._snapshot()
-            return self.status.build(
+            reply = self.status.build(
                 self._recording_status(), values, text, diagnostics=self._diagnostics
             )
+            store = self.setup.calibration
+            reply["calibration"] = store.status() if store is not None else None
+            return reply
         state = self.status.state()
         refusal = no_commands(state)
         if cmd == "estop":  # in any state: a loop that is starting latches it first thing
@@ -439,6 +442,8 @@ class ControlRouter:
             reply = error_reply(refusal.text())
         elif cmd == "record":
             reply = await self._record(request)
+        elif cmd == "calibrate":
+            reply = await self._calibrate(request)
         else:
             wait_s = self.setup.daemon.reset_timeout_s if cmd == "reset" else 0.0
             reply = await self._forward(request, wait_s)
@@ -553,6 +558,27 @@ class ControlRouter:
             return False
         ints[sh.CANCELLED_ID] = max(int(ints[sh.CANCELLED_ID]), rid)
         return True
+
+    # -- calibration ---------------------------------------------------------------------------
+    async def _calibrate(self, request: Request) -> Reply:
+        """Merge a commissioning step into the calibration file (docs/commissioning.md)."""
+        store = self.setup.calibration
+        if store is None:
+            return error_reply("calibrate: this gripperd has no calibration file")
+        step, fingers = request["step"], request["fingers"]
+        if step not in ("zero", "wiring", "identify"):
+            return error_reply(f"calibrate: step must be zero, wiring or identify, got {step!r}")
+        if len(fingers) > N_FINGERS or not all(f is None or isinstance(f, dict) for f in fingers):
+            return error_reply(
+                f"calibrate: fingers must be at most {N_FINGERS} objects or nulls, one per finger"
+            )
+        try:
+            message = await asyncio.to_thread(store.store, step, fingers, request["summary"])
+        except ValueError as exc:
+            return error_reply(f"calibrate: {exc}")
+        except OSError as exc:
+            return error_reply(f"calibrate: cannot write {store.path}: {exc.strerror or exc}")
+        return {"ok": True, "file": str(store.path), "message": message}
 
     # -- recordings ---------------------------------------------------------------------------
     async def _record(self, request: Request) -> Reply:

@@ -22,6 +22,7 @@ from gripperd.control.gripper import TargetError
 from gripperd.daemon import shared as sh
 from gripperd.daemon.channel import ChannelEnd, Message
 from gripperd.daemon.commands import CommandError, Reply, error_reply, state_reply
+from gripperd.daemon.pulse import Pulse
 from gripperd.daemon.recorder import RecordBuffer
 from gripperd.daemon.sdnotify import Notifier, WatchdogGate, format_status
 from gripperd.daemon.states import DRIVING_STATES, STATES, DaemonState, Event, Refusal, transition
@@ -105,8 +106,7 @@ class Daemon:
         self._queue: deque[Message] = deque()
         self._deferred: deque[Message] = deque()
         self._outbox: deque[Message] = deque()
-        self._hint_seen = 0
-        self._estops_seen = 0
+        self._hint_seen = self._estops_seen = 0
         self._next_poll = 0
         self._poll_every = max(1, round(_POLL_EVERY_S * self._rate_hz))
         self._publish_every = max(1, math.ceil(_PUBLISH_EVERY_S * self._rate_hz))
@@ -131,6 +131,7 @@ class Daemon:
         self._beat_timeout_ticks = round(CONTROL_TIMEOUT_S * self._rate_hz)
         #: Why the daemon must stop on its own (the control process died), else None.
         self.failure: str | None = None
+        self._pulse = Pulse.of(setup)  # None: no calibration store, no pulses
 
     # -- lifecycle (loop thread) --------------------------------------------------------------
     def started(self) -> None:
@@ -218,6 +219,9 @@ class Daemon:
         keep = tick(k, deadline_s)
         if sup.fault is not None and self.state is not DaemonState.FAULT:
             self._fault_latched()
+        pulse = self._pulse
+        if pulse is not None and pulse.left:
+            pulse.after_tick(tick, sup.fault is None and self.state is DaemonState.DISABLED)
         enabled = tick.enabled
         record = self._record
         if self._recording and record is not None:
@@ -479,7 +483,7 @@ class Daemon:
     def apply(self, request: Message) -> Reply | None:
         """Apply one checked request; None: not yet (a reset waiting for its cause to go)."""
         cmd = request.get("cmd")
-        if cmd in ("reset", "enable", "jog") and self._before_an_estop(request):
+        if cmd in ("reset", "enable", "jog", "pulse") and self._before_an_estop(request):
             return error_reply(
                 f"{cmd}: an e-stop came after this request was sent: not applied "
                 "(send it again if it still holds)"
@@ -495,6 +499,8 @@ class Daemon:
                 return self._jog(request)
             if cmd == "record":
                 return self._start_recording(int(request["ticks"]), int(request.get("id", 0)))
+            if cmd == "pulse":
+                return self._start_pulse(request)
         except CommandError as exc:
             return error_reply(str(exc))
         return error_reply(f"internal error: {cmd!r} is not a loop command")
@@ -590,6 +596,23 @@ class Daemon:
             "target_x_deg": tx,
             "target_y_deg": ty,
         }
+
+    def _start_pulse(self, request: Message) -> Reply:
+        pulse = self._pulse
+        if pulse is None:
+            raise CommandError("pulse: this gripperd takes no pulses (no calibration store)")
+        state = self._command_state()
+        if state is not DaemonState.DISABLED:
+            raise CommandError(
+                f"pulse: only while disabled (coils off, no fault latched); the state is "
+                f"{state}{': ' + self._fault_description() if state is DaemonState.FAULT else ''}"
+            )
+        finger, coil = int(request["finger"]), int(request["coil"])
+        ticks = pulse.start(
+            self.tick, finger, coil, float(request["level"]), float(request["seconds"])
+        )
+        self._next_publish = 0  # show the coil at once
+        return {"ok": True, "finger": finger, "coil": coil, "ticks": ticks}
 
     # -- recordings -----------------------------------------------------------------------------
     def _start_recording(self, ticks: int, rid: int) -> Reply:

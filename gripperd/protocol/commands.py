@@ -11,7 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Final
 
-from gripperd.protocol.replies import JogReply, RecordReply, StateReply, StatusReply
+from gripperd.protocol.replies import (
+    CalibrateReply,
+    JogReply,
+    PulseReply,
+    RecordReply,
+    StateReply,
+    StatusReply,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +81,27 @@ COMMANDS: Final = (
         (
             Argument("seconds", float, "> 0, at most record.max_seconds"),
             _optional("name", str, "a plain file name ending in .csv"),
+        ),
+    ),
+    Command(
+        "pulse",
+        "fire one coil of one finger for a bounded time, while disabled (the wiring check)",
+        PulseReply,
+        (
+            Argument("finger", int, "0..2"),
+            Argument("coil", int, "the bellow, 1..3 (its coil channel: fingers[f].coil_channels)"),
+            Argument("level", float, "force level, > 0, at most calibration.max_pulse_level"),
+            Argument("seconds", float, "> 0, at most calibration.max_pulse_s"),
+        ),
+    ),
+    Command(
+        "calibrate",
+        "merge a commissioning step into the calibration file (in force at the next start)",
+        CalibrateReply,
+        (
+            Argument("step", str, "zero, wiring or identify"),
+            Argument("fingers", list, "per finger, an object of calibrated keys, or null"),
+            Argument("summary", str, "one line: what was measured"),
         ),
     ),
 )

@@ -107,6 +107,37 @@ class RecordReply:
 
 
 @dataclass(frozen=True, slots=True)
+class PulseReply:
+    """The reply of ``pulse``, once the loop has taken it."""
+
+    finger: int = doc("the finger pulsed, 0..2")
+    coil: int = doc("the bellow whose coil fires, 1..3")
+    ticks: int = doc("how many ticks the coil fires, from the next tick")
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrateReply:
+    """The reply of ``calibrate``: the file is written."""
+
+    file: str = doc("the calibration file written")
+    message: str = doc("what was done, and when it takes effect")
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationStatus:
+    """``status``'s ``calibration``: the calibration file and what is in force."""
+
+    file: str = doc("the calibration file (calibration.file)")
+    in_force: str | None = doc("the calibration loaded at start (when, which steps), or null")
+    written_since_start: str | None = doc(
+        "a calibration written since, which takes effect at the next start, or null"
+    )
+    fingers: tuple[Mapping[str, Any], ...] = doc(
+        "per finger, the channel maps, LVDT calibration and coil gains in force"
+    )
+
+
+@dataclass(frozen=True, slots=True)
 class FaultStatus:
     """``status``'s ``fault``: the latched fault."""
 
@@ -204,6 +235,10 @@ class StatusReply:
         "null from a gripperd older than the field",
         None,
     )
+    calibration: CalibrationStatus | None = doc(
+        "the calibration file and what is in force; null from a gripperd older than the field",
+        None,
+    )
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if len(self.fingers) != N_FINGERS:
@@ -213,7 +248,14 @@ class StatusReply:
                 yield f"fingers[{i}].finger", f"must be {i}, got {finger.finger}"
 
 
-SUCCESS_REPLIES: Final = (StateReply, JogReply, RecordReply, StatusReply)
+SUCCESS_REPLIES: Final = (
+    StateReply,
+    JogReply,
+    RecordReply,
+    StatusReply,
+    PulseReply,
+    CalibrateReply,
+)
 
 
 # -- the parser -----------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Final
 
-from hal.keys import param
+from hal.keys import optional_like, param
 from hal.model.params import FingerParams
 from hal.types import N_FINGERS
 
@@ -33,20 +33,9 @@ OVERRIDABLE: Final = (
 #: Largest LVDT zero offset accepted [m]: beyond it the sensor is broken or unplugged.
 MAX_LVDT_OFFSET_M: Final = 0.005
 
-_BASE = {f.name: f for f in dataclasses.fields(FingerParams)}
-
 
 def _override(name: str) -> Any:
-    meta = _BASE[name].metadata
-    return param(
-        None,
-        doc=f"This finger's {name} (null: finger.{name})",
-        unit=meta["unit"],
-        gt=meta["gt"],
-        ge=meta["ge"],
-        lt=meta["lt"],
-        le=meta["le"],
-    )
+    return optional_like(FingerParams, name, doc=f"This finger's {name} (null: finger.{name})")
 
 
 @dataclass(frozen=True, slots=True)
