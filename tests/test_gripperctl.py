@@ -1108,7 +1108,17 @@ def _subcommands() -> list[str]:
 
 def test_every_command_has_help_with_examples(capsys: pytest.CaptureFixture[str]) -> None:
     names = _subcommands()
-    assert names == ["disable", "enable", "estop", "jog", "plot", "record", "reset", "status"]
+    assert names == [
+        "calibrate",
+        "disable",
+        "enable",
+        "estop",
+        "jog",
+        "plot",
+        "record",
+        "reset",
+        "status",
+    ]
     for name in names:
         with pytest.raises(SystemExit) as exc:
             main([name, "--help"])

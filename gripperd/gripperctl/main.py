@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 from gripperd import __version__
 from gripperd.errors import GripperdError
-from gripperd.gripperctl import argtypes, jog, plotting, record, state, status
+from gripperd.gripperctl import argtypes, calibrate, jog, plotting, record, state, status
 from gripperd.gripperctl.client import DEFAULT_TIMEOUT_S
 from gripperd.gripperctl.context import Context
 from gripperd.gripperctl.errors import (
@@ -29,7 +29,7 @@ from gripperd.gripperctl.errors import (
 )
 from gripperd.gripperctl.paths import DEFAULT_SOCKET, ENV_SOCKET, INSTALLED_CONFIG
 
-_SUBCOMMANDS = (status, state, jog, record, plotting)
+_SUBCOMMANDS = (status, state, jog, record, calibrate, plotting)
 
 _EPILOG = f"""\
 the socket: --socket PATH, else ${ENV_SOCKET}, else control_socket.path of --config FILE

@@ -16,6 +16,7 @@ from typing import Any, Final
 from gripperd.display import PHI_MIN_ALPHA_DEG, notable
 from gripperd.gripperctl.tilt import is_number
 from gripperd.protocol.replies import (
+    CalibrationStatus,
     FaultStatus,
     FingerStatus,
     LoopStatus,
@@ -149,6 +150,16 @@ def diagnostics_lines(diagnostics: Any) -> list[str]:
     return lines
 
 
+def calibration_text(cal: CalibrationStatus | None) -> str:
+    """Which calibration is in force, and one written since (in force at the next start)."""
+    if cal is None:
+        return "not said (a gripperd older than this gripperctl)"
+    text = f"{cal.file}: {cal.in_force or 'none in force'}"
+    if cal.written_since_start:
+        text += f"; written since: {cal.written_since_start} (in force at the next start)"
+    return text
+
+
 def status_table(status: StatusReply) -> str:
     """A ``status`` reply as a few lines of text: state, fault, fingers, loop, recording,
     the backend's diagnostics."""
@@ -167,6 +178,7 @@ def status_table(status: StatusReply) -> str:
         "",
         f"loop       {loop_text(status.loop)}",
         f"recording  {recording_text(status.recording)}",
+        f"calibration {calibration_text(status.calibration)}",
         *diagnostics_lines(status.diagnostics),
         f"(angles in degrees; x = alpha cos phi, y = alpha sin phi; phi - below "
         f"{PHI_MIN_ALPHA_DEG:g} deg of tilt, where it has no meaning; coil 0: none)",

@@ -1,0 +1,287 @@
+"""``gripperctl calibrate zero | wiring``: commission a gripper through the daemon.
+
+Each step checks the daemon is *disabled*, has it record (``record``), reads the
+recording from its record.directory, analyses it (``gripperd.calibration``), prints
+what it found and, when everything is sound, sends the result to the daemon
+(``calibrate``), which merges it into the calibration file: in force at the next start.
+``wiring`` pulses each coil in turn (``pulse``: bounded by the daemon's
+calibration.max_pulse_level and max_pulse_s, the supervisor armed).
+docs/commissioning.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, Final
+
+from gripperd.gripperctl import argtypes
+from gripperd.gripperctl.client import ControlClient
+from gripperd.gripperctl.context import Context
+from gripperd.gripperctl.errors import EXIT_OK, CtlError, RefusedError, UsageError
+from gripperd.gripperctl.record import wait_written
+from gripperd.protocol.replies import CalibrateReply, DaemonState, StatusReply
+from hal.types import COILS_PER_FINGER, N_FINGERS
+
+#: Rest recorded before the first pulse and after the last [s].
+_LEAD_S: Final = 0.3
+
+
+class CalibrationRefusedError(CtlError):
+    """A measurement that must not be stored (a finger moved, a fault, a dead coil...)."""
+
+
+def _bounded(lo: float, hi: float, what: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what}: a number, not {text!r}") from None
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise argparse.ArgumentTypeError(f"{what} must be in [{lo:g}, {hi:g}], got {text}")
+        return value
+
+    return parse
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="commission the gripper: LVDT zero, coil wiring (docs/commissioning.md)",
+        description=argtypes.paragraph(
+            "Measure what the configuration cannot know about this gripper and store it in "
+            "the daemon's calibration file (in force when gripperd starts again).  Run with "
+            "the daemon disabled: zero first, then wiring."
+        ),
+        epilog="examples:\n"
+        "  gripperctl disable && gripperctl calibrate zero\n"
+        "  gripperctl calibrate wiring --apply\n"
+        "  sudo systemctl restart gripperd   # the calibration is in force from the start",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    steps = p.add_subparsers(dest="step", metavar="STEP", required=True)
+    z = steps.add_parser(
+        "zero",
+        help="each LVDT's reading with the fingers relaxed at rest: its offset",
+        description=argtypes.paragraph(
+            "With the coils off the fingers relax to straight; average every LVDT over "
+            "--seconds and store the offsets.  Refused while a finger moves (spread or "
+            "drift above --max-spread-um) or when an offset is implausible (above "
+            "--max-offset-um: a broken or unplugged sensor)."
+        ),
+        epilog="example:\n  gripperctl disable && gripperctl calibrate zero",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    z.add_argument("--seconds", type=_bounded(0.5, 30, "--seconds"), default=2.0, metavar="S")
+    z.add_argument(
+        "--max-spread-um", type=_bounded(0.5, 500, "--max-spread-um"), default=10.0, metavar="UM"
+    )
+    z.add_argument(
+        "--max-offset-um",
+        type=_bounded(1, 5000, "--max-offset-um"),
+        default=500.0,
+        metavar="UM",
+    )
+    z.add_argument("--dry-run", action="store_true", help="measure and print, store nothing")
+    z.set_defaults(handler=handle_zero)
+    w = steps.add_parser(
+        "wiring",
+        help="pulse each coil; check it pushes its own bellow; propose the maps that fix it",
+        description=argtypes.paragraph(
+            "For each finger, each coil in turn: a short pulse from rest at reduced force, "
+            "and the LVDTs' answer matched against the three bellows' torque directions "
+            "(90, 210, 330 deg).  Reports per coil: OK, pushes another bellow (swapped), "
+            "reversed, dead; an LVDT that reads reversed.  With --apply the maps that fix "
+            "it go to the calibration file.  The pulses cannot tell a swapped pair of coils "
+            "from a swapped pair of LVDTs (a mirrored finger): --fix says which to remap."
+        ),
+        epilog="examples:\n  gripperctl calibrate wiring\n"
+        "  gripperctl calibrate wiring --apply\n"
+        "  gripperctl calibrate wiring --apply --fix lvdts   # the LVDT cables were swapped",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    w.add_argument("--level", type=_bounded(0.01, 1, "--level"), default=0.2)
+    w.add_argument("--pulse-ms", type=_bounded(1, 200, "--pulse-ms"), default=10.0, metavar="MS")
+    w.add_argument(
+        "--settle",
+        type=_bounded(0.2, 5, "--settle"),
+        default=0.8,
+        metavar="S",
+        help="rest after each pulse",
+    )
+    w.add_argument(
+        "--min-move-deg",
+        type=_bounded(0.01, 10, "--min-move-deg"),
+        default=0.3,
+        metavar="DEG",
+        help="a pulse that moves a finger less is a dead coil (default 0.3)",
+    )
+    w.add_argument("--fingers", type=_fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2")
+    w.add_argument("--apply", action="store_true", help="store the maps that fix what was found")
+    w.add_argument(
+        "--fix",
+        choices=("auto", "coils", "lvdts"),
+        default="auto",
+        help="which map a swap is fixed on (default auto: the one that leaves fewer maps "
+        "away from 1 2 3, the coils on a tie)",
+    )
+    w.set_defaults(handler=handle_wiring)
+
+
+def _fingers(text: str) -> tuple[int, ...]:
+    out = tuple(argtypes.finger(t) for t in text.split(",") if t.strip())
+    if not out or len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"fingers: a list like 0,1,2, got {text!r}")
+    return out
+
+
+def _check_disabled(status: StatusReply) -> None:
+    if status.state is not DaemonState.DISABLED:
+        extra = f" ({status.fault.code}: {status.fault.message})" if status.fault else ""
+        raise UsageError(
+            f"calibrate needs the daemon disabled (coils off), it is {status.state}{extra}: "
+            "gripperctl disable (or reset, then disable)"
+        )
+    if status.calibration is None:
+        raise CtlError("this gripperd has no calibration file (an older version?)")
+
+
+@contextlib.contextmanager
+def _recording(client: ControlClient, ctx: Context, seconds: float, name: str) -> Iterator[Any]:
+    """Record ``seconds``; yields while it records, then the recording, read."""
+    from gripperd.calibration.recording import RecordingError, read_recording  # noqa: PLC0415
+
+    reply = client.record(seconds, name)
+    ctx.print(f"recording {seconds:g} s to {reply.path} ...")
+    holder: list[Any] = []
+    yield holder
+    wait_written(client, reply.path, seconds + 30.0)
+    try:
+        holder.append(read_recording(Path(reply.path)))
+    except RecordingError as exc:
+        raise CtlError(str(exc)) from None
+
+
+def _stamp() -> str:
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+
+
+def handle_zero(args: argparse.Namespace, ctx: Context) -> int:
+    from gripperd.calibration.zero import zero_offsets  # noqa: PLC0415 - numpy
+
+    with ctx.client() as client:
+        status = client.status()
+        _check_disabled(status)
+        assert status.calibration is not None
+        in_force = [f["lvdt_offset_m"] for f in status.calibration.fingers]
+        with _recording(client, ctx, args.seconds, f"calibrate-zero-{_stamp()}.csv") as got:
+            pass
+        result = zero_offsets(
+            got[0],
+            in_force,
+            max_spread_m=args.max_spread_um * 1e-6,
+            max_offset_m=args.max_offset_um * 1e-6,
+        )
+        counts = "um"
+        for f in range(N_FINGERS):
+            cells = ", ".join(
+                f"{result.offset_m[f][b] * 1e6:+.2f} {counts} (spread "
+                f"{result.spread_m[f][b] * 1e6:.2f})"
+                for b in range(COILS_PER_FINGER)
+            )
+            ctx.print(f"finger {f} offsets: {cells}")
+        if result.problems:
+            raise CalibrationRefusedError(
+                "zero refused, nothing stored:\n  " + "\n  ".join(result.problems)
+            )
+        if args.dry_run:
+            ctx.print("dry run: nothing stored")
+            return EXIT_OK
+        summary = f"{result.samples} samples over {args.seconds:g} s, max spread " + (
+            f"{max(max(s) for s in result.spread_m) * 1e6:.2f} um"
+        )
+        reply = _store(
+            client, "zero", [{"lvdt_offset_m": list(o)} for o in result.offset_m], summary
+        )
+    ctx.print(reply.message)
+    return EXIT_OK
+
+
+def _store(client: ControlClient, step: str, fingers: list[Any], summary: str) -> CalibrateReply:
+    from gripperd.gripperctl.client import typed  # noqa: PLC0415
+
+    reply = client.command("calibrate", step=step, fingers=fingers, summary=summary)
+    return typed(CalibrateReply, "calibrate", reply)
+
+
+def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
+    from gripperd.calibration.wiring import analyse, proposal  # noqa: PLC0415 - numpy
+
+    pulses = [(f, k) for f in args.fingers for k in range(1, COILS_PER_FINGER + 1)]
+    seconds = _LEAD_S + len(pulses) * args.settle + 1.0  # and a margin for the last
+    with ctx.client() as client:
+        status = client.status()
+        _check_disabled(status)
+        assert status.calibration is not None
+        in_force = status.calibration.fingers
+        with _recording(client, ctx, seconds, f"calibrate-wiring-{_stamp()}.csv") as got:
+            time.sleep(_LEAD_S)
+            for finger, coil in pulses:
+                _pulse(client, finger, coil, args.level, args.pulse_ms * 1e-3)
+                time.sleep(args.settle)
+        results = analyse(got[0], min_move_deg=args.min_move_deg, fingers=args.fingers)
+        for w in results:
+            for line in w.lines():
+                ctx.print(line)
+        problems = [p for w in results for p in w.problems()]
+        if problems:
+            raise CalibrationRefusedError(
+                "the wiring cannot be fixed by a map:\n  " + "\n  ".join(problems)
+            )
+        fixes = {w.finger: proposal(w, dict(in_force[w.finger]), args.fix) for w in results}
+        if all(fix is None for fix in fixes.values()):
+            ctx.print("wiring: every coil pushes its own bellow; nothing to change")
+            return EXIT_OK
+        for f, fix in fixes.items():
+            if fix is not None:
+                ctx.print(
+                    f"finger {f} proposed: coil_channels {fix['coil_channels']}, lvdt_channels "
+                    f"{fix['lvdt_channels']}, lvdt_signs {fix['lvdt_signs']}"
+                )
+        if any(w.permuted for w in results):
+            ctx.print(
+                f"(--fix {args.fix}: the pulses cannot tell swapped coils from swapped LVDTs "
+                "(a mirrored finger moves the same); check the cables, choose with --fix, "
+                "and after the restart jog each finger to phi 90 to see it lean the right way)"
+            )
+        if not args.apply:
+            ctx.print("not stored: run again with --apply to store these maps")
+            return EXIT_OK
+        found = "; ".join(
+            f"finger {w.finger}: " + ", ".join(c.status for c in w.coils) for w in results
+        )
+        measured = [fixes.get(f) for f in range(N_FINGERS)]
+        reply = _store(
+            client, "wiring", measured, f"pulses {args.level:g} x {args.pulse_ms:g} ms: {found}"
+        )
+    ctx.print(reply.message)
+    return EXIT_OK
+
+
+def _pulse(client: ControlClient, finger: int, coil: int, level: float, seconds: float) -> None:
+    """One pulse; a refusal or a fault latched since the last aborts the whole check."""
+    status = client.status()
+    if status.state is not DaemonState.DISABLED:
+        why = f": {status.fault.code}: {status.fault.message}" if status.fault else ""
+        raise CalibrationRefusedError(
+            f"wiring aborted before finger {finger} coil {coil}: the daemon is {status.state}"
+            f"{why} (coils off)"
+        )
+    try:
+        client.command("pulse", finger=finger, coil=coil, level=level, seconds=seconds)
+    except RefusedError as exc:
+        raise CalibrationRefusedError(f"wiring aborted: {exc} (coils off)") from None
