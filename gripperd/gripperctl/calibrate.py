@@ -130,6 +130,20 @@ def add_parser(sub: Any) -> None:
         "away from 1 2 3, the coils on a tie)",
     )
     w.set_defaults(handler=handle_wiring)
+    i = steps.add_parser(
+        "identify",
+        help="store what gripperd identify fitted (coil gains, stiffness, damping)",
+        description=argtypes.paragraph(
+            "Send the per-finger figures of a gripperd identify fragment (its fingers: "
+            "coil_gains, bending_stiffness_nm_per_rad, damping_nms_per_rad) to the daemon "
+            "for its calibration file.  The actuator lag and dead time stay in the fragment "
+            "(hal.sim: for a simulated gripper that mirrors this one)."
+        ),
+        epilog="example:\n  gripperctl calibrate identify out/identify/identified.yaml",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    i.add_argument("fragment", metavar="IDENTIFIED.yaml")
+    i.set_defaults(handler=handle_identify)
 
 
 def _fingers(text: str) -> tuple[int, ...]:
@@ -256,7 +270,7 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
             ctx.print(
                 f"(--fix {args.fix}: the pulses cannot tell swapped coils from swapped LVDTs "
                 "(a mirrored finger moves the same); check the cables, choose with --fix, "
-                "and after the restart jog each finger to phi 90 to see it lean the right way)"
+                "and after the restart jog each finger to phi 120 to see it lean bellow 2's way)"
             )
         if not args.apply:
             ctx.print("not stored: run again with --apply to store these maps")
@@ -268,6 +282,35 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
         reply = _store(
             client, "wiring", measured, f"pulses {args.level:g} x {args.pulse_ms:g} ms: {found}"
         )
+    ctx.print(reply.message)
+    return EXIT_OK
+
+
+_IDENTIFIED: Final = ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad")
+
+
+def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
+    import yaml  # noqa: PLC0415 - only this step reads YAML
+
+    path = Path(args.fragment)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise UsageError(f"cannot read {path}: {exc}") from None
+    fingers = data.get("fingers") if isinstance(data, dict) else None
+    if not isinstance(fingers, list) or not 1 <= len(fingers) <= N_FINGERS:
+        raise UsageError(f"{path} has no fingers: list (a gripperd identify fragment)")
+    measured: list[dict[str, Any] | None] = []
+    for entry in fingers:
+        picked = {k: v for k, v in (entry or {}).items() if k in _IDENTIFIED}
+        measured.append(picked or None)
+    if not any(measured):
+        raise UsageError(f"{path}: no finger has {', '.join(_IDENTIFIED)}")
+    with ctx.client() as client:
+        status = client.status()
+        if status.calibration is None:
+            raise CtlError("this gripperd has no calibration file (an older version?)")
+        reply = _store(client, "identify", measured, f"from {path.name}")
     ctx.print(reply.message)
     return EXIT_OK
 

@@ -1,0 +1,214 @@
+"""Commissioning against a simulated gripper that is wrong in known ways (hal.sim.fingers):
+calibrate zero's offsets, calibrate wiring's verdicts and the maps that fix them.
+
+The recordings are made by the daemon's own parts, batch: the control tick on the sim,
+the daemon's ``Pulse`` firing the coils, each tick stored as ``record`` stores it.  The
+end-to-end runs through gripperd and gripperctl are in tests/test_commissioning_e2e.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from gripperd import compose
+from gripperd.batch.metrics import summarize_finger
+from gripperd.calibration.recording import Recording
+from gripperd.calibration.wiring import analyse, proposal
+from gripperd.calibration.zero import zero_offsets
+from gripperd.daemon.pulse import Pulse
+from gripperd.display import plane_deg
+from gripperd.loop.tick import ControlTick
+from gripperd.scenario.format import load_scenario
+from gripperd.schema import GripperdConfig, load_config_text
+from tests.conftest import ROOT
+
+COUNT_M = 1.0 / 2.0e6  # one LVDT count (finger.lvdt_counts_per_m)
+LEVEL, PULSE_S, SETTLE_S = 0.2, 0.01, 0.8
+
+
+def config(sim_fingers: list[dict[str, Any]] | None = None, **sim: Any) -> GripperdConfig:
+    """config/sim.yaml at rest (every finger straight), with ``hal.sim`` changes."""
+    data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
+    data["hal"]["sim"]["initial_pose_deg"] = [[0, 0], [0, 0], [0, 0]]
+    data["hal"]["sim"].update(sim)
+    if sim_fingers is not None:
+        data["hal"]["sim"]["fingers"] = sim_fingers
+    return load_config_text(yaml.safe_dump(data))
+
+
+def record(cfg: GripperdConfig, pulses: list[tuple[int, int]], lead_s: float = 0.3) -> Recording:
+    """What ``record`` would store while ``calibrate wiring`` pulses ``pulses`` (finger,
+    coil) every ``SETTLE_S`` after ``lead_s`` of rest (no pulses: a rest recording)."""
+    tick = ControlTick(
+        compose.sim_backend(cfg),
+        compose.controller(cfg),
+        compose.supervisor(cfg),
+        None,
+        compose.channels(cfg),
+    )
+    tick.backend.open()
+    tick.start()
+    tick.enabled = False
+    rate = cfg.control.rate_hz
+    pulse = Pulse(rate, cfg.calibration.max_pulse_level, cfg.calibration.max_pulse_s)
+    n = round((lead_s + len(pulses) * SETTLE_S + 0.2) * rate)
+    due = {round((lead_s + i * SETTLE_S) * rate): p for i, p in enumerate(pulses)}
+    lvdt, xy, coil = np.zeros((3, n, 3)), np.zeros((3, n, 2)), np.zeros((3, n), dtype=np.int64)
+    enabled = np.zeros(n)
+    for k in range(n):
+        if k in due:
+            pulse.start(tick, *due[k], LEVEL, PULSE_S)
+        tick(k, 0.0)
+        enabled[k] = tick.enabled
+        if pulse.left:
+            pulse.after_tick(tick, tick.supervisor.fault is None)
+        assert tick.supervisor.fault is None, tick.supervisor.message
+        for f, fc in enumerate(tick.controller.fingers):
+            lvdt[f, k] = tick.measurement.lvdt_m[3 * f : 3 * f + 3]
+            xy[f, k] = plane_deg(fc.p1, fc.p2)
+            coil[f, k] = tick.written[f]
+    return Recording(np.arange(n) / rate, coil, lvdt, xy, enabled)
+
+
+ALL_PULSES = [(f, k) for f in range(3) for k in (1, 2, 3)]
+
+
+def statuses(cfg: GripperdConfig) -> list[list[str]]:
+    return [[c.status for c in w.coils] for w in analyse(record(cfg, ALL_PULSES), min_move_deg=0.3)]
+
+
+# -- zero ------------------------------------------------------------------------------------
+
+
+def test_zero_recovers_injected_offsets_within_two_counts() -> None:
+    injected = [[20e-6, -35e-6, 7.5e-6], [0.0, 12e-6, -50e-6], [-3e-6, 0.0, 41e-6]]
+    cfg = config([{"lvdt_offset_m": o} for o in injected])
+    result = zero_offsets(
+        record(cfg, [], lead_s=2.0), [[0.0] * 3] * 3, max_spread_m=10e-6, max_offset_m=500e-6
+    )
+    assert result.problems == ()
+    error_counts = np.abs(np.array(result.offset_m) - np.array(injected)) / COUNT_M
+    assert error_counts.max() <= 2.0, error_counts
+
+
+def test_zero_adds_to_the_offsets_in_force() -> None:
+    """With the configuration's offsets subtracted, what is left is measured and added."""
+    cfg = config([{"lvdt_offset_m": [30e-6, 0.0, 0.0]}])
+    cfg = dataclasses.replace(
+        cfg, fingers=(dataclasses.replace(cfg.setups[0], lvdt_offset_m=(10e-6, 0.0, 0.0)),)
+    )
+    in_force = [s.lvdt_offset_m for s in cfg.setups]
+    result = zero_offsets(
+        record(cfg, [], lead_s=2.0), in_force, max_spread_m=10e-6, max_offset_m=500e-6
+    )
+    assert abs(result.offset_m[0][0] - 30e-6) <= 2 * COUNT_M
+
+
+def test_zero_refuses_a_moving_finger_and_an_unplugged_lvdt() -> None:
+    moving = config(initial_pose_deg=[[0, 0], [8, 30], [0, 0]])  # finger 1 still relaxing
+    result = zero_offsets(
+        record(moving, [], lead_s=2.0), [[0.0] * 3] * 3, max_spread_m=10e-6, max_offset_m=500e-6
+    )
+    assert any("finger 1" in p and "moves" in p for p in result.problems), result.problems
+    assert not any("finger 0" in p or "finger 2" in p for p in result.problems)
+    broken = config([{}, {}, {"lvdt_offset_m": [0.0, 0.8e-3, 0.0]}])
+    result = zero_offsets(
+        record(broken, [], lead_s=1.0), [[0.0] * 3] * 3, max_spread_m=10e-6, max_offset_m=500e-6
+    )
+    assert result.problems == (result.problems[0],)
+    assert "finger 2 bellow 2: offset 800 um is beyond 500 um" in result.problems[0]
+
+
+# -- wiring ------------------------------------------------------------------------------------
+
+
+WRONG_PERMUTATIONS = [p for p in itertools.permutations((1, 2, 3)) if p != (1, 2, 3)]
+
+
+@pytest.mark.parametrize("bellows", WRONG_PERMUTATIONS)
+def test_wiring_flags_each_wrong_permutation_of_a_fingers_coils(bellows: tuple[int, ...]) -> None:
+    cfg = config([{}, {"coil_bellows": list(bellows)}])
+    found = analyse(record(cfg, ALL_PULSES), min_move_deg=0.3)
+    assert [c.status for c in found[0].coils] == ["ok"] * 3
+    assert [c.status for c in found[2].coils] == ["ok"] * 3
+    # Physical channel j (what bellow j's coil is wired to) pushes bellow bellows[j - 1].
+    assert found[1].relation == bellows
+    for c in found[1].coils:
+        assert c.status == ("ok" if bellows[c.coil - 1] == c.coil else "swapped")
+
+
+def test_wiring_flags_a_reversed_coil_a_dead_coil_and_swapped_lvdts() -> None:
+    cfg = config(
+        [
+            {"coil_reversed": [False, True, False]},
+            {"coil_dead": [False, False, True]},
+            {"lvdt_bellows": [1, 3, 2]},
+        ]
+    )
+    found = analyse(record(cfg, ALL_PULSES), min_move_deg=0.3)
+    assert [c.status for c in found[0].coils] == ["ok", "reversed", "ok"]
+    assert found[0].coils[1].pushes == 2
+    assert [c.status for c in found[1].coils] == ["ok", "ok", "dead"]
+    assert [c.status for c in found[2].coils] == ["ok", "swapped", "swapped"]
+    assert found[0].problems()
+    assert found[1].problems()
+    assert not found[2].problems()
+    with pytest.raises(ValueError, match="reversed"):
+        proposal(found[0], _in_force(cfg, 0))
+
+
+def test_wiring_flags_an_lvdt_that_reads_reversed() -> None:
+    cfg = config([{"lvdt_reversed": [False, False, True]}])
+    cfg = dataclasses.replace(
+        cfg, supervisor=dataclasses.replace(cfg.supervisor, common_mode_deg=10.0)
+    )
+    (found,) = analyse(record(cfg, [(0, 1), (0, 2), (0, 3)]), min_move_deg=0.3, fingers=[0])
+    assert found.lvdt_reversed == (3,)
+    assert [c.status for c in found.coils] == ["ok"] * 3
+    fix = proposal(found, _in_force(cfg, 0))
+    assert fix is not None
+    assert fix["lvdt_signs"] == [1, 1, -1]
+
+
+@pytest.mark.parametrize("seed", range(1, 21))
+def test_wiring_raises_no_false_alarm_on_a_correct_gripper(seed: int) -> None:
+    """Noise (2 um), quantisation, mains pickup and coil gains +-30 % drawn from the seed."""
+    cfg = config(seed=seed, coil_gain_error_max=0.3, disturbance_amplitude_m=1e-6)
+    assert statuses(cfg) == [["ok"] * 3] * 3
+
+
+def _in_force(cfg: GripperdConfig, f: int) -> dict[str, Any]:
+    s = cfg.setups[f]
+    return {k: list(getattr(s, k)) for k in compose.EFFECTIVE_KEYS}
+
+
+def steady_rms_deg(cfg: GripperdConfig, scenario: str = "step.yaml") -> float:
+    """The worst finger's steady RMS error [deg] of ``scenario`` (gripperd simulate's)."""
+    result = compose.run_scenario(cfg, load_scenario(ROOT / "config" / "scenarios" / scenario))
+    assert result.fault is None, result.fault
+    rms = [summarize_finger(result, f).rms_error_deg for f in range(3)]
+    assert all(r is not None for r in rms), rms
+    return max(float(r) for r in rms if r is not None)
+
+
+def test_applied_maps_make_a_miswired_gripper_hold_a_step_like_a_correct_one() -> None:
+    wrong = config([{"coil_bellows": [2, 3, 1]}, {"coil_bellows": [1, 3, 2]}, {}])
+    found = analyse(record(wrong, ALL_PULSES), min_move_deg=0.3)
+    fixes = [proposal(w, _in_force(wrong, w.finger)) for w in found]
+    assert fixes[2] is None
+    fingers = tuple(
+        dataclasses.replace(s, **fix) if fix is not None else s
+        for s, fix in zip(wrong.setups, fixes, strict=True)
+    )
+    fixed = dataclasses.replace(wrong, fingers=fingers)
+    correct = config()
+    rms_fixed, rms_correct = steady_rms_deg(fixed), steady_rms_deg(correct)
+    assert math.isfinite(rms_fixed)
+    assert rms_fixed <= 1.2 * rms_correct, (rms_fixed, rms_correct)
