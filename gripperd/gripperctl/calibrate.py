@@ -242,11 +242,14 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
         _check_disabled(status)
         assert status.calibration is not None
         in_force = status.calibration.fingers
+        rate = status.loop.rate_hz
         with _recording(client, ctx, seconds, f"calibrate-wiring-{_stamp()}.csv") as got:
-            time.sleep(_LEAD_S)
+            # Rest is counted in the loop's ticks, not wall time: a loaded machine, or a
+            # loop in slow motion, runs fewer ticks a second than its rate.
+            ticks = _wait_ticks(client, client.status().loop.ticks + round(_LEAD_S * rate))
             for finger, coil in pulses:
                 _pulse(client, finger, coil, args.level, args.pulse_ms * 1e-3)
-                time.sleep(args.settle)
+                ticks = _wait_ticks(client, ticks + round(args.settle * rate))
         results = analyse(got[0], min_move_deg=args.min_move_deg, fingers=args.fingers)
         for w in results:
             for line in w.lines():
@@ -313,6 +316,24 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
         reply = _store(client, "identify", measured, f"from {path.name}")
     ctx.print(reply.message)
     return EXIT_OK
+
+
+def _wait_ticks(client: ControlClient, ticks: int) -> int:
+    """Poll ``status`` until the loop has run ``ticks`` ticks; the ticks run by then."""
+    deadline = time.monotonic() + 120.0
+    while True:
+        status = client.status()
+        if status.loop.ticks >= ticks:
+            return status.loop.ticks
+        if status.state is not DaemonState.DISABLED:
+            raise CalibrationRefusedError(
+                f"wiring aborted: the daemon is {status.state}"
+                + (f": {status.fault.code}: {status.fault.message}" if status.fault else "")
+                + " (coils off)"
+            )
+        if time.monotonic() > deadline:
+            raise CtlError(f"the loop did not reach tick {ticks} within 120 s")
+        time.sleep(0.02)
 
 
 def _pulse(client: ControlClient, finger: int, coil: int, level: float, seconds: float) -> None:
