@@ -104,8 +104,13 @@ def test_polar_loses_the_centre_where_tilt_does_not(sim_config: GripperdConfig) 
 def test_offset_shrinks_with_loop_rate(sim_config: GripperdConfig) -> None:
     """docs/design.md: the steady offset is of order (dF/I1) Ts / c, so 4x the rate cuts it."""
     ideal = {"sim": {"lvdt_noise_m": 0.0, "coil_gain_error_max": 0.0}}
-    slow = run_scenario(with_keys(sim_config, control={"rate_hz": 1000.0}, hal=ideal), _step())
-    fast = run_scenario(with_keys(sim_config, control={"rate_hz": 4000.0}, hal=ideal), _step())
+    paper = {"integral_gain_per_s2": 0.0}  # the law without the integral term that removes it
+    slow = run_scenario(
+        with_keys(sim_config, control={**paper, "rate_hz": 1000.0}, hal=ideal), _step()
+    )
+    fast = run_scenario(
+        with_keys(sim_config, control={**paper, "rate_hz": 4000.0}, hal=ideal), _step()
+    )
     e_slow = np.mean([_steady_error_deg(slow, f) for f in range(3)])
     e_fast = np.mean([_steady_error_deg(fast, f) for f in range(3)])
     f = sim_config.finger
@@ -116,7 +121,8 @@ def test_offset_shrinks_with_loop_rate(sim_config: GripperdConfig) -> None:
 
 @pytest.mark.slow
 def test_integral_term_removes_most_of_the_offset(sim_config: GripperdConfig) -> None:
-    without = run_scenario(sim_config, _step(0.8))
+    """The shipped 400 1/s^2 against the paper's exact law (integral_gain_per_s2: 0)."""
+    without = run_scenario(with_keys(sim_config, control={"integral_gain_per_s2": 0.0}), _step(0.8))
     with_i = run_scenario(
         with_keys(sim_config, control={"integral_gain_per_s2": 400.0}), _step(0.8)
     )

@@ -38,14 +38,18 @@ def describe(cfg: GripperdConfig) -> list[str]:
     accel = f.coil_acceleration_rad_s2 * c.force_fraction
     offset = accel * c.period_s / c.c_per_s
     est = cfg.estimator
+    integral = (
+        "integral off (the paper's law)"
+        if c.integral_gain_per_s2 == 0
+        else f"integral {c.integral_gain_per_s2:g} 1/s^2 (0: the paper's law)"
+    )
     lines = [
         f"backend        {cfg.hal.backend} (read timeout {cfg.hal.read_timeout_s * 1e3:g} ms)",
         f"loop           {c.rate_hz:g} Hz (period {c.period_s * 1e6:.0f} us), sleep "
         f"strategy {cfg.loop.sleep}",
         f"hot path       {HOT_PATH.describe()} (docs/hot-path.md)",
         f"controller     simplex sliding mode, {c.coordinates} coordinates, c = {c.c_per_s:g} 1/s, "
-        f"integral {'off' if c.integral_gain_per_s2 == 0 else f'{c.integral_gain_per_s2:g} 1/s^2'}"
-        f", LVDT inverse {c.lvdt_inverse}",
+        f"{integral}, LVDT inverse {c.lvdt_inverse}",
         f"estimator      {est.kind}"
         + (f", input filter {cfg.input_filter.cutoff_hz:g} Hz" if cfg.input_filter.enabled else ""),
         f"finger         I1 = {f.inertia_kgm2:.3e} kg m^2, d F = {f.coil_torque_nm:.3f} N m, "
@@ -54,7 +58,11 @@ def describe(cfg: GripperdConfig) -> list[str]:
         f"{math.degrees(f.max_alpha_for_authority_rad()):.1f} deg)",
         f"reference      <= {r.max_speed_rad_s:g} rad/s, <= {r.max_accel_rad_s2:g} rad/s^2",
         f"expected offset of order (dF/I1) Ts / c = {math.degrees(offset):.3f} deg "
-        "(sampled switching; docs/design.md)",
+        + (
+            "(sampled switching; docs/design.md)"
+            if c.integral_gain_per_s2 == 0
+            else "without the integral term, which removes most of it (docs/design.md)"
+        ),
     ]
     if cfg.hal.backend == "can":
         lines += describe_budget(cfg.hal.can, c.rate_hz)
