@@ -85,6 +85,7 @@ CONDITIONS: dict[str, tuple[float, float]] = {
 }
 COORDINATES = ("tilt", "polar")
 ESTIMATORS = ("sosm", "levant", "filtered_difference")
+#: The integral term's "on" variant: the shipped configurations' value (config/sim.yaml).
 INTEGRAL_GAIN = 400.0
 SEEDS = (1, 2, 3)
 DEFINITIONS = (
@@ -98,7 +99,8 @@ DEFINITIONS = (
     "every tick its sliding variable is not zero, so the energy is close to the scenario's "
     "length unless it fires none (at rest exactly on the target with ideal sensors)."
 )
-#: Targets of the earlier issues: the step at 2 kHz with noise and gains, tilt, SOSM.
+#: Targets of the earlier issues: the step at 2 kHz with noise and gains, in the shipped
+#: configuration's variant (``shipped_variant``).
 RMS_TARGET_DEG = 0.3
 SETTLE_TARGET_S = 0.15
 
@@ -156,6 +158,15 @@ def cases(
 @functools.cache
 def _base() -> GripperdConfig:
     return base_config()
+
+
+def shipped_variant() -> tuple[str, str, bool]:
+    """config/sim.yaml's (coordinates, estimator, integral on) as a row of the matrix."""
+    cfg = _base()
+    ki = cfg.control.integral_gain_per_s2
+    if ki not in (0.0, INTEGRAL_GAIN):
+        raise ValueError(f"config/sim.yaml's integral gain {ki:g} is not a variant of the matrix")
+    return (cfg.control.coordinates, cfg.estimator.kind, ki > 0.0)
 
 
 @functools.cache
@@ -424,14 +435,16 @@ def plot(rows: Sequence[dict[str, Any]], path: Path) -> bool:
 
 
 def _targets(rows: Sequence[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
+    """The earlier issues' targets, measured on the shipped configuration's variant."""
+    coords, est, integral = shipped_variant()
     r = find(
         rows,
         scenario="step",
         rate_hz=2000,
         condition="both",
-        coordinates="tilt",
-        estimator="sosm",
-        integral=False,
+        coordinates=coords,
+        estimator=est,
+        integral=integral,
     )
     if r is None:
         return [], {}
@@ -441,8 +454,9 @@ def _targets(rows: Sequence[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]
     rms_ok = settled_all and max(rms) < RMS_TARGET_DEG
     settle_ok = settled_all and max(settle) < SETTLE_TARGET_S
     text = [
-        f"Target (step at 2 kHz, LVDT noise and coil gains +-30 %, tilt, SOSM, integral off, "
-        f"{r['runs']} seed(s)): RMS < {RMS_TARGET_DEG:g} deg **{'met' if rms_ok else 'not met'}** "
+        f"Target (step at 2 kHz, LVDT noise and coil gains +-30 %, the shipped {coords}, "
+        f"{_EST_SHORT[est]}, integral {'on' if integral else 'off'}, {r['runs']} seed(s)): "
+        f"RMS < {RMS_TARGET_DEG:g} deg **{'met' if rms_ok else 'not met'}** "
         f"({spread(r['rms_deg'])} deg); settled < {SETTLE_TARGET_S:g} s "
         f"**{'met' if settle_ok else 'not met'}** ({spread(r['settling_s'])} s).",
     ]
@@ -452,6 +466,7 @@ def _targets(rows: Sequence[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]
         "rms_met": rms_ok,
         "settling_met": settle_ok,
         "row": {k: r[k] for k in ("runs", "settled")},
+        "variant": {"coordinates": coords, "estimator": est, "integral": integral},
     }
     return text, data
 
@@ -467,11 +482,17 @@ def speed_by_rate(results: Sequence[dict[str, Any]]) -> dict[int, list[float]]:
 def settings(quick: bool) -> dict[str, Any]:
     """What the matrix covers in each mode."""
     if quick:
+        coords, est, integral = shipped_variant()
         return {
             "scenarios": list(SCENARIOS),
             "rates": [2000],
             "conditions": ["ideal", "both"],
-            "variants": [("tilt", "sosm", False), ("polar", "sosm", False)],
+            # the shipped variant, the paper's law (integral off) and its polar coordinates
+            "variants": list(
+                dict.fromkeys(
+                    [(coords, est, integral), (coords, est, False), ("polar", "sosm", False)]
+                )
+            ),
             "seeds": [1],
         }
     return {
@@ -529,7 +550,7 @@ def section(quick: bool = False, out: Path | None = None, workers: int = 2) -> S
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 kHz, two variants, one seed")
+    parser.add_argument("--quick", action="store_true", help="2 kHz, three variants, one seed")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--out", default=None, help="directory for the CSV and the plot")
     args = parser.parse_args(argv)

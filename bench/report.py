@@ -213,10 +213,12 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
         rms, st = step["rms_deg"], step["settling_s"]
         n = step["row"]["runs"]
         if rms and st:
+            v = step["variant"]
             rows.append(
                 (
-                    "step (10, 0) -> (20, 60) deg at 2 kHz, noise + gains +-30 %, tilt, SOSM "
-                    f"({n} seed(s))",
+                    "step (10, 0) -> (20, 60) deg at 2 kHz, noise + gains +-30 %, shipped "
+                    f"{v['coordinates']}, {v['estimator']}, integral "
+                    f"{'on' if v['integral'] else 'off'} ({n} seed(s))",
                     f"settling {min(st):.3f}-{max(st):.3f} s, "
                     f"RMS {min(rms):.2f}-{max(rms):.2f} deg",
                 )
@@ -234,19 +236,24 @@ def headline(sections: dict[str, Section]) -> list[tuple[str, str]]:
 
 
 def _rms_why(sections: dict[str, Section], step: dict[str, Any]) -> str:
-    """Why the step's RMS target is missed, and what the integral term does to it."""
+    """The step's RMS target: why it is met or missed, and the other integral variant."""
     rms = step["rms_deg"]
     text = (
-        f"mean over seeds {sum(rms) / len(rms):.2f} deg, but the drawn coil gains of the worst "
-        f"seed leave a wider chattering band ({max(rms):.2f} deg)"
+        "every seed"
+        if step["rms_met"]
+        else f"mean over seeds {sum(rms) / len(rms):.2f} deg, but the drawn coil gains of the "
+        f"worst seed leave a wider chattering band ({max(rms):.2f} deg)"
     )
+    v = step["variant"]
+    other = not v["integral"]
     for r in _get(sections, "quality", "rows") or []:
-        want = ("step", 2000, "both", "tilt", "sosm", True)
+        want = ("step", 2000, "both", v["coordinates"], v["estimator"], other)
         keys = ("scenario", "rate_hz", "condition", "coordinates", "estimator", "integral")
         if tuple(r[k] for k in keys) == want:
-            vals = [v for v in r["rms_deg"] if v is not None]
+            vals = [x for x in r["rms_deg"] if x is not None]
             if vals:
-                text += f"; with the integral term on: {min(vals):.2f}-{max(vals):.2f} deg"
+                which = "on" if other else "off (the paper's law)"
+                text += f"; integral {which}: {min(vals):.2f}-{max(vals):.2f} deg"
     return text
 
 
@@ -383,7 +390,7 @@ def targets(sections: dict[str, Section]) -> list[tuple[str, str, str, str]]:
                 f"{min(step['rms_deg'], default=math.nan):.2f}-"
                 f"{max(step['rms_deg'], default=math.nan):.2f} deg",
                 _verdict(step["rms_met"]),
-                "every seed" if step["rms_met"] else _rms_why(sections, step),
+                _rms_why(sections, step),
             )
         )
         out.append(

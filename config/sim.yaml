@@ -7,9 +7,9 @@ control:
   coordinates: tilt        # tilt (works through alpha = 0) | polar (the paper's form)
   c_per_s: 60              # sliding surface slope
   # The integral term: the best variant measured with LVDT noise and coil gains +-30 %
-  # (docs/benchmarks.md, *Defaults*): the step's steady RMS 0.10 deg (0.09-0.11 over
-  # seeds 1-10) against 0.23 (0.16-0.32) without it; the circle 0.10 against 0.18 deg.
-  # integral_gain_per_s2: 0 is the paper's exact law (Eq. 14).
+  # (docs/benchmarks.md, *Controller defaults*): the step's steady RMS 0.10 deg
+  # (0.09-0.11 over seeds 1-10) against 0.23 (0.16-0.32) without it; the circle 0.10
+  # against 0.18 deg.  integral_gain_per_s2: 0 is the paper's exact law (Eq. 14).
   integral_gain_per_s2: 400
 
 estimator:

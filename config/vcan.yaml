@@ -13,10 +13,10 @@
 control:
   rate_hz: 1000            # classic CAN at 1 Mbit/s fits up to 1214 Hz at 70 % load
   # The integral term: the best variant measured at 1 kHz with LVDT noise and coil gains
-  # +-30 % (docs/benchmarks.md, *Defaults*): the step's steady RMS 0.26 deg (0.24-0.30
-  # over seeds 1-10) against 0.42 (0.31-0.57) without it, settled by 0.14 s against
-  # 0.44 s; the circle 0.26 against 0.36 deg.  integral_gain_per_s2: 0 is the paper's
-  # exact law (Eq. 14).
+  # +-30 % (docs/benchmarks.md, *Controller defaults*): the step's steady RMS 0.26 deg
+  # (0.24-0.30 over seeds 1-10) against 0.42 (0.31-0.57) without it, settled by 0.14 s
+  # against 0.44 s; the circle 0.26 against 0.36 deg.  integral_gain_per_s2: 0 is the
+  # paper's exact law (Eq. 14).
   integral_gain_per_s2: 400
 
 hal:
