@@ -212,3 +212,47 @@ def test_applied_maps_make_a_miswired_gripper_hold_a_step_like_a_correct_one() -
     rms_fixed, rms_correct = steady_rms_deg(fixed), steady_rms_deg(correct)
     assert math.isfinite(rms_fixed)
     assert rms_fixed <= 1.2 * rms_correct, (rms_fixed, rms_correct)
+
+
+# -- coil-gain compensation --------------------------------------------------------------------
+
+GAINS = [1.3, 0.7, 1.0]
+
+
+def gains_config(
+    truth: list[float], *, seed: int, ki: float | None = None, **control: Any
+) -> GripperdConfig:
+    """config/sim.yaml's step (noise on) with every finger's coil gains ``truth``, known
+    to the configuration as identified (``fingers[f].coil_gains``).  The reference's
+    acceleration is what the weakest coil's authority leaves (the load check's)."""
+    data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
+    data["hal"]["sim"].update(seed=seed, coil_gain_errors=[truth] * 3)
+    data["reference"] = {"max_accel_rad_s2": 30}
+    data["fingers"] = [{"coil_gains": truth}] * 3
+    if ki is not None:
+        control["integral_gain_per_s2"] = ki
+    data["control"].update(control)
+    return load_config_text(yaml.safe_dump(data))
+
+
+def test_compensated_gains_hold_a_step_within_20_percent_of_ideal_gains() -> None:
+    """The shipped controller (integral on): the mean over seeds of the worst finger's
+    steady RMS, with gains (1.3, 0.7, 1.0) compensated, against ideal gains."""
+    seeds = (1, 2, 3)
+    ideal = np.mean([steady_rms_deg(gains_config([1.0] * 3, seed=s)) for s in seeds])
+    comp = np.mean([steady_rms_deg(gains_config(GAINS, seed=s)) for s in seeds])
+    assert config().control.integral_gain_per_s2 > 0  # the shipped variant
+    assert comp <= 1.2 * ideal, (comp, ideal)
+
+
+@pytest.mark.parametrize("ki", [0.0, 400.0])
+def test_a_compensated_finger_is_an_ideal_finger_at_its_weakest_coils_force(ki: float) -> None:
+    """Equal torques on the weakest coil: with gains g compensated, every coil pushes
+    with min(g) of the rated force, so the run is the ideal-gain run at force_fraction
+    min(g), tick for tick (integral off and on)."""
+    comp = gains_config(GAINS, seed=1, ki=ki)
+    ideal = gains_config([1.0] * 3, seed=1, ki=ki, force_fraction=min(GAINS))
+    a = compose.run_scenario(comp, load_scenario(ROOT / "config" / "scenarios" / "step.yaml"))
+    b = compose.run_scenario(ideal, load_scenario(ROOT / "config" / "scenarios" / "step.yaml"))
+    np.testing.assert_array_equal(a.coil, b.coil)
+    np.testing.assert_allclose(a.tilt, b.tilt, rtol=0, atol=1e-9)
