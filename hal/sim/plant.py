@@ -89,11 +89,14 @@ class FingerPlant:
         v: tuple[float, float] = (0.0, 0.0),
         forces_n: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
-        """Set the tilt vector ``p``, its rate ``v`` [1/s] and the coil forces [N]."""
+        """Set the tilt vector ``p``, its rate ``v`` [1/s] and the bellows' forces [N].
+
+        A force may be negative: a coil wired reversed pulls its bellow (``hal.sim.fingers``).
+        """
         if not math.hypot(p[0], p[1]) < 1.0:
             raise ValueError(f"tilt vector must have |p| < 1, got {p}")
-        if len(forces_n) != N_COILS or not all(f >= 0.0 for f in forces_n):
-            raise ValueError(f"need {N_COILS} coil forces >= 0 N (they only push), got {forces_n}")
+        if len(forces_n) != N_COILS or not all(math.isfinite(f) for f in forces_n):
+            raise ValueError(f"need {N_COILS} finite bellow forces [N], got {forces_n}")
         self.p1, self.p2 = float(p[0]), float(p[1])
         self.v1, self.v2 = float(v[0]), float(v[1])
         self.f1, self.f2, self.f3 = (float(f) for f in forces_n)
@@ -105,7 +108,7 @@ class FingerPlant:
 
     @property
     def forces_n(self) -> tuple[float, float, float]:
-        """The three coils' (lagged) forces [N]."""
+        """The three bellows' (lagged) coil forces [N], by bellow (negative: pulled)."""
         return (self.f1, self.f2, self.f3)
 
     def acceleration_per_newton(self, coil: int) -> tuple[float, float]:
@@ -116,7 +119,8 @@ class FingerPlant:
     def step(self, coil: int, force_n: float) -> None:  # noqa: PLR0915 - RK4 written out for speed
         """Advance one control period, ``coil`` (0 = none, 1..3) driven towards ``force_n`` [N].
 
-        ``force_n`` must be >= 0 (the coils only push; ``Actuators`` guarantees it).
+        ``coil`` is the bellow driven.  ``force_n`` is >= 0 for a coil that pushes, as
+        built; negative for one wired reversed, which pulls (``Actuators`` gives both).
 
         Raises ``ValueError`` (math domain error) if the finger leaves the hemisphere.
         """
@@ -215,9 +219,10 @@ class FingerPlant:
             f2 += force_n * (1.0 - decay)
         elif coil:
             f3 += force_n * (1.0 - decay)
-        # A coil left off decays to subnormal floats within a second: flush forces below
-        # 1e-75 N (forces are >= 0) to zero.
+        # A coil left off decays to subnormal floats within a second: flush forces of
+        # magnitude below 1e-75 N to zero.  A pushing coil's force (>= 0, the common case)
+        # passes the first test alone; a reversed coil's (< 0) the second.
         tiny = _TINY
-        self.f1 = f1 if f1 >= tiny else 0.0
-        self.f2 = f2 if f2 >= tiny else 0.0
-        self.f3 = f3 if f3 >= tiny else 0.0
+        self.f1 = f1 if f1 >= tiny or f1 <= -tiny else 0.0
+        self.f2 = f2 if f2 >= tiny or f2 <= -tiny else 0.0
+        self.f3 = f3 if f3 >= tiny or f3 <= -tiny else 0.0
