@@ -3,7 +3,8 @@
 Real actuators have a gain error per coil (it scales each ``tau_i`` without turning it),
 a first-order lag of about a millisecond and a sample of dead time (docs/design.md).  This
 module holds the first two and the lag's constants; the lag itself is integrated exactly
-by the plant (``hal.sim.plant``), inside each step.
+by the plant (``hal.sim.plant``), inside each step.  A finger may be wired wrong
+(``hal.sim.fingers``): a commanded channel then drives another bellow, pulls, or nothing.
 
 Dead time is counted in control ticks.  A command written after read ``k`` would, without
 dead time, act over the next period (read ``k + 1``); with ``N`` ticks of dead time it acts
@@ -60,6 +61,14 @@ def check_gain_table(gains: GainTable) -> GainTable:
     return out
 
 
+#: Per finger, per physical coil channel 1..3, the bellow (1..3) it drives and its sign:
+#: +1 as configured, -1 reversed (it pulls), 0 dead.
+ChannelTable = tuple[tuple[int, int, int], ...]
+SignTable = tuple[tuple[float, float, float], ...]
+NOMINAL_BELLOWS: Final[ChannelTable] = ((1, 2, 3),) * N_FINGERS
+NOMINAL_SIGNS: Final[SignTable] = ((1.0, 1.0, 1.0),) * N_FINGERS
+
+
 #: A held command: the coils of fingers 0, 1, 2, then their force levels.
 Held = tuple[int, int, int, float, float, float]
 
@@ -70,32 +79,67 @@ class Actuators:
     """The coils of the three fingers: command hold, dead-time line and gains.
 
     ``write`` holds a command; ``advance`` (once per control tick, before the plant steps)
-    moves the dead-time line and sets ``coil[f]`` (0 = none, 1..3) and ``force_n[f]``, the
-    force [N] that finger ``f``'s firing coil is driven towards during this tick
-    (commanded level x rated force x that coil's gain factor).
+    moves the dead-time line and sets ``coil[f]``, the bellow (0 = none, 1..3) finger
+    ``f``'s firing channel drives, and ``force_n[f]``, the force [N] it is driven towards
+    during this tick: commanded level x rated force x that channel's gain factor x its sign
+    (-1 reversed: negative, 0 dead).  Correctly wired, the bellow is the channel commanded.
+
+    ``finger_force_n``: the rated force of each finger (default ``coil_force_n`` for all);
+    ``bellows`` and ``signs``: per finger and channel (``ChannelTable``, ``SignTable``).
     """
 
     __slots__ = (
+        "_bellow",
+        "_drive",
         "_gains",
         "_held",
         "_line",
         "_pos",
+        "_rated",
         "coil",
         "coil_force_n",
         "dead_time_ticks",
         "force_n",
     )
 
-    def __init__(self, coil_force_n: float, gains: GainTable, dead_time_ticks: int) -> None:
-        if not coil_force_n > 0.0:
-            raise ValueError(f"coil force must be > 0 N, got {coil_force_n}")
+    def __init__(
+        self,
+        coil_force_n: float,
+        gains: GainTable,
+        dead_time_ticks: int,
+        *,
+        finger_force_n: tuple[float, ...] | None = None,
+        bellows: ChannelTable = NOMINAL_BELLOWS,
+        signs: SignTable = NOMINAL_SIGNS,
+    ) -> None:
+        rated = (coil_force_n,) * N_FINGERS if finger_force_n is None else finger_force_n
+        if not (coil_force_n > 0.0 and len(rated) == N_FINGERS and all(r > 0.0 for r in rated)):
+            raise ValueError(f"coil force must be > 0 N, got {coil_force_n}, {rated}")
         if dead_time_ticks < 0:
             raise ValueError(f"dead time must be >= 0 ticks, got {dead_time_ticks}")
         if N_FINGERS != 3:  # ``Held`` and the unrolled code below
             raise NotImplementedError("the simulated actuators are written for three fingers")
+        if len(bellows) != N_FINGERS or any(sorted(b) != [1, 2, 3] for b in bellows):
+            raise ValueError(f"each finger's coil bellows must be a permutation of 1..3: {bellows}")
+        if len(signs) != N_FINGERS or any(
+            len(s) != COILS_PER_FINGER or not all(x in (-1.0, 0.0, 1.0) for x in s) for s in signs
+        ):
+            raise ValueError(f"coil signs must be 3 x 3 of +1, -1 or 0, got {signs}")
         self.coil_force_n = coil_force_n
         self.dead_time_ticks = dead_time_ticks
         self._gains = check_gain_table(gains)
+        self._rated = (float(rated[0]), float(rated[1]), float(rated[2]))
+        # Indexed by the commanded channel 0..3 (0 = none): the bellow driven (0 for a dead
+        # channel) and gain x sign, so that ``advance`` needs no branch and the default
+        # wiring computes exactly today's level x rated x gain.
+        self._bellow = tuple(
+            (0, *(b if x else 0 for b, x in zip(bs, sg, strict=True)))
+            for bs, sg in zip(bellows, signs, strict=True)
+        )
+        self._drive = tuple(
+            (0.0, *(g * x for g, x in zip(gs, sg, strict=True)))
+            for gs, sg in zip(self._gains, signs, strict=True)
+        )
         self._held = _OFF
         self._line = [_OFF] * dead_time_ticks
         self._pos = 0
@@ -152,10 +196,11 @@ class Actuators:
             pos += 1
             self._pos = 0 if pos == len(line) else pos
         c0, c1, c2, l0, l1, l2 = due
-        g0, g1, g2 = self._gains
-        rated = self.coil_force_n
+        g0, g1, g2 = self._drive
+        b0, b1, b2 = self._bellow
+        r0, r1, r2 = self._rated
         coil, force = self.coil, self.force_n
-        coil[0], coil[1], coil[2] = c0, c1, c2
-        force[0] = l0 * rated * g0[c0 - 1] if c0 else 0.0
-        force[1] = l1 * rated * g1[c1 - 1] if c1 else 0.0
-        force[2] = l2 * rated * g2[c2 - 1] if c2 else 0.0
+        coil[0], coil[1], coil[2] = b0[c0], b1[c1], b2[c2]
+        force[0] = l0 * r0 * g0[c0]
+        force[1] = l1 * r1 * g1[c1]
+        force[2] = l2 * r2 * g2[c2]

@@ -8,11 +8,14 @@ real time or as fast as the machine allows (batch), and a run is deterministic f
 
 Ground truth for metrics and tests: ``true_state(finger)`` and ``time_s``.  ``open`` starts
 a fresh experiment (initial pose at rest, coils off, time 0, the seeded streams rewound).
+``hal.sim.fingers`` makes the plant differ from the configuration (docs/design.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar
 
 from mypy_extensions import mypyc_attr
@@ -22,7 +25,7 @@ from hal.errors import HalFault, HalFaultError
 from hal.model.kinematics import tilt_from_polar
 from hal.model.params import FingerParams
 from hal.sim.actuator import Actuators, check_gain_table, draw_gain_factors
-from hal.sim.config import SimConfig
+from hal.sim.config import SimConfig, SimFinger
 from hal.sim.faults import FaultSchedule
 from hal.sim.plant import FingerPlant
 from hal.sim.sensor import ElectricalPickup, LvdtArray
@@ -31,7 +34,12 @@ from hal.types import N_FINGERS, CoilCommand, Measurement
 
 @mypyc_attr(allow_interpreted_subclasses=True)  # faults injected by deriving (tests)
 class SimBackend(Backend):
-    """Simulated gripper: plants, actuators and LVDTs of ``hal.sim``."""
+    """Simulated gripper: plants, actuators and LVDTs of ``hal.sim``.
+
+    ``finger`` is the configured finger, ``fingers`` optionally each finger's configured
+    parameters (default: ``finger`` for all); the plant of finger ``f`` runs those with
+    the non-null overrides of ``hal.sim.fingers[f]`` (``plant_params``).
+    """
 
     name: ClassVar[str] = "sim"
     config_class: ClassVar[type[Any] | None] = SimConfig
@@ -43,15 +51,23 @@ class SimBackend(Backend):
         sim: SimConfig | None = None,
         *,
         read_timeout_s: float = 0.01,
+        fingers: Sequence[FingerParams] | None = None,
     ) -> None:
         super().__init__(read_timeout_s)
         if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate must be a finite number > 0 Hz, got {rate_hz}")
         self.sim = SimConfig() if sim is None else sim
-        problems = self.sim.validate()
+        problems = self.sim.all_problems()
         if problems:
             raise ValueError("; ".join(f"hal.sim.{key}: {msg}" for key, msg in problems))
+        configured = (finger,) * N_FINGERS if fingers is None else tuple(fingers)
+        if len(configured) != N_FINGERS:
+            raise ValueError(f"need {N_FINGERS} fingers' parameters, got {len(configured)}")
         self.finger = finger
+        built = tuple(self.sim.finger_as_built(f) for f in range(N_FINGERS))
+        #: What each finger's plant runs: its configured parameters with the overrides of
+        #: ``hal.sim.fingers`` (the truth a commissioning tool estimates).
+        self.plant_params = tuple(_as_built(p, b) for p, b in zip(configured, built, strict=True))
         self.period_s = 1.0 / rate_hz
         self._ticks = 0
         gains = (
@@ -59,12 +75,22 @@ class SimBackend(Backend):
             if self.sim.coil_gain_errors is not None
             else draw_gain_factors(self.sim.seed, self.sim.coil_gain_error_max)
         )
-        self.actuators = Actuators(finger.coil_force_n, gains, self.sim.dead_time_ticks)
+        self.actuators = Actuators(
+            finger.coil_force_n,
+            gains,
+            self.sim.dead_time_ticks,
+            finger_force_n=tuple(p.coil_force_n for p in self.plant_params),
+            bellows=tuple(_triple(b.coil_bellows) for b in built),
+            signs=tuple(_coil_signs(b) for b in built),
+        )
         self.plants = tuple(
             FingerPlant(
-                finger, self.period_s, substeps=self.sim.substeps, lag_s=self.sim.actuator_lag_s
+                params,
+                self.period_s,
+                substeps=self.sim.substeps,
+                lag_s=self.sim.actuator_lag_s if b.actuator_lag_s is None else b.actuator_lag_s,
             )
-            for _ in range(N_FINGERS)
+            for params, b in zip(self.plant_params, built, strict=True)
         )
         self.lvdt = self._make_lvdt()
         self._faults = FaultSchedule(self.sim.faults)
@@ -77,6 +103,7 @@ class SimBackend(Backend):
 
     def _make_lvdt(self) -> LvdtArray:
         s = self.sim
+        built = [s.finger_as_built(f) for f in range(N_FINGERS)]
         pickup = ElectricalPickup(
             s.disturbance_amplitude_m,
             s.disturbance_frequency_hz,
@@ -90,6 +117,10 @@ class SimBackend(Backend):
             quantize=s.lvdt_quantization,
             pickup=pickup,
             crosstalk_m_per_n=s.coil_crosstalk_m_per_n,
+            bellows=tuple(_triple(b.lvdt_bellows) for b in built),
+            signs=tuple(_triple_f(-1.0 if r else 1.0 for r in b.lvdt_reversed) for b in built),
+            gains=tuple(_triple_f(b.lvdt_gain) for b in built),
+            offsets_m=tuple(_triple_f(b.lvdt_offset_m) for b in built),
         )
 
     # -- experiment ----------------------------------------------------------------------------
@@ -162,3 +193,33 @@ class SimBackend(Backend):
 
     def _close(self) -> None:
         pass
+
+
+def _as_built(configured: FingerParams, built: SimFinger) -> FingerParams:
+    """``configured`` with the non-null parameter overrides of ``built``."""
+    overrides: dict[str, float] = {}
+    if built.bending_stiffness_nm_per_rad is not None:
+        overrides["bending_stiffness_nm_per_rad"] = built.bending_stiffness_nm_per_rad
+    if built.damping_nms_per_rad is not None:
+        overrides["damping_nms_per_rad"] = built.damping_nms_per_rad
+    if built.coil_force_n is not None:
+        overrides["coil_force_n"] = built.coil_force_n
+    return dataclasses.replace(configured, **overrides) if overrides else configured
+
+
+def _coil_signs(built: SimFinger) -> tuple[float, float, float]:
+    """Per physical coil channel: +1 as built, -1 reversed (pulls), 0 dead."""
+    return _triple_f(
+        0.0 if dead else (-1.0 if rev else 1.0)
+        for rev, dead in zip(built.coil_reversed, built.coil_dead, strict=True)
+    )
+
+
+def _triple(values: Sequence[int]) -> tuple[int, int, int]:
+    a, b, c = values
+    return (int(a), int(b), int(c))
+
+
+def _triple_f(values: Iterable[float]) -> tuple[float, float, float]:
+    a, b, c = tuple(values)
+    return (float(a), float(b), float(c))

@@ -3,7 +3,9 @@
 The finger's physics is ``finger:`` (``FingerParams``) and the control period is
 ``control.rate_hz``; this section only adds what makes the simulated gripper imperfect,
 as the paper's real one was: uncertain coil gains, a lag and dead time in the actuators,
-LVDT noise, quantisation and an electrical disturbance (Fig. 6).
+LVDT noise, quantisation and an electrical disturbance (Fig. 6); and, per finger
+(``fingers``, ``SimFinger``), a plant that differs from the configuration and is wired
+wrong in known ways (docs/design.md, *Wiring faults*), to test commissioning against.
 """
 
 from __future__ import annotations
@@ -58,6 +60,132 @@ class SimFault:
         if self.kind == "hal_fault" and self.code not in _CODES:
             return [("code", f"{self.code!r} is not a backend fault code: one of {_CODES_TEXT}")]
         return []
+
+
+#: A correctly wired finger: physical channel j is bellow j.
+IDENTITY_CHANNELS: tuple[int, int, int] = (1, 2, 3)
+_NO: tuple[bool, bool, bool] = (False, False, False)
+
+
+def _permutation_problem(key: str, value: tuple[int, ...]) -> list[tuple[str, str]]:
+    if sorted(value) == [1, 2, 3]:
+        return []
+    listed = ", ".join(str(x) for x in value)
+    return [(key, f"must be a permutation of 1, 2, 3 (each bellow once), got [{listed}]")]
+
+
+@dataclass(frozen=True, slots=True)
+class SimFinger:
+    """One finger of the simulated plant as built (an entry of ``hal.sim.fingers``).
+
+    The defaults are a correctly built finger; docs/design.md, *Wiring faults*, gives the
+    exact semantics a calibration tool inverts.
+    """
+
+    bending_stiffness_nm_per_rad: float | None = param(
+        None,
+        doc="The plant's true bending stiffness of this finger; null: finger's",
+        unit="N m/rad",
+        ge=0,
+        le=100,
+    )
+    damping_nms_per_rad: float | None = param(
+        None,
+        doc="The plant's true damping of this finger; null: finger's",
+        unit="N m s/rad",
+        ge=0,
+        le=10,
+    )
+    coil_force_n: float | None = param(
+        None,
+        doc="The true full-level force of this finger's coils; null: finger's",
+        unit="N",
+        gt=0,
+        le=1000,
+    )
+    actuator_lag_s: float | None = param(
+        None,
+        doc="The true coil lag of this finger; null: hal.sim.actuator_lag_s",
+        unit="s",
+        ge=0,
+        le=1,
+    )
+    coil_bellows: tuple[int, int, int] = param(
+        IDENTITY_CHANNELS,
+        doc="Physical coil channel j (as commanded) pushes bellow coil_bellows[j-1]: a "
+        "permutation of 1, 2, 3",
+        ge=1,
+        le=3,
+        length=3,
+    )
+    coil_reversed: tuple[bool, bool, bool] = param(
+        _NO,
+        doc="Physical coil channel j is wired reversed: it pulls its bellow (torque -tau)",
+        length=3,
+    )
+    coil_dead: tuple[bool, bool, bool] = param(
+        _NO, doc="Physical coil channel j gives no force at all (an open circuit)", length=3
+    )
+    lvdt_bellows: tuple[int, int, int] = param(
+        IDENTITY_CHANNELS,
+        doc="Physical LVDT channel j (as read) measures bellow lvdt_bellows[j-1]: a "
+        "permutation of 1, 2, 3",
+        ge=1,
+        le=3,
+        length=3,
+    )
+    lvdt_reversed: tuple[bool, bool, bool] = param(
+        _NO, doc="Physical LVDT channel j reads the negative displacement", length=3
+    )
+    lvdt_gain: tuple[float, float, float] = param(
+        (1.0, 1.0, 1.0),
+        doc="Scale error of physical LVDT channel j: reading = gain x true (1 = exact)",
+        unit="",
+        gt=0,
+        le=10,
+        length=3,
+    )
+    lvdt_offset_m: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0),
+        doc="Zero offset of physical LVDT channel j, added after the gain (at the control "
+        "bellow, before quantisation)",
+        unit="m",
+        ge=-0.1,
+        le=0.1,
+        length=3,
+    )
+
+    def validate(self) -> list[tuple[str, str]]:
+        """Rules the per-key bounds cannot express: ``(key, message)`` pairs."""
+        problems = _permutation_problem("coil_bellows", self.coil_bellows)
+        problems += _permutation_problem("lvdt_bellows", self.lvdt_bellows)
+        for key in ("coil_reversed", "coil_dead", "lvdt_reversed", "lvdt_gain", "lvdt_offset_m"):
+            if len(getattr(self, key)) != 3:
+                problems.append((key, "must have 3 entries, one per physical channel"))
+        if len(self.lvdt_gain) == 3 and not all(
+            g > 0.0 and math.isfinite(g) for g in self.lvdt_gain
+        ):
+            problems.append(("lvdt_gain", "each gain must be finite and > 0"))
+        if len(self.lvdt_offset_m) == 3 and not all(math.isfinite(x) for x in self.lvdt_offset_m):
+            problems.append(("lvdt_offset_m", "each offset must be finite"))
+        return problems
+
+    @property
+    def wired_nominally(self) -> bool:
+        """Whether the coils and LVDTs are wired as configured, with exact LVDTs."""
+        return (
+            tuple(self.coil_bellows) == IDENTITY_CHANNELS
+            and tuple(self.lvdt_bellows) == IDENTITY_CHANNELS
+            and not any(self.coil_reversed)
+            and not any(self.coil_dead)
+            and not any(self.lvdt_reversed)
+            and all(g == 1.0 for g in self.lvdt_gain)
+            and all(x == 0.0 for x in self.lvdt_offset_m)
+        )
+
+
+#: A correctly built finger (the entry of a finger ``hal.sim.fingers`` does not list).
+NOMINAL_FINGER = SimFinger()
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +270,13 @@ class SimConfig:
         "offset_m, code; see hal/sim/faults.py), to train operators and test the supervisor",
         max_length=64,
     )
+    fingers: tuple[SimFinger, ...] = param(
+        (),
+        doc="The plant as built, per finger (entry i: finger i; missing entries and keys: "
+        "a correctly built finger): true parameters, coil and LVDT wiring faults, LVDT "
+        "gains and offsets (docs/design.md, Wiring faults), to test commissioning against",
+        max_length=N_FINGERS,
+    )
     substeps: int = param(
         1,
         doc="Plant RK4 steps per control tick; 1 at 2 kHz stays within 3e-7 (tilt) of an "
@@ -171,4 +306,18 @@ class SimConfig:
             len(gains) != 3 or any(len(g) != 3 or not all(x > 0.0 for x in g) for g in gains)
         ):
             problems.append(("coil_gain_errors", "must be 3 lists of 3 gain factors > 0"))
+        if len(self.fingers) > N_FINGERS:
+            problems.append(("fingers", f"at most {N_FINGERS} entries, one per finger"))
+        return problems
+
+    def finger_as_built(self, index: int) -> SimFinger:
+        """Finger ``index``'s entry of ``fingers`` (a correctly built finger if none)."""
+        return self.fingers[index] if index < len(self.fingers) else NOMINAL_FINGER
+
+    def all_problems(self) -> list[tuple[str, str]]:
+        """``validate`` and every ``fingers`` entry's, keys relative to ``hal.sim``
+        (``fingers[1].coil_bellows``): for a ``SimConfig`` built in code, not loaded."""
+        problems = self.validate()
+        for i, entry in enumerate(self.fingers):
+            problems += [(f"fingers[{i}].{key}", msg) for key, msg in entry.validate()]
         return problems

@@ -2,7 +2,8 @@
 
 ``LvdtArray.measure`` writes out the exact geometry of ``hal.model.lvdt`` for speed and
 adds per channel seeded noise, mains pickup, an optional coil crosstalk and the rounding
-to whole counts.  docs/design.md, *The simulated gripper*.
+to whole counts; a finger's LVDTs may be miswired, scaled and offset (``hal.sim.fingers``).
+docs/design.md, *The simulated gripper* and *Wiring faults*.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Final
 
 from hal.model.geometry import BELLOWS_ANGLES_RAD, N_COILS
 from hal.model.params import FingerParams
-from hal.sim.actuator import seeded_rng
+from hal.sim.actuator import NOMINAL_BELLOWS, NOMINAL_SIGNS, ChannelTable, SignTable, seeded_rng
 from hal.sim.plant import FingerPlant
 from hal.types import N_FINGERS
 
@@ -115,8 +116,20 @@ class GaussianBlock:
         return self._block
 
 
+#: Per finger, per physical LVDT channel: a gain factor, or an offset [m].
+ChannelValues = tuple[tuple[float, float, float], ...]
+NOMINAL_GAINS: Final[ChannelValues] = ((1.0, 1.0, 1.0),) * N_FINGERS
+NOMINAL_OFFSETS: Final[ChannelValues] = ((0.0, 0.0, 0.0),) * N_FINGERS
+
+
 class LvdtArray:
-    """The nine LVDTs of the gripper: fills ``Measurement.lvdt_m`` from the plants' states."""
+    """The nine LVDTs of the gripper: fills ``Measurement.lvdt_m`` from the plants' states.
+
+    Wiring (per finger, per physical channel j; the defaults: as built): ``bellows[f][j]``,
+    the bellow (1..3) channel j measures, ``signs[f][j]`` (+1, or -1 reversed), ``gains``
+    and ``offsets_m``: reading j = sign x gain x (bellow's displacement + its noise, pickup
+    and crosstalk) + offset, then rounded to whole counts (``quantize``).
+    """
 
     __slots__ = (
         "_area_ratio",
@@ -128,7 +141,12 @@ class LvdtArray:
         "_h",
         "_noise",
         "_noise_m",
+        "_offset_m",
         "_pickup",
+        "_raw",
+        "_scale",
+        "_source",
+        "_wired",
         "quantize",
     )
 
@@ -141,9 +159,22 @@ class LvdtArray:
         quantize: bool = True,
         pickup: ElectricalPickup | None = None,
         crosstalk_m_per_n: float = 0.0,
+        bellows: ChannelTable = NOMINAL_BELLOWS,
+        signs: SignTable = NOMINAL_SIGNS,
+        gains: ChannelValues = NOMINAL_GAINS,
+        offsets_m: ChannelValues = NOMINAL_OFFSETS,
     ) -> None:
         if noise_m < 0.0:
             raise ValueError(f"LVDT noise must be >= 0 m, got {noise_m}")
+        if len(bellows) != N_FINGERS or any(sorted(b) != [1, 2, 3] for b in bellows):
+            raise ValueError(f"each finger's LVDT bellows must be a permutation of 1..3: {bellows}")
+        tables = (signs, gains, offsets_m)
+        if any(len(t) != N_FINGERS or any(len(row) != N_COILS for row in t) for t in tables):
+            raise ValueError("LVDT signs, gains and offsets must be 3 x 3")
+        if not all(x in (-1.0, 1.0) for row in signs for x in row):
+            raise ValueError(f"LVDT signs must be +1 or -1, got {signs}")
+        if not all(math.isfinite(x) for t in (gains, offsets_m) for row in t for x in row):
+            raise ValueError("LVDT gains and offsets must be finite")
         self._d = params.lever_arm_m
         self._h = params.joint_offset_m
         self._area_ratio = params.area_ratio
@@ -155,6 +186,18 @@ class LvdtArray:
         self._crosstalk = crosstalk_m_per_n
         self._extra = [0.0] * N_CHANNELS  # noise + pickup + crosstalk of this sample [m]
         self.quantize = quantize
+        # Miswired: per physical channel 3 f + j, the bellow channel it reads (3 f + b - 1),
+        # sign x gain and offset [m]; ``_raw`` holds the bellows' unrounded readings.
+        self._source = [N_COILS * f + b - 1 for f in range(N_FINGERS) for b in bellows[f]]
+        self._scale = [float(s * g) for sr, gr in zip(signs, gains, strict=True)
+                       for s, g in zip(sr, gr, strict=True)]  # fmt: skip
+        self._offset_m = [float(x) for row in offsets_m for x in row]
+        self._raw = [0.0] * N_CHANNELS
+        self._wired = not (
+            self._source == list(range(N_CHANNELS))
+            and all(x == 1.0 for x in self._scale)
+            and all(x == 0.0 for x in self._offset_m)
+        )
 
     @property
     def count_m(self) -> float:
@@ -174,6 +217,11 @@ class LvdtArray:
             unit, rounder, step = self._counts_per_m, _ROUNDER, self._count_m
         else:
             unit, rounder, step = 1.0, 0.0, 1.0
+        wired = self._wired
+        if wired:  # the bellows' readings unrounded, in counts, into _raw; the channels below
+            dest, r, q = self._raw, 0.0, 1.0
+        else:
+            dest, r, q = out, rounder, step
         gain = self._area_ratio * unit
         base = 0
         for plant in plants:
@@ -182,16 +230,21 @@ class LvdtArray:
             m = p1 * s1 - p2 * c1
             n = m * (two_hd + k * m)  # L^2 - h^2, without cancellation
             x = gain * n / (sqrt(hh + n) + h) + unit * extra[base]
-            out[base] = (x + rounder - rounder) * step
+            dest[base] = (x + r - r) * q
             m = p1 * s2 - p2 * c2
             n = m * (two_hd + k * m)
             x = gain * n / (sqrt(hh + n) + h) + unit * extra[base + 1]
-            out[base + 1] = (x + rounder - rounder) * step
+            dest[base + 1] = (x + r - r) * q
             m = p1 * s3 - p2 * c3
             n = m * (two_hd + k * m)
             x = gain * n / (sqrt(hh + n) + h) + unit * extra[base + 2]
-            out[base + 2] = (x + rounder - rounder) * step
+            dest[base + 2] = (x + r - r) * q
             base += 3
+        if wired:
+            raw, source, scale, offset = self._raw, self._source, self._scale, self._offset_m
+            for i in range(N_CHANNELS):
+                x = scale[i] * raw[source[i]] + unit * offset[i]
+                out[i] = (x + rounder - rounder) * step
 
     def _disturb(self, plants: Sequence[FingerPlant], t_s: float, extra: list[float]) -> None:
         """Noise, pickup and crosstalk [m] of this sample, per channel, into ``extra``."""
