@@ -580,3 +580,18 @@ def test_the_nodes_envelope_sees_the_tilt_its_raw_channels_give(
     rig.heartbeat()
     rig.sync()
     assert (rig.node.fault == p.FaultCode.ENVELOPE) is trips
+
+
+def test_check_config_says_how_the_simulated_plant_is_built() -> None:
+    from gripperd.commands.check_config import describe  # noqa: PLC0415
+
+    lines = describe(load_config(ROOT / "config" / "sim-uncommissioned.yaml"))
+    built = [line for line in lines if line.startswith("sim finger")]
+    assert built == [
+        "sim finger 0   as built: coils -> bellows 2 1 3, LVDT offsets 30 -20 40 um",
+        "sim finger 1   as built: stiffness 0.165 N m/rad, LVDTs -> bellows 1 3 2",
+        "sim finger 2   as built: LVDT offsets 0 0 -50 um",
+    ]
+    entry = SimFinger(coil_reversed=(True, False, True), coil_dead=(False, True, False))
+    assert entry.describe() == "coil 1,3 reversed, coil 2 dead"
+    assert not any(line.startswith("sim finger") for line in describe(_sim_yaml()))

@@ -69,6 +69,9 @@ def describe(cfg: GripperdConfig) -> list[str]:
             f"sim            {gains}, lag {s.actuator_lag_s * 1e3:g} ms, dead time "
             f"{s.dead_time_ticks} tick(s), LVDT noise {s.lvdt_noise_m * 1e6:g} um rms"
         )
+        for i, built in enumerate(s.fingers):  # the plant as built, unlike the configuration
+            if built.describe():
+                lines.append(f"sim finger {i}   as built: {built.describe()}")
     return lines
 
 

@@ -170,18 +170,36 @@ class SimFinger:
             problems.append(("lvdt_offset_m", "each offset must be finite"))
         return problems
 
-    @property
-    def wired_nominally(self) -> bool:
-        """Whether the coils and LVDTs are wired as configured, with exact LVDTs."""
-        return (
-            tuple(self.coil_bellows) == IDENTITY_CHANNELS
-            and tuple(self.lvdt_bellows) == IDENTITY_CHANNELS
-            and not any(self.coil_reversed)
-            and not any(self.coil_dead)
-            and not any(self.lvdt_reversed)
-            and all(g == 1.0 for g in self.lvdt_gain)
-            and all(x == 0.0 for x in self.lvdt_offset_m)
-        )
+    def describe(self) -> str:
+        """What differs from a correctly built finger, in words ("" if nothing)."""
+        parts = []
+        for key, label, scale in (
+            ("bending_stiffness_nm_per_rad", "stiffness {:g} N m/rad", 1.0),
+            ("damping_nms_per_rad", "damping {:g} N m s/rad", 1.0),
+            ("coil_force_n", "coil force {:g} N", 1.0),
+            ("actuator_lag_s", "lag {:g} ms", 1e3),
+        ):
+            value = getattr(self, key)
+            if value is not None:
+                parts.append(label.format(value * scale))
+        if tuple(self.coil_bellows) != IDENTITY_CHANNELS:
+            parts.append("coils -> bellows " + " ".join(str(b) for b in self.coil_bellows))
+        for key, what in (("coil_reversed", "reversed"), ("coil_dead", "dead")):
+            channels = [str(j + 1) for j, x in enumerate(getattr(self, key)) if x]
+            if channels:
+                parts.append(f"coil {','.join(channels)} {what}")
+        if tuple(self.lvdt_bellows) != IDENTITY_CHANNELS:
+            parts.append("LVDTs -> bellows " + " ".join(str(b) for b in self.lvdt_bellows))
+        reversed_lvdts = [str(j + 1) for j, x in enumerate(self.lvdt_reversed) if x]
+        if reversed_lvdts:
+            parts.append(f"LVDT {','.join(reversed_lvdts)} reversed")
+        if any(g != 1.0 for g in self.lvdt_gain):
+            parts.append("LVDT gains " + " ".join(f"{g:g}" for g in self.lvdt_gain))
+        if any(self.lvdt_offset_m):
+            parts.append(
+                "LVDT offsets " + " ".join(f"{x * 1e6:g}" for x in self.lvdt_offset_m) + " um"
+            )
+        return ", ".join(parts)
 
 
 #: A correctly built finger (the entry of a finger ``hal.sim.fingers`` does not list).
