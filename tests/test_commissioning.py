@@ -118,12 +118,13 @@ def test_zero_refuses_a_moving_finger_and_an_unplugged_lvdt() -> None:
     )
     assert any("finger 1" in p and "moves" in p for p in result.problems), result.problems
     assert not any("finger 0" in p or "finger 2" in p for p in result.problems)
-    broken = config([{}, {}, {"lvdt_offset_m": [0.0, 0.8e-3, 0.0]}])
+    # (An offset beyond about 0.6 mm latches the supervisor's common-mode check first.)
+    broken = config([{}, {}, {"lvdt_offset_m": [0.0, 0.3e-3, 0.0]}])
     result = zero_offsets(
-        record(broken, [], lead_s=1.0), [[0.0] * 3] * 3, max_spread_m=10e-6, max_offset_m=500e-6
+        record(broken, [], lead_s=1.0), [[0.0] * 3] * 3, max_spread_m=10e-6, max_offset_m=100e-6
     )
     assert result.problems == (result.problems[0],)
-    assert "finger 2 bellow 2: offset 800 um is beyond 500 um" in result.problems[0]
+    assert "finger 2 bellow 2: offset 300 um is beyond 100 um" in result.problems[0]
 
 
 # -- wiring ------------------------------------------------------------------------------------
@@ -204,7 +205,7 @@ def test_applied_maps_make_a_miswired_gripper_hold_a_step_like_a_correct_one() -
     fixes = [proposal(w, _in_force(wrong, w.finger)) for w in found]
     assert fixes[2] is None
     fingers = tuple(
-        dataclasses.replace(s, **fix) if fix is not None else s
+        dataclasses.replace(s, **{k: tuple(v) for k, v in fix.items()}) if fix is not None else s
         for s, fix in zip(wrong.setups, fixes, strict=True)
     )
     fixed = dataclasses.replace(wrong, fingers=fingers)

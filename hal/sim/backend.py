@@ -99,7 +99,13 @@ class SimBackend(Backend):
     @classmethod
     def create(cls, section: Any, context: BackendContext) -> SimBackend:
         """The simulated gripper of ``hal.sim`` (``SimConfig``) and the context."""
-        return cls(context.finger, context.rate_hz, section, read_timeout_s=context.read_timeout_s)
+        return cls(
+            context.finger,
+            context.rate_hz,
+            section,
+            read_timeout_s=context.read_timeout_s,
+            fingers=context.fingers or None,
+        )
 
     def _make_lvdt(self) -> LvdtArray:
         s = self.sim
