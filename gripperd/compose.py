@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from gripperd.batch.simulation import BatchParts, SimResult, simulate
+from gripperd.batch.simulation import BatchParts, Recorder, SimResult, run_ticks, simulate
 from gripperd.control.gripper import GripperController
 from gripperd.daemon.config import DaemonSetup
 from gripperd.safety.supervisor import Supervisor
@@ -110,6 +110,12 @@ def run_scenario(
     config: GripperdConfig,
     scenario: Scenario,
     progress: Callable[[float], None] | None = None,
+    record: Recorder | None = None,
 ) -> SimResult:
     """Simulate ``scenario`` on the simulated gripper of ``config`` (see ``simulate``)."""
-    return simulate(batch_parts(config, scenario), scenario, progress)
+    return simulate(batch_parts(config, scenario), scenario, progress, record)
+
+
+def scenario_ticks(config: GripperdConfig, scenario: Scenario) -> int:
+    """The ticks ``run_scenario`` takes for ``scenario``."""
+    return run_ticks(scenario.duration_s, config.control.rate_hz)

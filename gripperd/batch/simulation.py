@@ -14,12 +14,13 @@ import contextlib
 import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gripperd.control.finger import FingerController
 from gripperd.control.gripper import GripperController
 from gripperd.loop.clock import SimulatedClock
 from gripperd.loop.fixed_rate import FixedRateLoop
@@ -35,6 +36,13 @@ Array = NDArray[np.float64]
 
 PROGRESS_CALLS = 200
 """How many times ``simulate`` calls its ``progress`` over a run (at most)."""
+
+Recorder = Callable[
+    [float, float, bool, Sequence[FingerController], Sequence[int], Sequence[float]], object
+]
+"""Called once per tick with what the daemon's recording stores (``RecordBuffer.add`` of
+``gripperd.daemon.recorder``): deadline, lateness [s], enabled, the fingers' controllers,
+the coils written and the LVDT readings [m] the controller saw."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +114,7 @@ class BatchTick:
         scenario: Scenario,
         ticks: int,
         progress: Callable[[float], None] | None = None,
+        record: Recorder | None = None,
     ) -> None:
         self.backend = parts.backend
         self.supervisor = parts.supervisor
@@ -120,6 +129,7 @@ class BatchTick:
         self.executed = 0
         self.fault: BatchFault | None = None
         self._progress = progress
+        self._record = record
         self._every = max(1, -(-ticks // PROGRESS_CALLS)) if progress is not None else ticks + 1
         self.t_s = [0.0] * ticks
         # Per finger, 9 values a tick: true p, measured p, reference p, target p, coil.
@@ -137,6 +147,16 @@ class BatchTick:
         tick(k, deadline_s)
         if sup.fault is not None and self.fault is None:
             self._latched(sup.fault, i)
+        record = self._record
+        if record is not None:
+            record(
+                deadline_s,
+                self.loop.lateness_s,
+                tick.enabled,
+                tick.controller.fingers,
+                tick.written,
+                tick.measurement.lvdt_m,
+            )
         self.t_s[i] = (i + 1) * self.period_s
         true_state = self.backend.true_state
         target, written = self.driver.target, tick.written
@@ -178,18 +198,25 @@ class BatchTick:
                     gc.enable()
 
 
+def run_ticks(duration_s: float, rate_hz: float) -> int:
+    """The ticks a run of ``duration_s`` takes at ``rate_hz`` (``simulate``'s count)."""
+    return round(duration_s / (1.0 / rate_hz))
+
+
 def simulate(
     parts: BatchParts,
     scenario: Scenario,
     progress: Callable[[float], None] | None = None,
+    record: Recorder | None = None,
 ) -> SimResult:
     """Simulate ``scenario`` closed or open loop; returns the per-tick record.
 
     ``progress(simulated_s)``, if given, is called now and then (``PROGRESS_CALLS`` times
-    over the run) with the simulated time done so far.
+    over the run) with the simulated time done so far; ``record``, if given, once per tick
+    (``Recorder``: what ``gripperd simulate --record`` writes).
     """
-    n = round(scenario.duration_s / parts.period_s)
-    run = BatchTick(parts, scenario, n, progress)
+    n = run_ticks(scenario.duration_s, parts.rate_hz)
+    run = BatchTick(parts, scenario, n, progress, record)
     wall = run.run()
     data = np.stack([np.asarray(r).reshape(n, 9) for r in run.rows], axis=1)  # (n, 3, 9)
     return SimResult(
