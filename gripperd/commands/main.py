@@ -3,8 +3,9 @@
 Subcommands (one module each): ``run`` (the daemon: the real-time loop and the control
 socket), ``node`` (a software gripper node on the CAN bus), ``simulate`` (batch
 simulation), ``sweep`` (batch simulations over a grid of values and seeds),
-``check-config`` (validate a file and print what it would run) and ``latency-test``
-(measure the machine's wake-up lateness and the highest safe rate).  A user's mistake
+``identify`` (the plant's figures from a recording), ``check-config`` (validate a file
+and print what it would run) and ``latency-test`` (measure the machine's wake-up
+lateness and the highest safe rate).  A user's mistake
 prints one clear message per problem, never a traceback, and exits with the status of
 its kind (``gripperd.errors``): 78 for a configuration or scenario file that cannot run,
 2 for a usage error.
@@ -18,13 +19,13 @@ import sys
 from collections.abc import Sequence
 
 from gripperd import __version__
-from gripperd.commands import check_config, latency_test, node, run, simulate, sweep
+from gripperd.commands import check_config, identify, latency_test, node, run, simulate, sweep
 from gripperd.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, EXIT_USAGE, GripperdError
 from hal.hot_path import HOT_PATH
 
 __all__ = ["EXIT_CONFIG", "EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
-_SUBCOMMANDS = (run, node, simulate, sweep, check_config, latency_test)
+_SUBCOMMANDS = (run, node, simulate, sweep, identify, check_config, latency_test)
 
 EXIT_CODES_HELP = f"""exit status:
   {EXIT_OK}   done (run: stopped by SIGTERM/SIGINT with the coils off)
