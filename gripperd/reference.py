@@ -115,9 +115,12 @@ phi, continuous through the centre; phi is empty below 1 deg of tilt
 `DIR/summary.json`: per finger the settling time, errors and switching figures; the run's
 `fault` (null, or the supervisor's trip: `code`, `message`, `tick`, `t_s`); its
 `duration_s` (simulated), `wall_s` and `realtime_factor` (the loop alone), and `timing`:
-`load_s`, `loop_s`, `trace_s`, `plot_s` and `command_s` (the whole command after Python's
-start-up) in wall-clock seconds.  `DIR/plot.png`: the figure of `gripperctl plot`
-(docs/gripperctl.md, *record and plot*).  While it runs, progress goes to stderr
+`load_s`, `loop_s`, `trace_s`, `record_s` (with `--record`), `plot_s` and `command_s`
+(the whole command after Python's start-up) in wall-clock seconds.  `DIR/plot.png`: the
+figure of `gripperctl plot` (docs/gripperctl.md, *record and plot*).  `--record FILE.csv`
+also writes the run as `gripperctl record` would record it on the daemon (the same
+recorder, the columns of docs/control-protocol.md, the LVDT readings included: what
+`gripperd identify` fits, docs/identify.md).  While it runs, progress goes to stderr
 (`--quiet`: none); the last lines printed name each of these times.  After a trip one
 line on stderr names the fault and its tick, and the exit status is 1.
 """

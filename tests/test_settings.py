@@ -154,6 +154,7 @@ def test_settings_are_bounded_in_number() -> None:
         ["check-config"],
         ["node"],
         ["latency-test"],
+        ["identify", "OUT"],
     ],
 )
 def test_every_subcommand_checks_its_settings(command: list[str], tmp_path: Path) -> None:

@@ -103,8 +103,11 @@ def load_recording(path: Path, period_s: float) -> Recording:
         try:
             table[row] = [float(fields[i]) for i in index]
         except ValueError:
+            bad = next(
+                c for c, i in zip(USED_COLUMNS, index, strict=True) if not _number(fields[i])
+            )
             raise RecordingError(
-                f"{path}:{row + 2}: not a number in one of {', '.join(USED_COLUMNS)}"
+                f"{path}:{row + 2}: {bad} is {fields[names.index(bad)].strip()!r}, not a number"
             ) from None
     if not np.all(np.isfinite(table)):
         row = int(np.flatnonzero(~np.all(np.isfinite(table), axis=1))[0])
@@ -112,6 +115,14 @@ def load_recording(path: Path, period_s: float) -> Recording:
             f"{path}:{row + 2}: an empty or non-finite value in one of {', '.join(USED_COLUMNS)}"
         )
     return _split(path, table, period_s)
+
+
+def _number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _split(path: Path, table: Array, period_s: float) -> Recording:
