@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gripperd.batch.simulation import BatchParts, SimResult, simulate
+from gripperd.batch.simulation import BatchParts, Recorder, SimResult, run_ticks, simulate
 from gripperd.calibration import file as calfile
 from gripperd.calibration.file import CalibrationFile
 from gripperd.calibration.store import CalibrationStore
@@ -194,6 +194,12 @@ def run_scenario(
     config: GripperdConfig,
     scenario: Scenario,
     progress: Callable[[float], None] | None = None,
+    record: Recorder | None = None,
 ) -> SimResult:
     """Simulate ``scenario`` on the simulated gripper of ``config`` (see ``simulate``)."""
-    return simulate(batch_parts(config, scenario), scenario, progress)
+    return simulate(batch_parts(config, scenario), scenario, progress, record)
+
+
+def scenario_ticks(config: GripperdConfig, scenario: Scenario) -> int:
+    """The ticks ``run_scenario`` takes for ``scenario``."""
+    return run_ticks(scenario.duration_s, config.control.rate_hz)

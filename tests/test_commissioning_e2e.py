@@ -89,7 +89,7 @@ def test_a_calibration_of_another_layout_is_refused_at_start(tmp_path: Path) -> 
     config = miswired(tmp_path)
     with running(tmp_path, config) as d:
         assert ctl(d, "calibrate", "zero").returncode == 0
-    other = dict(config, control={"rate_hz": 400})
+    other = dict(config, control={"rate_hz": 1000})
     path = tmp_path / "other.yaml"
     path.write_text(yaml.safe_dump(other))
     proc = run_gripperd("run", "--config", str(path), "--duration", "1")
