@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,8 @@ import yaml
 
 from gripperd import compose
 from gripperd.batch.metrics import summarize_finger
-from gripperd.calibration.recording import Recording
+from gripperd.calibration import file as calfile
+from gripperd.calibration.recording import FingerRecord, Recording
 from gripperd.calibration.wiring import analyse, proposal
 from gripperd.calibration.zero import zero_offsets
 from gripperd.daemon.pulse import Pulse
@@ -74,7 +76,11 @@ def record(cfg: GripperdConfig, pulses: list[tuple[int, int]], lead_s: float = 0
             lvdt[f, k] = tick.measurement.lvdt_m[3 * f : 3 * f + 3]
             xy[f, k] = plane_deg(fc.p1, fc.p2)
             coil[f, k] = tick.written[f]
-    return Recording(np.arange(n) / rate, coil, lvdt, xy, enabled)
+    return Recording(
+        Path("batch.csv"),
+        1.0 / rate,
+        {f: FingerRecord(f, coil[f], lvdt[f], xy[f], enabled) for f in range(3)},
+    )
 
 
 ALL_PULSES = [(f, k) for f in range(3) for k in (1, 2, 3)]
@@ -204,11 +210,12 @@ def test_applied_maps_make_a_miswired_gripper_hold_a_step_like_a_correct_one() -
     found = analyse(record(wrong, ALL_PULSES), min_move_deg=0.3)
     fixes = [proposal(w, _in_force(wrong, w.finger)) for w in found]
     assert fixes[2] is None
-    fingers = tuple(
-        dataclasses.replace(s, **{k: tuple(v) for k, v in fix.items()}) if fix is not None else s
-        for s, fix in zip(wrong.setups, fixes, strict=True)
+    # Stored as calibrate wiring --apply stores them, loaded as gripperd run loads them.
+    layout = calfile.layout_of(wrong.control.rate_hz, wrong.hal.backend, wrong.setups)
+    cal = calfile.updated(
+        None, "wiring", fixes, "test", layout=layout, config_sha256="", now_utc="now"
     )
-    fixed = dataclasses.replace(wrong, fingers=fingers)
+    fixed = dataclasses.replace(wrong, fingers=cal.over(wrong.setups))
     correct = config()
     rms_fixed, rms_correct = steady_rms_deg(fixed), steady_rms_deg(correct)
     assert math.isfinite(rms_fixed)

@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 import yaml
 
+from gripperd.calibration.recording import load_recording
 from gripperd.commands.main import main
 from gripperd.identify.model import FingerModel, PlantFigures
-from gripperd.identify.recording import load_recording
 from gripperd.schema import load_config
 from tests.daemon_harness import GRIPPERD, ROOT
 
@@ -292,12 +292,12 @@ def test_the_model_is_the_sim(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 
 # -- bad input: one message, never a traceback -------------------------------------------------
-HEADER = "t_s,finger,coil,lvdt1_mm,lvdt2_mm,lvdt3_mm"
+HEADER = "t_s,finger,coil,lvdt1_mm,lvdt2_mm,lvdt3_mm,state,x_deg,y_deg"
 
 
 def _rows(ticks: int, coil: int = 0, dt: float = 0.0005) -> str:
     return "".join(
-        f"{k * dt:.6f},{f},{coil if 20 <= k < 25 else 0},0.0,0.0,0.0\n"
+        f"{k * dt:.6f},{f},{coil if 20 <= k < 25 else 0},0.0,0.0,0.0,0,0.0,0.0\n"
         for k in range(ticks)
         for f in range(3)
     )
@@ -317,15 +317,15 @@ def _identify(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int,
         ("", 2, "not a gripperd recording with LVDT readings: no column(s) t_s"),
         ("t_s,finger,alpha_deg,coil\n0,0,1,0\n", 2, "no column(s) lvdt1_mm, lvdt2_mm"),
         (HEADER + "\n", 2, "has no rows"),
-        (HEADER + "\n0.0,0,0,0.1,x,0\n", 2, ":2: lvdt2_mm is 'x', not a number"),
-        (HEADER + "\n0.0,0,0,0.1,0\n", 2, ":2: 5 fields for 6 columns"),
-        (HEADER + "\n0.0,0,0,0.1,,0\n", 2, ":2: lvdt2_mm is '', not a number"),
-        (HEADER + "\n0.0,0,0,0.1,nan,0\n", 2, ":2: an empty or non-finite value"),
-        (HEADER + "\n0.0,4,0,0,0,0\n", 2, "finger must be 0..2"),
-        (HEADER + "\n0.0,0,7,0,0,0\n", 2, "coil must be 0..3"),
+        (HEADER + "\n0.0,0,0,0.1,x,0,0,0,0\n", 2, ":2: lvdt2_mm is 'x', not a number"),
+        (HEADER + "\n0.0,0,0,0.1,0,0,0,0\n", 2, ":2: 8 fields for 9 columns"),
+        (HEADER + "\n0.0,0,0,0.1,,0,0,0,0\n", 2, ":2: lvdt2_mm is '', not a number"),
+        (HEADER + "\n0.0,0,0,0.1,nan,0,0,0,0\n", 2, ":2: an empty or non-finite value"),
+        (HEADER + "\n0.0,4,0,0,0,0,0,0,0\n", 2, "finger must be 0..2"),
+        (HEADER + "\n0.0,0,7,0,0,0,0,0,0\n", 2, "coil must be 0..3"),
         (HEADER + "\n" + _rows(40, dt=0.001), 2, "recorded at 1000 Hz, but the configuration"),
         (HEADER + "\n" + _rows(40), 1, "no coil fires for finger(s) 0, 1, 2: nothing"),
-        (HEADER + "\n0.0,0,0,0,0,0\n", 2, "a single tick is not a recording"),
+        (HEADER + "\n0.0,0,0,0,0,0,0,0,0\n", 2, "a single tick is not a recording"),
     ],
     ids=[
         "missing",
@@ -368,7 +368,9 @@ def test_a_binary_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 
 def test_a_finger_not_in_the_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "rec.csv"
-    path.write_text(HEADER + "\n" + "".join(f"{k * 0.0005:.6f},1,0,0,0,0\n" for k in range(30)))
+    path.write_text(
+        HEADER + "\n" + "".join(f"{k * 0.0005:.6f},1,0,0,0,0,0,0,0\n" for k in range(30))
+    )
     got, output = _identify([str(path), "--fingers", "0,1", "--out", str(tmp_path)], capsys)
     assert got == 2
     assert "has no finger 0 (it has [1])" in output

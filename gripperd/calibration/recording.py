@@ -1,84 +1,179 @@
-"""A recording (``record``'s CSV, docs/control-protocol.md) as arrays per finger: what the
-commissioning analyses read."""
+"""A recording read for commissioning: per finger the coils written, the LVDTs read, the
+measured tilt, and whether the coils could fire.
+
+The columns are those of ``gripperd.protocol.record_format`` (``gripperctl record``,
+``gripperd run --trace``, ``gripperd simulate --record``); only those of
+``USED_COLUMNS`` are read.  Every problem is a ``RecordingError`` that names the file
+(docs/identify.md, *When it fails*).  ``gripperd identify`` and ``gripperctl calibrate``
+both read recordings here.
+"""
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gripperd.errors import GripperdError
-from gripperd.protocol.record_format import RECORD_COLUMNS
-from hal.types import N_FINGERS
+from gripperd.errors import EXIT_USAGE, GripperdError
+from hal.types import COILS_PER_FINGER, N_FINGERS
 
 Array = NDArray[np.float64]
-_NEEDED = (
+
+USED_COLUMNS: Final = (
     "t_s",
     "finger",
-    "state",
     "coil",
     "lvdt1_mm",
     "lvdt2_mm",
     "lvdt3_mm",
+    "state",
     "x_deg",
     "y_deg",
 )
+"""The columns commissioning reads; a recording may have more."""
+
+#: Largest relative difference between the recording's tick and the configured period.
+PERIOD_TOLERANCE: Final = 0.02
 
 
 class RecordingError(GripperdError):
-    """A recording that cannot be read, or is not the protocol's."""
+    """The file is not a recording identification can use (exit status 2)."""
+
+    exit_code: int = EXIT_USAGE
+
+
+@dataclass(frozen=True)
+class FingerRecord:
+    """One finger's rows, tick by tick: ``coil[k]`` written in tick ``k`` (0: none),
+    ``lvdt_m[k]`` the three LVDTs [m] read in it (each bellow's, calibrated),
+    ``xy_deg[k]`` the measured tilt in the plane, ``enabled[k]`` 1 while coils may fire."""
+
+    finger: int
+    coil: NDArray[np.int64]
+    lvdt_m: Array  # (ticks, 3)
+    xy_deg: Array  # (ticks, 2)
+    enabled: Array  # (ticks,)
+
+    @property
+    def ticks(self) -> int:
+        return len(self.coil)
+
+    def pulses(self) -> tuple[int, int, int]:
+        """How many times each coil (1..3) was switched on."""
+        on = np.diff(np.concatenate([[0], self.coil]))
+        starts = self.coil[on != 0]
+        return (
+            int(np.sum(starts == 1)),
+            int(np.sum(starts == 2)),
+            int(np.sum(starts == 3)),
+        )
 
 
 @dataclass(frozen=True)
 class Recording:
-    """Per tick: ``t_s`` (n,), and per finger ``coil`` (3, n), ``lvdt_m`` (3, n, 3)
-    (each bellow's calibrated LVDT), ``xy_deg`` (3, n, 2) (the measured tilt in the
-    plane), ``enabled`` (n,) (1 while the coils may fire)."""
+    """The fingers of a recording, and its tick [s] as recorded."""
 
-    t_s: Array
-    coil: NDArray[np.int64]
-    lvdt_m: Array
-    xy_deg: Array
-    enabled: Array
+    path: Path
+    period_s: float
+    fingers: dict[int, FingerRecord]
+    late_ticks: int = 0  # ticks more than half a period late (skipped deadlines)
 
     @property
-    def period_s(self) -> float:
-        return float(np.median(np.diff(self.t_s))) if len(self.t_s) > 1 else math.nan
+    def duration_s(self) -> float:
+        ticks = max((r.ticks for r in self.fingers.values()), default=0)
+        return ticks * self.period_s
 
 
-def read_recording(path: Path) -> Recording:
-    """The recording at ``path``, or ``RecordingError`` saying what is wrong with it."""
+def load_recording(path: Path, period_s: float) -> Recording:
+    """Read ``path`` and check it against the configured control period ``period_s``."""
     try:
-        with path.open(newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            rows = list(reader)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"cannot read the recording {path}: {exc}") from None
-    if header is None or any(c not in header for c in _NEEDED):
+        with path.open(encoding="utf-8") as fh:
+            header = fh.readline().strip()
+            body = fh.read()
+    except OSError as exc:
+        raise RecordingError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise RecordingError(f"{path}: not a CSV file (not text)") from None
+    names = [n.strip() for n in header.split(",")] if header else []
+    missing = [c for c in USED_COLUMNS if c not in names]
+    if missing:
         raise RecordingError(
-            f"{path} is not a recording of gripperd (columns {', '.join(RECORD_COLUMNS)})"
+            f"{path} is not a gripperd recording with LVDT readings: no column(s) "
+            f"{', '.join(missing)} (the header is {header[:80]!r}); record with "
+            "`gripperctl record` or `gripperd simulate --record`"
         )
-    index = [header.index(c) for c in _NEEDED]
+    lines = [line for line in body.splitlines() if line.strip()]
+    if not lines:
+        raise RecordingError(f"{path} has no rows")
+    index = [names.index(c) for c in USED_COLUMNS]
+    table = np.empty((len(lines), len(USED_COLUMNS)))
+    for row, line in enumerate(lines):
+        fields = line.split(",")
+        if len(fields) != len(names):
+            raise RecordingError(f"{path}:{row + 2}: {len(fields)} fields for {len(names)} columns")
+        try:
+            table[row] = [float(fields[i]) for i in index]
+        except ValueError:
+            bad = next(
+                c for c, i in zip(USED_COLUMNS, index, strict=True) if not _number(fields[i])
+            )
+            raise RecordingError(
+                f"{path}:{row + 2}: {bad} is {fields[names.index(bad)].strip()!r}, not a number"
+            ) from None
+    if not np.all(np.isfinite(table)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(table), axis=1))[0])
+        raise RecordingError(
+            f"{path}:{row + 2}: an empty or non-finite value in one of {', '.join(USED_COLUMNS)}"
+        )
+    return _split(path, table, period_s)
+
+
+def _number(text: str) -> bool:
     try:
-        table = np.array(
-            [[float(r[i]) if r[i] != "" else math.nan for i in index] for r in rows], dtype=float
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _split(path: Path, table: Array, period_s: float) -> Recording:
+    finger_col = table[:, 1]
+    coil_col = table[:, 2]
+    if np.any(finger_col != np.round(finger_col)) or np.any(
+        (finger_col < 0) | (finger_col >= N_FINGERS)
+    ):
+        raise RecordingError(f"{path}: finger must be 0..{N_FINGERS - 1}")
+    if np.any(coil_col != np.round(coil_col)) or np.any(
+        (coil_col < 0) | (coil_col > COILS_PER_FINGER)
+    ):
+        raise RecordingError(f"{path}: coil must be 0..{COILS_PER_FINGER} (0: none)")
+    fingers: dict[int, FingerRecord] = {}
+    ticks: list[Array] = []
+    for f in sorted({int(x) for x in finger_col}):
+        rows = table[finger_col == f]
+        fingers[f] = FingerRecord(
+            f, rows[:, 2].astype(np.int64), rows[:, 3:6] * 1e-3, rows[:, 7:9], rows[:, 6]
         )
-    except (ValueError, IndexError):
-        raise RecordingError(f"{path}: a row is not numbers of the recording's columns") from None
-    if len(table) < N_FINGERS or len(table) % N_FINGERS:
-        raise RecordingError(f"{path}: {len(table)} rows are not whole ticks of three fingers")
-    ticks = table.reshape(-1, N_FINGERS, len(_NEEDED))
-    if not np.array_equal(ticks[:, :, 1], np.tile(np.arange(N_FINGERS), (len(ticks), 1))):
-        raise RecordingError(f"{path}: the rows are not fingers 0, 1, 2 tick after tick")
-    return Recording(
-        t_s=ticks[:, 0, 0],
-        coil=ticks[:, :, 3].T.astype(np.int64),
-        lvdt_m=np.transpose(ticks[:, :, 4:7], (1, 0, 2)) * 1e-3,
-        xy_deg=np.transpose(ticks[:, :, 7:9], (1, 0, 2)),
-        enabled=ticks[:, 0, 2],
-    )
+        ticks.append(rows[:, 0])
+    lengths = {len(t) for t in ticks}
+    if len(lengths) != 1:
+        raise RecordingError(f"{path}: the fingers have different numbers of rows")
+    t = ticks[0]
+    if len(t) < 2:
+        raise RecordingError(f"{path}: a single tick is not a recording of a motion")
+    dt = np.diff(t)
+    if np.any(dt <= 0.0):
+        raise RecordingError(f"{path}: t_s must increase from one tick to the next")
+    recorded = float(np.median(dt))
+    if not math.isclose(recorded, period_s, rel_tol=PERIOD_TOLERANCE):
+        raise RecordingError(
+            f"{path}: recorded at {1.0 / recorded:.6g} Hz, but the configuration runs at "
+            f"{1.0 / period_s:.6g} Hz (control.rate_hz): identify with the configuration "
+            "the recording was made with"
+        )
+    late = int(np.sum(dt > 1.5 * recorded))
+    return Recording(path, recorded, fingers, late)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from gripperd.calibration.recording import Recording
 from hal.model.geometry import TORQUE_DIRECTIONS
-from hal.types import COILS_PER_FINGER, N_FINGERS
+from hal.types import COILS_PER_FINGER
 
 Array = NDArray[np.float64]
 Fix = Literal["auto", "coils", "lvdts"]
@@ -125,9 +125,10 @@ def pulse_moves(rec: Recording, finger: int, window_s: float) -> dict[int, tuple
     period = rec.period_s
     n_base = max(1, round(BASELINE_S / period))
     n_win = max(2, round(window_s / period))
-    z, xy = rec.lvdt_m[finger], rec.xy_deg[finger]
+    r = rec.fingers[finger]
+    z, xy = r.lvdt_m, r.xy_deg
     out = {}
-    for coil, start in pulse_starts(rec.coil[finger]).items():
+    for coil, start in pulse_starts(r.coil).items():
         if start < n_base:
             continue
         span = slice(start - n_base, start)
@@ -247,5 +248,5 @@ def analyse(
     rec: Recording, *, min_move_deg: float, fingers: Sequence[int] = ()
 ) -> list[FingerWiring]:
     """Every finger pulsed in ``rec`` (or those of ``fingers``)."""
-    which = fingers or range(N_FINGERS)
+    which = fingers or sorted(rec.fingers)
     return [analyse_finger(rec, f, min_move_deg=min_move_deg) for f in which]

@@ -41,13 +41,16 @@ def zero_offsets(
 ) -> ZeroResult:
     """The offsets the recording ``rec`` of relaxed fingers measures (see the module)."""
     problems: list[str] = []
-    if np.any(rec.enabled != 0.0) or np.any(rec.coil != 0):
+    fingers = [rec.fingers[f] for f in range(N_FINGERS) if f in rec.fingers]
+    if len(fingers) != N_FINGERS:
+        problems.append("the recording does not hold every finger")
+    if any(np.any(r.enabled != 0.0) or np.any(r.coil != 0) for r in fingers):
         problems.append("a coil fired during the recording: the fingers were not relaxed")
-    n = rec.lvdt_m.shape[1]
+    n = min((r.ticks for r in fingers), default=0)
     quarter = max(1, n // 4)
     means, spreads, drifts, offsets = [], [], [], []
-    for f in range(N_FINGERS):
-        z = rec.lvdt_m[f]
+    for f, r in enumerate(fingers):
+        z = r.lvdt_m
         mean = z.mean(axis=0)
         spread = z.std(axis=0)
         drift = np.abs(z[-quarter:].mean(axis=0) - z[:quarter].mean(axis=0))

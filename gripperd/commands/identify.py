@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gripperd.calibration.recording import load_recording
 from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.errors import EXIT_FAILURE, EXIT_OK, GripperdError
 from gripperd.fileio import atomic_write
 from gripperd.identify.fit import IdentifyError, Nominal, identify, scipy_least_squares
-from gripperd.identify.recording import load_recording
 from gripperd.identify.report import as_json, fit_png, fragment_yaml, summary_text
 from gripperd.plot import PlotUnavailableError
 from gripperd.progress import Progress
@@ -136,18 +136,22 @@ def handle(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise GripperdError(f"{out}: cannot create output directory: {exc.strerror}") from None
     sim = config.hal.sim
-    nominal = Nominal(
-        config.finger.bending_stiffness_nm_per_rad,
-        config.finger.damping_nms_per_rad,
-        sim.actuator_lag_s,
-        sim.dead_time_ticks,
-    )
+    params = config.finger_params  # each finger's configured figures (fingers:)
+    nominal = [
+        Nominal(
+            p.bending_stiffness_nm_per_rad,
+            p.damping_nms_per_rad,
+            sim.actuator_lag_s,
+            sim.dead_time_ticks,
+        )
+        for p in params
+    ]
     progress = Progress("identify", 3 * len(records), enabled=not args.quiet, unit="fits")
     progress.update(0)
     try:
         ident = identify(
             records,
-            config.finger,
+            params,
             config.control.period_s,
             nominal,
             force_level=args.force_level,

@@ -165,9 +165,11 @@ def _check_disabled(status: StatusReply) -> None:
 
 
 @contextlib.contextmanager
-def _recording(client: ControlClient, ctx: Context, seconds: float, name: str) -> Iterator[Any]:
+def _recording(
+    client: ControlClient, ctx: Context, seconds: float, name: str, period_s: float
+) -> Iterator[Any]:
     """Record ``seconds``; yields while it records, then the recording, read."""
-    from gripperd.calibration.recording import RecordingError, read_recording  # noqa: PLC0415
+    from gripperd.calibration.recording import RecordingError, load_recording  # noqa: PLC0415
 
     reply = client.record(seconds, name)
     ctx.print(f"recording {seconds:g} s to {reply.path} ...")
@@ -175,7 +177,7 @@ def _recording(client: ControlClient, ctx: Context, seconds: float, name: str) -
     yield holder
     wait_written(client, reply.path, seconds + 30.0)
     try:
-        holder.append(read_recording(Path(reply.path)))
+        holder.append(load_recording(Path(reply.path), period_s))
     except RecordingError as exc:
         raise CtlError(str(exc)) from None
 
@@ -192,7 +194,9 @@ def handle_zero(args: argparse.Namespace, ctx: Context) -> int:
         _check_disabled(status)
         assert status.calibration is not None
         in_force = [f["lvdt_offset_m"] for f in status.calibration.fingers]
-        with _recording(client, ctx, args.seconds, f"calibrate-zero-{_stamp()}.csv") as got:
+        with _recording(
+            client, ctx, args.seconds, f"calibrate-zero-{_stamp()}.csv", 1.0 / status.loop.rate_hz
+        ) as got:
             pass
         result = zero_offsets(
             got[0],
@@ -243,7 +247,9 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
         assert status.calibration is not None
         in_force = status.calibration.fingers
         rate = status.loop.rate_hz
-        with _recording(client, ctx, seconds, f"calibrate-wiring-{_stamp()}.csv") as got:
+        with _recording(
+            client, ctx, seconds, f"calibrate-wiring-{_stamp()}.csv", 1.0 / rate
+        ) as got:
             # Rest is counted in the loop's ticks, not wall time: a loaded machine, or a
             # loop in slow motion, runs fewer ticks a second than its rate.
             ticks = _wait_ticks(client, client.status().loop.ticks + round(_LEAD_S * rate))

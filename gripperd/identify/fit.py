@@ -18,9 +18,9 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from gripperd.calibration.recording import FingerRecord
 from gripperd.errors import EXIT_FAILURE, GripperdError
 from gripperd.identify.model import Array, FingerModel, PlantFigures, tilt_from_lvdt
-from gripperd.identify.recording import FingerRecord
 from hal.model.params import FingerParams
 
 #: Names of the fitted figures, in the order of the parameter vector.
@@ -332,18 +332,26 @@ def _sigmas(jac: NDArray[np.float64], variance: float) -> NDArray[np.float64]:
 
 def identify(
     records: Sequence[FingerRecord],
-    params: FingerParams,
+    params: Sequence[FingerParams],
     period_s: float,
-    nominal: Nominal,
+    nominal: Sequence[Nominal],
     *,
     force_level: float = 1.0,
     substeps: int = 1,
     max_dead_time_ticks: int = 8,
     progress: Callable[[int], None] | None = None,
 ) -> Identification:
-    """Identify each finger of ``records``; the dead time is shared by the fingers."""
+    """Identify each finger of ``records``; the dead time is shared by the fingers.
+    ``params[f]`` and ``nominal[f]``: finger ``f``'s configured figures."""
     problems = [
-        FingerProblem(r, params, period_s, nominal, force_level=force_level, substeps=substeps)
+        FingerProblem(
+            r,
+            params[r.finger],
+            period_s,
+            nominal[r.finger],
+            force_level=force_level,
+            substeps=substeps,
+        )
         for r in records
     ]
     fits: dict[int, list[FingerFit]] = {}
@@ -370,7 +378,7 @@ def identify(
             out.append(x)
         return out
 
-    n0 = min(max(nominal.dead_time_ticks, 0), max_dead_time_ticks)
+    n0 = min(max(nominal[0].dead_time_ticks, 0), max_dead_time_ticks)
     chi2 = {n0: total(n0, [p.x0() for p in problems])}
     best = n0
     # Walk downhill over whole ticks until both neighbours of the best are worse.
