@@ -16,7 +16,13 @@ control:
   rate_hz: 2000            # one read -> control -> write per 500 us
   coordinates: tilt        # tilt (works through alpha = 0) | polar (the paper's form)
   c_per_s: 60              # sliding surface slope
-  integral_gain_per_s2: 0  # 0 = off (the paper has none)
+  integral_gain_per_s2: 400  # as config/sim.yaml (0: the paper's exact law)
+
+reference:
+  # What the weakest coil leaves once commissioning has measured this gripper (finger 2's
+  # 0.7 coil, finger 1's stiffer bellows): the load check refuses a calibration that
+  # would not hold with more.
+  max_accel_rad_s2: 20
 
 estimator:
   kind: sosm               # the paper's sub-optimal second-order sliding-mode differentiator
@@ -52,7 +58,10 @@ control_socket:            # for gripperctl; beside make run's /tmp/gripperd-sim
   mode: 0600               # only this user
 
 record:
-  directory: out/records-uncommissioned   # apart from config/sim.yaml's (and its state)
+  directory: out/records-uncommissioned   # apart from config/sim.yaml's
+
+calibration:
+  file: out/calibration-uncommissioned.yaml   # what gripperctl calibrate measures of this one
 
 supervisor:
   # A development machine shares its cores with editors, builds and gripperctl processes:

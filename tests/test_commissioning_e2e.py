@@ -119,3 +119,37 @@ def test_pulses_are_bounded_by_the_daemon(tmp_path: Path) -> None:
         assert d("enable")["ok"] is True
         reply = d("pulse", finger=0, coil=1, level=0.2, seconds=0.01)
         assert "only while disabled" in reply["error"]
+
+
+def test_excite_identify_and_store_the_figures(tmp_path: Path) -> None:
+    """The daemon's excitation, identified offline, stored through the daemon: the coil
+    gains of the simulated gripper (the test's truth) come back within 10 %."""
+    gains = [[1.0, 1.0, 1.0], [1.2, 0.8, 1.0], [1.0, 1.0, 0.85]]
+    config = daemon_config(
+        tmp_path,
+        hal={
+            "sim": {
+                "initial_pose_deg": [[0, 0]] * 3,
+                "lvdt_noise_m": 2e-6,
+                "coil_gain_errors": gains,
+            }
+        },
+        reference={"max_accel_rad_s2": 20},
+    )
+    with running(tmp_path, config) as d:
+        proc = ctl(d, "calibrate", "excite", str(tmp_path / "excite.csv"))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        out = tmp_path / "identify"
+        run = run_gripperd(
+            "identify", "--config", str(d.config_path), str(tmp_path / "excite.csv"),
+            "--force-level", "0.5", "--out", str(out), "--no-plot", "--quiet",
+        )  # fmt: skip
+        assert run.returncode in (0, 1), run.stdout + run.stderr  # 1: late ticks only
+        fragment = yaml.safe_load((out / "identified.yaml").read_text())
+        for f in range(3):
+            got = fragment["fingers"][f]["coil_gains"]
+            assert all(abs(g - t) <= 0.1 * t for g, t in zip(got, gains[f], strict=True)), got
+        proc = ctl(d, "calibrate", "identify", str(out / "identified.yaml"))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    stored = yaml.safe_load((tmp_path / "calibration.yaml").read_text())
+    assert stored["fingers"][1]["coil_gains"] == fragment["fingers"][1]["coil_gains"]

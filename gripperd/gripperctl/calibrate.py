@@ -130,6 +130,30 @@ def add_parser(sub: Any) -> None:
         "away from 1 2 3, the coils on a tie)",
     )
     w.set_defaults(handler=handle_wiring)
+    e = steps.add_parser(
+        "excite",
+        help="pulse every coil at three lengths and save the recording, for gripperd identify",
+        description=argtypes.paragraph(
+            "From rest, pulse each coil of each finger for 2, 4 and 8 ms at --level (the "
+            "rest between them counted in the loop's ticks), record it all and copy the "
+            "recording to FILE: the excitation gripperd identify fits the plant to.  Run it "
+            "once the wiring is right (calibrate wiring says every coil is OK)."
+        ),
+        epilog="example:\n  gripperctl calibrate excite out/excite.csv\n"
+        "  gripperd identify --config FILE out/excite.csv --force-level 0.5 --out out/identify",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    e.add_argument("--level", type=_bounded(0.01, 1, "--level"), default=0.5)
+    e.add_argument(
+        "--rest",
+        type=_bounded(0.05, 2, "--rest"),
+        default=0.15,
+        metavar="S",
+        help="after each pulse",
+    )
+    e.add_argument("--fingers", type=_fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2")
+    e.add_argument("file", metavar="FILE.csv", help="where to save the recording")
+    e.set_defaults(handler=handle_excite)
     i = steps.add_parser(
         "identify",
         help="store what gripperd identify fitted (coil gains, stiffness, damping)",
@@ -180,6 +204,7 @@ def _recording(
         holder.append(load_recording(Path(reply.path), period_s))
     except RecordingError as exc:
         raise CtlError(str(exc)) from None
+    holder.append(reply.path)
 
 
 def _stamp() -> str:
@@ -239,24 +264,18 @@ def _store(client: ControlClient, step: str, fingers: list[Any], summary: str) -
 def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
     from gripperd.calibration.wiring import analyse, proposal  # noqa: PLC0415 - numpy
 
-    pulses = [(f, k) for f in args.fingers for k in range(1, COILS_PER_FINGER + 1)]
-    seconds = _LEAD_S + len(pulses) * args.settle + 1.0  # and a margin for the last
+    pulses = [
+        (f, k, args.pulse_ms * 1e-3) for f in args.fingers for k in range(1, COILS_PER_FINGER + 1)
+    ]
     with ctx.client() as client:
         status = client.status()
         _check_disabled(status)
         assert status.calibration is not None
         in_force = status.calibration.fingers
-        rate = status.loop.rate_hz
-        with _recording(
-            client, ctx, seconds, f"calibrate-wiring-{_stamp()}.csv", 1.0 / rate
-        ) as got:
-            # Rest is counted in the loop's ticks, not wall time: a loaded machine, or a
-            # loop in slow motion, runs fewer ticks a second than its rate.
-            ticks = _wait_ticks(client, client.status().loop.ticks + round(_LEAD_S * rate))
-            for finger, coil in pulses:
-                _pulse(client, finger, coil, args.level, args.pulse_ms * 1e-3)
-                ticks = _wait_ticks(client, ticks + round(args.settle * rate))
-        results = analyse(got[0], min_move_deg=args.min_move_deg, fingers=args.fingers)
+        recording, _ = _pulse_train(
+            client, ctx, status, pulses, args.level, args.settle, f"calibrate-wiring-{_stamp()}.csv"
+        )
+        results = analyse(recording, min_move_deg=args.min_move_deg, fingers=args.fingers)
         for w in results:
             for line in w.lines():
                 ctx.print(line)
@@ -295,6 +314,33 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
     return EXIT_OK
 
 
+#: The lengths of the excitation's pulses [s]: short ones show the dead time and the lag.
+_EXCITATION_S: Final = (0.002, 0.004, 0.008)
+
+
+def handle_excite(args: argparse.Namespace, ctx: Context) -> int:
+    from gripperd.gripperctl.record import check_destination, copy_atomic  # noqa: PLC0415
+
+    dest = Path(args.file)
+    check_destination(dest)
+    pulses = [
+        (f, k, length)
+        for f in args.fingers
+        for k in range(1, COILS_PER_FINGER + 1)
+        for length in _EXCITATION_S
+    ]
+    with ctx.client() as client:
+        status = client.status()
+        _check_disabled(status)
+        _, source = _pulse_train(
+            client, ctx, status, pulses, args.level, args.rest, f"calibrate-excite-{_stamp()}.csv"
+        )
+    copy_atomic(Path(source), dest)
+    ctx.print(f"saved {dest}; identify it with the force level of its pulses:")
+    ctx.print(f"  gripperd identify --config CONFIG {dest} --force-level {args.level:g} --out DIR")
+    return EXIT_OK
+
+
 _IDENTIFIED: Final = ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad")
 
 
@@ -322,6 +368,29 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
         reply = _store(client, "identify", measured, f"from {path.name}")
     ctx.print(reply.message)
     return EXIT_OK
+
+
+def _pulse_train(
+    client: ControlClient,
+    ctx: Context,
+    status: StatusReply,
+    pulses: list[tuple[int, int, float]],
+    level: float,
+    rest_s: float,
+    name: str,
+) -> tuple[Any, str]:
+    """Record while ``pulses`` (finger, coil, seconds) fire at ``level``, each followed by
+    ``rest_s`` of the loop's ticks; the recording read, and the daemon's file."""
+    rate = status.loop.rate_hz
+    seconds = _LEAD_S + len(pulses) * rest_s + sum(p[2] for p in pulses) + 1.0  # margin
+    with _recording(client, ctx, seconds, name, 1.0 / rate) as got:
+        # Rest is counted in the loop's ticks, not wall time: a loaded machine, or a
+        # loop in slow motion, runs fewer ticks a second than its rate.
+        ticks = _wait_ticks(client, client.status().loop.ticks + round(_LEAD_S * rate))
+        for finger, coil, pulse_s in pulses:
+            _pulse(client, finger, coil, level, pulse_s)
+            ticks = _wait_ticks(client, ticks + round((pulse_s + rest_s) * rate))
+    return got[0], got[1]
 
 
 def _wait_ticks(client: ControlClient, ticks: int) -> int:
