@@ -85,23 +85,9 @@ def calibrated(
         check=check,
         max_pulse_level=setting.max_pulse_level,
         max_pulse_s=setting.max_pulse_s,
-        effective=tuple(
-            {k: list(getattr(s, k)) for k in calfile.CALIBRATED if k in EFFECTIVE_KEYS}
-            for s in config.setups
-        ),
+        effective=tuple({k: list(getattr(s, k)) for k in calfile.IN_FORCE} for s in config.setups),
     )
     return config, store
-
-
-#: What ``status`` shows of each finger's setup in force (gripperctl calibrate builds on it).
-EFFECTIVE_KEYS = (
-    "lvdt_offset_m",
-    "lvdt_gain",
-    "lvdt_channels",
-    "lvdt_signs",
-    "coil_channels",
-    "coil_gains",
-)
 
 
 def _over(config: GripperdConfig, cal: CalibrationFile, path: Path) -> GripperdConfig:

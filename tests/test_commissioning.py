@@ -193,7 +193,7 @@ def test_wiring_raises_no_false_alarm_on_a_correct_gripper(seed: int) -> None:
 
 def _in_force(cfg: GripperdConfig, f: int) -> dict[str, Any]:
     s = cfg.setups[f]
-    return {k: list(getattr(s, k)) for k in compose.EFFECTIVE_KEYS}
+    return {k: list(getattr(s, k)) for k in calfile.IN_FORCE}
 
 
 def steady_rms_deg(cfg: GripperdConfig, scenario: str = "step.yaml") -> float:

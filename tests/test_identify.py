@@ -381,7 +381,7 @@ def test_a_finger_not_in_the_recording(tmp_path: Path, capsys: pytest.CaptureFix
     [
         (["--force-level", "0"], "must be in (0, 1], got 0"),
         (["--force-level", "x"], "not a number"),
-        (["--fingers", "0,5"], "fingers are 0..2"),
+        (["--fingers", "0,5"], "finger 5 is out of range"),
         (["--max-dead-time-ticks", "50"], "must be in 0..20"),
     ],
 )

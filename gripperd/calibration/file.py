@@ -38,6 +38,9 @@ CALIBRATED: Final = (
     "damping_nms_per_rad",
 )
 MAPS: Final = ("coil_channels", "lvdt_channels", "lvdt_signs")
+#: What ``status`` shows of each finger's setup in force: the channel maps, the LVDT
+#: calibration and the coil gains (gripperctl calibrate builds on them).
+IN_FORCE: Final = (*MAPS, "lvdt_gain", "lvdt_offset_m", "coil_gains")
 Step = Literal["zero", "wiring", "identify"]
 
 

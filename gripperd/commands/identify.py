@@ -22,11 +22,11 @@ from gripperd.calibration.recording import load_recording
 from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
 from gripperd.errors import EXIT_FAILURE, EXIT_OK, GripperdError
 from gripperd.fileio import atomic_write
+from gripperd.gripperctl import argtypes
 from gripperd.identify.fit import IdentifyError, Nominal, identify, scipy_least_squares
 from gripperd.identify.report import as_json, fit_png, fragment_yaml, summary_text
 from gripperd.plot import PlotUnavailableError
 from gripperd.progress import Progress
-from hal.types import N_FINGERS
 
 #: The dead times searched, at most [ticks].
 MAX_DEAD_TIME_TICKS = 20
@@ -61,7 +61,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--fingers",
-        type=_fingers,
+        type=argtypes.fingers,
         default=None,
         metavar="LIST",
         help="the fingers to identify, e.g. 0,2 (default: every finger in the recording)",
@@ -86,16 +86,6 @@ def _force_level(text: str) -> float:
     if not 0.0 < value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
     return value
-
-
-def _fingers(text: str) -> list[int]:
-    try:
-        fingers = sorted({int(x) for x in text.split(",") if x.strip()})
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a comma-separated list of 0..2, got {text!r}") from None
-    if not fingers or any(not 0 <= f < N_FINGERS for f in fingers):
-        raise argparse.ArgumentTypeError(f"fingers are 0..{N_FINGERS - 1}, got {text!r}")
-    return fingers
 
 
 def _dead_time(text: str) -> int:

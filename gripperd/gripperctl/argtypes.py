@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import textwrap
+from collections.abc import Callable
 
 from hal.types import N_FINGERS
 
@@ -29,6 +30,29 @@ def finger(text: str) -> int:
             f"finger {value} is out of range: the gripper has fingers {FINGERS_TEXT}"
         )
     return value
+
+
+def fingers(text: str) -> tuple[int, ...]:
+    """A comma-separated list of distinct fingers, ``0,1,2``, in the order given."""
+    out = tuple(finger(t.strip()) for t in text.split(",") if t.strip())
+    if not out or len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"a list of distinct fingers like 0,1,2, got {text!r}")
+    return out
+
+
+def bounded(lo: float, hi: float, what: str) -> Callable[[str], float]:
+    """The type of a finite number in ``[lo, hi]`` (``what``: the option, for messages)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what}: a number, not {text!r}") from None
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise argparse.ArgumentTypeError(f"{what} must be in [{lo:g}, {hi:g}], got {text}")
+        return value
+
+    return parse
 
 
 def degrees(text: str) -> float:

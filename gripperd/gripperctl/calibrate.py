@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -33,19 +32,6 @@ _LEAD_S: Final = 0.3
 
 class CalibrationRefusedError(CtlError):
     """A measurement that must not be stored (a finger moved, a fault, a dead coil...)."""
-
-
-def _bounded(lo: float, hi: float, what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what}: a number, not {text!r}") from None
-        if not (math.isfinite(value) and lo <= value <= hi):
-            raise argparse.ArgumentTypeError(f"{what} must be in [{lo:g}, {hi:g}], got {text}")
-        return value
-
-    return parse
 
 
 def add_parser(sub: Any) -> None:
@@ -76,13 +62,18 @@ def add_parser(sub: Any) -> None:
         epilog="example:\n  gripperctl disable && gripperctl calibrate zero",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    z.add_argument("--seconds", type=_bounded(0.5, 30, "--seconds"), default=2.0, metavar="S")
     z.add_argument(
-        "--max-spread-um", type=_bounded(0.5, 500, "--max-spread-um"), default=10.0, metavar="UM"
+        "--seconds", type=argtypes.bounded(0.5, 30, "--seconds"), default=2.0, metavar="S"
+    )
+    z.add_argument(
+        "--max-spread-um",
+        type=argtypes.bounded(0.5, 500, "--max-spread-um"),
+        default=10.0,
+        metavar="UM",
     )
     z.add_argument(
         "--max-offset-um",
-        type=_bounded(1, 5000, "--max-offset-um"),
+        type=argtypes.bounded(1, 5000, "--max-offset-um"),
         default=500.0,
         metavar="UM",
     )
@@ -104,23 +95,27 @@ def add_parser(sub: Any) -> None:
         "  gripperctl calibrate wiring --apply --fix lvdts   # the LVDT cables were swapped",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    w.add_argument("--level", type=_bounded(0.01, 1, "--level"), default=0.2)
-    w.add_argument("--pulse-ms", type=_bounded(1, 200, "--pulse-ms"), default=10.0, metavar="MS")
+    w.add_argument("--level", type=argtypes.bounded(0.01, 1, "--level"), default=0.2)
+    w.add_argument(
+        "--pulse-ms", type=argtypes.bounded(1, 200, "--pulse-ms"), default=10.0, metavar="MS"
+    )
     w.add_argument(
         "--settle",
-        type=_bounded(0.2, 5, "--settle"),
+        type=argtypes.bounded(0.2, 5, "--settle"),
         default=0.8,
         metavar="S",
         help="rest after each pulse",
     )
     w.add_argument(
         "--min-move-deg",
-        type=_bounded(0.01, 10, "--min-move-deg"),
+        type=argtypes.bounded(0.01, 10, "--min-move-deg"),
         default=0.3,
         metavar="DEG",
         help="a pulse that moves a finger less is a dead coil (default 0.3)",
     )
-    w.add_argument("--fingers", type=_fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2")
+    w.add_argument(
+        "--fingers", type=argtypes.fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2"
+    )
     w.add_argument("--apply", action="store_true", help="store the maps that fix what was found")
     w.add_argument(
         "--fix",
@@ -143,15 +138,17 @@ def add_parser(sub: Any) -> None:
         "  gripperd identify --config FILE out/excite.csv --force-level 0.5 --out out/identify",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    e.add_argument("--level", type=_bounded(0.01, 1, "--level"), default=0.5)
+    e.add_argument("--level", type=argtypes.bounded(0.01, 1, "--level"), default=0.5)
     e.add_argument(
         "--rest",
-        type=_bounded(0.05, 2, "--rest"),
+        type=argtypes.bounded(0.05, 2, "--rest"),
         default=0.15,
         metavar="S",
         help="after each pulse",
     )
-    e.add_argument("--fingers", type=_fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2")
+    e.add_argument(
+        "--fingers", type=argtypes.fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2"
+    )
     e.add_argument("file", metavar="FILE.csv", help="where to save the recording")
     e.set_defaults(handler=handle_excite)
     i = steps.add_parser(
@@ -168,13 +165,6 @@ def add_parser(sub: Any) -> None:
     )
     i.add_argument("fragment", metavar="IDENTIFIED.yaml")
     i.set_defaults(handler=handle_identify)
-
-
-def _fingers(text: str) -> tuple[int, ...]:
-    out = tuple(argtypes.finger(t) for t in text.split(",") if t.strip())
-    if not out or len(set(out)) != len(out):
-        raise argparse.ArgumentTypeError(f"fingers: a list like 0,1,2, got {text!r}")
-    return out
 
 
 def _check_disabled(status: StatusReply) -> None:
@@ -199,7 +189,7 @@ def _recording(
     ctx.print(f"recording {seconds:g} s to {reply.path} ...")
     holder: list[Any] = []
     yield holder
-    wait_written(client, reply.path, seconds + 30.0)
+    wait_written(client, reply.path, 4.0 * seconds + 30.0)  # a loop in slow motion
     try:
         holder.append(load_recording(Path(reply.path), period_s))
     except RecordingError as exc:
