@@ -88,8 +88,13 @@ class Recording:
         return ticks * self.period_s
 
 
-def load_recording(path: Path, period_s: float) -> Recording:
-    """Read ``path`` and check it against the configured control period ``period_s``."""
+def load_recording(path: Path, period_s: float, *, in_ticks: bool = False) -> Recording:
+    """Read ``path`` and check it against the configured control period ``period_s``.
+
+    ``in_ticks``: every row is one tick of ``period_s`` whatever the recorded times say
+    (the simulated gripper and the node advance one period per tick, also when a loaded
+    machine skips deadlines); the rate is not checked.
+    """
     try:
         with path.open(encoding="utf-8") as fh:
             header = fh.readline().strip()
@@ -129,7 +134,7 @@ def load_recording(path: Path, period_s: float) -> Recording:
         raise RecordingError(
             f"{path}:{row + 2}: an empty or non-finite value in one of {', '.join(USED_COLUMNS)}"
         )
-    return _split(path, table, period_s)
+    return _split(path, table, period_s, in_ticks)
 
 
 def _number(text: str) -> bool:
@@ -140,7 +145,7 @@ def _number(text: str) -> bool:
     return True
 
 
-def _split(path: Path, table: Array, period_s: float) -> Recording:
+def _split(path: Path, table: Array, period_s: float, in_ticks: bool) -> Recording:
     finger_col = table[:, 1]
     coil_col = table[:, 2]
     if np.any(finger_col != np.round(finger_col)) or np.any(
@@ -168,7 +173,7 @@ def _split(path: Path, table: Array, period_s: float) -> Recording:
     dt = np.diff(t)
     if np.any(dt <= 0.0):
         raise RecordingError(f"{path}: t_s must increase from one tick to the next")
-    recorded = float(np.median(dt))
+    recorded = period_s if in_ticks else float(np.median(dt))
     if not math.isclose(recorded, period_s, rel_tol=PERIOD_TOLERANCE):
         raise RecordingError(
             f"{path}: recorded at {1.0 / recorded:.6g} Hz, but the configuration runs at "

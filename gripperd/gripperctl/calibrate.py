@@ -191,7 +191,8 @@ def _recording(
     yield holder
     wait_written(client, reply.path, 4.0 * seconds + 30.0)  # a loop in slow motion
     try:
-        holder.append(load_recording(Path(reply.path), period_s))
+        # The analyses count ticks: a loop that skipped deadlines is no error here.
+        holder.append(load_recording(Path(reply.path), period_s, in_ticks=True))
     except RecordingError as exc:
         raise CtlError(str(exc)) from None
     holder.append(reply.path)
