@@ -379,8 +379,8 @@ def test_a_finger_not_in_the_recording(tmp_path: Path, capsys: pytest.CaptureFix
 @pytest.mark.parametrize(
     ("option", "message"),
     [
-        (["--force-level", "0"], "must be in (0, 1], got 0"),
-        (["--force-level", "x"], "not a number"),
+        (["--force-level", "0"], "--force-level must be in [0.001, 1], got 0"),
+        (["--force-level", "x"], "--force-level: a number, not"),
         (["--fingers", "0,5"], "finger 5 is out of range"),
         (["--max-dead-time-ticks", "50"], "must be in 0..20"),
     ],

@@ -52,7 +52,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", default="out/identify", help="output directory (created if missing)")
     p.add_argument(
         "--force-level",
-        type=_force_level,
+        type=argtypes.bounded(1e-3, 1.0, "--force-level"),
         default=1.0,
         metavar="F",
         help="the force level (0..1] the coils were fired at, which a recording does not "
@@ -73,19 +73,16 @@ def add_parser(sub: Any) -> None:
         metavar="N",
         help=f"the longest dead time searched, in ticks (default 8, at most {MAX_DEAD_TIME_TICKS})",
     )
+    p.add_argument(
+        "--ticks",
+        action="store_true",
+        help="take every row as one control period whatever its recorded time (a "
+        "simulated gripper or gripperd node, whose plant advances one period per tick, "
+        "recorded by a loop that skipped deadlines); never for a real gripper",
+    )
     p.add_argument("--no-plot", action="store_true", help="do not write fit.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(handler=handle)
-
-
-def _force_level(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
-    return value
 
 
 def _dead_time(text: str) -> int:
@@ -103,7 +100,7 @@ def handle(args: argparse.Namespace) -> int:
     config = load_from_args(args)
     scipy_least_squares()  # before any work: say at once how to install it
     path = Path(args.recording)
-    recording = load_recording(path, config.control.period_s)
+    recording = load_recording(path, config.control.period_s, in_ticks=args.ticks)
     wanted = args.fingers if args.fingers is not None else sorted(recording.fingers)
     absent = [f for f in wanted if f not in recording.fingers]
     if absent:
