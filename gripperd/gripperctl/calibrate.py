@@ -335,6 +335,14 @@ def handle_excite(args: argparse.Namespace, ctx: Context) -> int:
 _IDENTIFIED: Final = ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad")
 
 
+def _fit_summary(path: Path) -> str:
+    """The fragment's name and its figures of fit (its ``# residuals:`` comment)."""
+    for line in path.read_text().splitlines():
+        if line.startswith("# residuals:"):
+            return f"{path.name}: {line.removeprefix('# ').strip()}"
+    return f"{path.name} (no residuals in it)"
+
+
 def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
     import yaml  # noqa: PLC0415 - only this step reads YAML
 
@@ -356,7 +364,7 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
         status = client.status()
         if status.calibration is None:
             raise CtlError("this gripperd has no calibration file (an older version?)")
-        reply = _store(client, "identify", measured, f"from {path.name}")
+        reply = _store(client, "identify", measured, _fit_summary(path))
     ctx.print(reply.message)
     return EXIT_OK
 
