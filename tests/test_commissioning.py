@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -264,3 +265,41 @@ def test_a_compensated_finger_is_an_ideal_finger_at_its_weakest_coils_force(ki: 
     b = compose.run_scenario(ideal, load_scenario(ROOT / "config" / "scenarios" / "step.yaml"))
     np.testing.assert_array_equal(a.coil, b.coil)
     np.testing.assert_allclose(a.tilt, b.tilt, rtol=0, atol=1e-9)
+
+
+# -- pulses in the daemon ----------------------------------------------------------------------
+
+
+def test_an_enable_during_a_pulse_ends_it_and_drives_the_coils(tmp_path: Path) -> None:
+    """The pulse ends on the state change, and the tick drives the coils as enabled says
+    (it once went back to coils off, the daemon reporting enabled)."""
+    from gripperd.commands.run import _daemon  # noqa: PLC0415
+    from gripperd.daemon import shared as sh  # noqa: PLC0415
+    from gripperd.daemon.sdnotify import Notifier  # noqa: PLC0415
+
+    base = config()
+    base = dataclasses.replace(
+        base, calibration=dataclasses.replace(base.calibration, file=str(tmp_path / "c.yaml"))
+    )
+    cfg, store = compose.calibrated(base)
+    shared = sh.SharedRegion(cfg.loop.stats_window, 0)
+    d = _daemon(cfg, None, None, Notifier(None), shared, None, compose.daemon_setup(cfg, store))
+    with d.tick.backend:
+        d.tick.start()
+        d.started()
+        reply = d.apply({"cmd": "pulse", "finger": 0, "coil": 1, "level": 0.2, "seconds": 0.02})
+        assert reply == {"ok": True, "finger": 0, "coil": 1, "ticks": 40}
+        for k in range(3):
+            d(k, time.monotonic())
+        assert d.tick.written[0] == 1
+        assert d.apply({"cmd": "enable"}) == {"ok": True, "state": "enabled"}
+        d(3, time.monotonic())
+        assert d.tick.open_loop is None
+        assert d.tick.enabled
+        assert d.apply({"cmd": "jog", "finger": 1, "alpha_deg": 15.0, "phi_deg": 0.0})["ok"]
+        fired = set()
+        for k in range(4, 200):
+            d(k, time.monotonic())
+            fired.add(d.tick.written[1])
+        assert fired - {0}, "finger 1's coils never fired while enabled"
+        d.stopped()

@@ -10,9 +10,12 @@ import pytest
 from gripperd import compose
 from gripperd.control.gripper import coil_levels
 from gripperd.errors import ConfigError
+from gripperd.loop.tick import ControlTick
 from gripperd.schema import load_config_text
+from hal.errors import HalTimeoutError
 from hal.model.channels import ChannelMap, channel_map
 from hal.model.fingers import FingerSetup
+from hal.sim.backend import SimBackend
 from hal.types import CoilCommand, Measurement
 
 BASE = "hal:\n  backend: sim\n"
@@ -24,9 +27,14 @@ def test_channel_map_applies_map_sign_gain_and_offset_per_bellow() -> None:
         FingerSetup(lvdt_gain=(1.0, 2.0, 0.5), lvdt_offset_m=(1e-5, 0.0, -3e-5)),
         FingerSetup(),
     )
+    m, out = Measurement(), Measurement()
     raw = [1e-3 * (i + 1) for i in range(9)]
-    lvdt = list(raw)
-    ChannelMap(setups).correct(lvdt)
+    m.lvdt_m[:] = raw
+    m.t_s, m.seq = 1.25, 7
+    ChannelMap(setups).correct(m, out)
+    lvdt = out.lvdt_m
+    assert (out.t_s, out.seq) == (1.25, 7)
+    assert m.lvdt_m == raw  # the physical readings are left as read
     expected = [
         raw[1],  # bellow 1 is physical channel 2
         -raw[2],  # bellow 2 is channel 3, reversed
@@ -144,3 +152,36 @@ def test_authority_is_checked_against_each_fingers_weakest_coil() -> None:
     with pytest.raises(ConfigError) as info:
         load_config_text(BASE + f"reference: {{max_accel_rad_s2: {left * 1.01}}}\n" + entries)
     assert "reference.max_accel_rad_s2: finger 2:" in str(info.value)
+
+
+class _HalfRead(SimBackend):
+    """A backend whose read, once ``failing``, decodes one finger and then times out."""
+
+    failing = False
+
+    def _read(self, out: Measurement, timeout_s: float) -> bool:
+        if not self.failing:
+            return super()._read(out, timeout_s)
+        out.lvdt_m[:3] = [9.0, 9.0, 9.0]  # a CAN frame decoded, then the rest never comes
+        raise HalTimeoutError("no LVDT frame")
+
+
+def test_a_read_that_fails_half_way_leaves_no_physical_reading_in_the_measurement() -> None:
+    """With a map, the backend reads into its own buffer; the measurement the controller,
+    the recordings and an ``enable`` see changes only when a read succeeds."""
+    cfg = load_config_text(
+        "hal:\n  backend: sim\n  sim: {initial_pose_deg: [[10, 0], [10, 120], [10, 240]]}\n"
+        "fingers:\n  - {lvdt_channels: [2, 3, 1]}\n"
+    )
+    sim = _HalfRead(cfg.finger, cfg.control.rate_hz, cfg.hal.sim)
+    tick = ControlTick(
+        sim, compose.controller(cfg), compose.supervisor(cfg), None, compose.channels(cfg)
+    )
+    sim.open()
+    tick.start()
+    tick(0, 0.0)
+    before = list(tick.measurement.lvdt_m)
+    assert all(abs(z) > 1e-5 for z in before[:3])
+    sim.failing = True
+    tick(1, 0.0)
+    assert tick.measurement.lvdt_m == before

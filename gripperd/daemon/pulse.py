@@ -67,16 +67,17 @@ class Pulse:
         tick.enabled = True
         return self.left
 
-    def after_tick(self, tick: ControlTick, go_on: bool) -> None:
+    def after_tick(self, tick: ControlTick, go_on: bool, driving: bool) -> None:
         """Once per tick while a pulse is under way: count it; end it when done or
-        when ``go_on`` is False (a fault, a state change)."""
+        when ``go_on`` is False (a fault, a state change).  ``driving``: whether the
+        daemon's state drives the coils (an ``enable`` taken during the pulse)."""
         self.left -= 1
         if self.left <= 0 or not go_on:
-            self.stop(tick)
+            self.stop(tick, driving)
 
-    def stop(self, tick: ControlTick) -> None:
-        """No pulse: the tick back to the disabled state's coils off."""
+    def stop(self, tick: ControlTick, driving: bool) -> None:
+        """No pulse: the tick back to what the daemon's state says (``driving``)."""
         self.left = 0
         self._command.all_off()
         tick.open_loop = None
-        tick.enabled = False
+        tick.enabled = driving

@@ -221,7 +221,10 @@ class Daemon:
             self._fault_latched()
         pulse = self._pulse
         if pulse is not None and pulse.left:
-            pulse.after_tick(tick, sup.fault is None and self.state is DaemonState.DISABLED)
+            state = self.state
+            pulse.after_tick(
+                tick, sup.fault is None and state is DaemonState.DISABLED, state in DRIVING_STATES
+            )
         enabled = tick.enabled
         record = self._record
         if self._recording and record is not None:

@@ -45,6 +45,7 @@ class ControlTick:
         "open_loop",
         "physical",
         "proposed",
+        "raw",
         "supervisor",
         "written",
     )
@@ -69,6 +70,10 @@ class ControlTick:
         self.controller = controller
         self.supervisor = supervisor
         self.measurement = Measurement()
+        #: What the backend reads into: the measurement itself without ``channels``, else
+        #: its own buffer, corrected into ``measurement`` only when a read succeeds (a
+        #: read that fails half way never leaves physical readings in the measurement).
+        self.raw = self.measurement if channels is None else Measurement()
         self.command = CoilCommand()
         self.enabled = True
         self.open_loop: CoilCommand | None = None
@@ -84,9 +89,9 @@ class ControlTick:
         The first read may wait longer than a tick's (``timeout_s``): a node that has just
         seen the link come up needs a moment to answer.
         """
-        self.backend.read(self.measurement, timeout_s)
+        self.backend.read(self.raw, timeout_s)
         if self.channels is not None:
-            self.channels.correct(self.measurement.lvdt_m)
+            self.channels.correct(self.raw, self.measurement)
         self.controller.reset(self.measurement)
 
     def _coils_off(self) -> None:
@@ -100,7 +105,7 @@ class ControlTick:
     def __call__(self, k: int, deadline_s: float) -> bool:  # noqa: ARG002 - loop's signature
         m, cmd, sup = self.measurement, self.command, self.supervisor
         try:
-            self.backend.read(m)
+            self.backend.read(self.raw)
         except HalTimeoutError:
             # No fresh position: no coil this tick; stale_ticks of these latch a fault.
             sup.check_measurement(m, False)
@@ -114,7 +119,7 @@ class ControlTick:
             return True
         channels = self.channels
         if channels is not None:
-            channels.correct(m.lvdt_m)
+            channels.correct(self.raw, m)
         sup.hal_ok()
         sup.check_measurement(m, True)
         open_loop = self.open_loop

@@ -1,8 +1,7 @@
 """Physical channels to bellows and back: the maps and LVDT calibration of ``fingers:``.
 
 ``correct`` turns the nine physical LVDT readings of a ``Measurement`` into each bellow's
-calibrated displacement, in place: ``z[b] = gain[b] sign[b] raw[lvdt_channel[b]] -
-offset[b]``.  ``to_physical`` turns a command on bellows into one on physical coil
+calibrated displacement: ``z[b] = gain[b] sign[b] raw[lvdt_channel[b]] - offset[b]``.  ``to_physical`` turns a command on bellows into one on physical coil
 channels.  Applied once, by the control tick, between the backend and everything above
 it (controller, supervisor, recordings).  docs/commissioning.md.
 """
@@ -12,13 +11,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from hal.model.fingers import FingerSetup
-from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand
+from hal.types import COILS_PER_FINGER, N_FINGERS, CoilCommand, Measurement
 
 
 class ChannelMap:
     """The channel maps and LVDT calibration of the three fingers (``FingerSetup``)."""
 
-    __slots__ = ("_coil_channel", "_lvdt_index", "_offset", "_raw", "_scale")
+    __slots__ = ("_coil_channel", "_lvdt_index", "_offset", "_scale")
 
     def __init__(self, setups: Sequence[FingerSetup]) -> None:
         if len(setups) != N_FINGERS:
@@ -37,16 +36,15 @@ class ChannelMap:
         self._scale = scale
         self._offset = offset
         self._coil_channel = coil_channel  # per finger: [0, channel of bellow 1, 2, 3]
-        self._raw = [0.0] * (N_FINGERS * COILS_PER_FINGER)
 
-    def correct(self, lvdt_m: list[float]) -> None:
-        """Physical readings [m] in, each bellow's calibrated displacement [m] out, in place."""
-        raw = self._raw
-        for i in range(N_FINGERS * COILS_PER_FINGER):
-            raw[i] = lvdt_m[i]
+    def correct(self, raw: Measurement, out: Measurement) -> None:
+        """``out``: ``raw`` (physical readings [m]) as each bellow's calibrated displacement."""
+        lvdt, out_lvdt = raw.lvdt_m, out.lvdt_m
         index, scale, offset = self._lvdt_index, self._scale, self._offset
         for i in range(N_FINGERS * COILS_PER_FINGER):
-            lvdt_m[i] = scale[i] * raw[index[i]] - offset[i]
+            out_lvdt[i] = scale[i] * lvdt[index[i]] - offset[i]
+        out.t_s = raw.t_s
+        out.seq = raw.seq
 
     def to_physical(self, command: CoilCommand, out: CoilCommand) -> None:
         """``out``: ``command`` (a coil per finger, by bellow) on the physical channels."""
