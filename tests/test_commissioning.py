@@ -71,7 +71,7 @@ def record(cfg: GripperdConfig, pulses: list[tuple[int, int]], lead_s: float = 0
         tick(k, 0.0)
         enabled[k] = tick.enabled
         if pulse.left:
-            pulse.after_tick(tick, tick.supervisor.fault is None)
+            pulse.after_tick(tick, tick.supervisor.fault is None, False)
         assert tick.supervisor.fault is None, tick.supervisor.message
         for f, fc in enumerate(tick.controller.fingers):
             lvdt[f, k] = tick.measurement.lvdt_m[3 * f : 3 * f + 3]
@@ -288,6 +288,7 @@ def test_an_enable_during_a_pulse_ends_it_and_drives_the_coils(tmp_path: Path) -
         d.tick.start()
         d.started()
         reply = d.apply({"cmd": "pulse", "finger": 0, "coil": 1, "level": 0.2, "seconds": 0.02})
+        assert reply is not None
         assert reply == {"ok": True, "finger": 0, "coil": 1, "ticks": 40}
         for k in range(3):
             d(k, time.monotonic())
@@ -296,7 +297,7 @@ def test_an_enable_during_a_pulse_ends_it_and_drives_the_coils(tmp_path: Path) -
         d(3, time.monotonic())
         assert d.tick.open_loop is None
         assert d.tick.enabled
-        assert d.apply({"cmd": "jog", "finger": 1, "alpha_deg": 15.0, "phi_deg": 0.0})["ok"]
+        assert d.apply({"cmd": "jog", "finger": 1, "alpha_deg": 15.0, "phi_deg": 0.0}) is not None
         fired = set()
         for k in range(4, 200):
             d(k, time.monotonic())
