@@ -255,13 +255,14 @@ def _finger_authority(
     half_coil = 0.5 * f.coil_torque_nm * cfg.control.force_fraction * weakest_gain
     alpha_max = math.radians(cfg.reference.max_alpha_deg)
     elastic = f.bending_stiffness_nm_per_rad * alpha_max * math.cos(alpha_max)
+    weak = f" with its weakest coil at {weakest_gain:g} of coil_force_n" if weakest_gain < 1 else ""
     if elastic >= half_coil:
-        holdable_rad = min(math.pi / 2, half_coil / f.bending_stiffness_nm_per_rad)
+        holdable_rad = f.max_alpha_for_authority_rad(cfg.control.force_fraction, weakest_gain)
         return [
             (
                 "reference.max_alpha_deg",
                 f"the bellows' restoring torque at {cfg.reference.max_alpha_deg:g} deg "
-                f"({elastic:.4g} N m) exceeds half a coil torque ({half_coil:.4g} N m): "
+                f"({elastic:.4g} N m) exceeds half a coil torque ({half_coil:.4g} N m{weak}): "
                 f"the finger cannot be held there; lower it to at most "
                 f"{math.degrees(holdable_rad * 0.95):.1f} deg",
             )
@@ -274,8 +275,8 @@ def _finger_authority(
         return [
             (
                 "reference.max_accel_rad_s2",
-                f"{cfg.reference.max_accel_rad_s2:g} rad/s^2 exceeds what half a coil torque "
-                f"leaves at the envelope edge ({left:.4g} rad/s^2 after elastic "
+                f"{cfg.reference.max_accel_rad_s2:g} rad/s^2 exceeds what half a coil torque"
+                f"{weak} leaves at the envelope edge ({left:.4g} rad/s^2 after elastic "
                 f"{elastic:.3g} N m, damping {damping:.3g} N m, centripetal "
                 f"{centripetal:.3g} N m); lower it, or reference.max_alpha_deg or "
                 f"reference.max_speed_rad_s",

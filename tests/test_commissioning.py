@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from gripperd.calibration.wiring import analyse, proposal
 from gripperd.calibration.zero import zero_offsets
 from gripperd.daemon.pulse import Pulse
 from gripperd.display import plane_deg
+from gripperd.errors import ConfigError
 from gripperd.loop.tick import ControlTick
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import GripperdConfig, load_config_text
@@ -304,3 +306,130 @@ def test_an_enable_during_a_pulse_ends_it_and_drives_the_coils(tmp_path: Path) -
             fired.add(d.tick.written[1])
         assert fired - {0}, "finger 1's coils never fired while enabled"
         d.stopped()
+
+
+def _fixed(wrong: GripperdConfig, fix: str) -> GripperdConfig:
+    found = analyse(record(wrong, ALL_PULSES), min_move_deg=0.3)
+    fixes = [proposal(w, _in_force(wrong, w.finger), fix) for w in found]  # type: ignore[arg-type]
+    layout = calfile.layout_of(wrong.control.rate_hz, wrong.hal.backend, wrong.setups)
+    cal = calfile.updated(None, "wiring", fixes, "t", layout=layout, config_sha256="", now_utc="t")
+    return dataclasses.replace(wrong, fingers=cal.over(wrong.setups))
+
+
+def test_an_lvdt_fix_composes_with_the_maps_offsets_and_gains_in_force() -> None:
+    """Finger 1's LVDTs 2 and 3 swapped on a configuration whose maps already move them
+    (a cyclic map and offsets in force): --fix lvdts restores the true frame, so the
+    finger reads its true tilt again, the offsets following their LVDTs."""
+    truth = [{}, {"lvdt_bellows": [1, 3, 2], "lvdt_offset_m": [10e-6, 0.0, -20e-6]}, {}]
+    wrong = config(truth)
+    in_force = dataclasses.replace(
+        wrong.setups[1], lvdt_channels=(1, 3, 2), lvdt_offset_m=(10e-6, -20e-6, 0.0)
+    )
+    # The configuration already knows the swap: the finger is right; undo it by hand.
+    right = dataclasses.replace(wrong, fingers=(wrong.setups[0], in_force, wrong.setups[2]))
+    assert statuses(right)[1] == ["ok"] * 3
+    mixed = dataclasses.replace(
+        in_force, lvdt_channels=(1, 2, 3), lvdt_offset_m=(10e-6, 0.0, -20e-6)
+    )
+    wrong = dataclasses.replace(wrong, fingers=(wrong.setups[0], mixed, wrong.setups[2]))
+    assert statuses(wrong)[1] == ["ok", "swapped", "swapped"]
+    fixed = _fixed(wrong, "lvdts")
+    assert fixed.setups[1].lvdt_channels == (1, 3, 2)
+    assert fixed.setups[1].lvdt_offset_m == pytest.approx((10e-6, -20e-6, 0.0))
+    assert fixed.setups[1].coil_channels == (1, 2, 3)
+
+
+def test_a_coil_fix_carries_each_coils_identified_gain() -> None:
+    """Coil channels 1 and 2 swapped; the gains identified before (per bellow, as the
+    coils were named then) must follow the coils to their new bellows."""
+    wrong = config([{"coil_bellows": [2, 1, 3]}])
+    named = dataclasses.replace(wrong.setups[0], coil_gains=(1.2, 0.8, 1.0))
+    wrong = dataclasses.replace(wrong, fingers=(named, *wrong.setups[1:]))
+    fixed = _fixed(wrong, "coils")
+    assert fixed.setups[0].coil_channels == (2, 1, 3)
+    assert fixed.setups[0].coil_gains == (0.8, 1.2, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("step", "entry", "needle"),
+    [
+        (
+            "zero",
+            {"coil_channels": [2, 1, 3]},
+            "step zero writes lvdt_offset_m, not 'coil_channels'",
+        ),
+        ("zero", {"lvdt_offset_m": [[[0.0]]]}, "a number or a list of up to 3 numbers"),
+        ("zero", {"lvdt_offset_m": [0.0] * 400}, "a number or a list of up to 3 numbers"),
+        ("zero", {"lvdt_offset_m": [True, 0.0, 0.0]}, "a number or a list of up to 3 numbers"),
+        ("zero", {"lvdt_offset_m": [1.0, 0.0, 0.0]}, "lvdt_offset_m"),
+        ("wiring", {"coil_channels": [1, 1, 3]}, "must name each channel 1, 2, 3 once"),
+        (
+            "identify",
+            {"coil_gains": [0.3, 1.0, 1.0]},
+            "with its weakest coil at 0.3 of coil_force_n",
+        ),
+    ],
+)
+def test_the_store_refuses_bad_steps_by_name(
+    tmp_path: Path, step: str, entry: dict[str, Any], needle: str
+) -> None:
+    base = config()
+    base = dataclasses.replace(
+        base, calibration=dataclasses.replace(base.calibration, file=str(tmp_path / "c.yaml"))
+    )
+    _, store = compose.calibrated(base)
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        store.store(step, [entry], "t")  # type: ignore[arg-type]
+    assert not (tmp_path / "c.yaml").exists()
+    assert "<calibration>" not in needle
+
+
+def test_a_hand_written_file_without_its_header_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("fingers:\n  - {lvdt_offset_m: [1.0e-5, 0, 0]}\n")
+    base = config()
+    base = dataclasses.replace(
+        base, calibration=dataclasses.replace(base.calibration, file=str(path))
+    )
+    with pytest.raises(ConfigError, match="not written by gripperd"):
+        compose.calibrated(base)
+
+
+@pytest.mark.parametrize(
+    ("fragment", "report", "code", "needle"),
+    [
+        ("fingers: [1, 2]\n", None, 2, "fingers[0] is not a mapping of figures"),
+        ("fingers: [[1]]\n", None, 2, "fingers[0] is not a mapping of figures"),
+        ("just text\n", None, 2, "has no fingers: list"),
+        ("fingers:\n  - {coil_gains: [1, 1, 1]}\n", None, 1, "cannot tell whether the fit"),
+        (
+            "fingers:\n  - {coil_gains: [1, 1, 1]}\n",
+            {"fingers": [{"finger": 0, "trustworthy": False}]},
+            1,
+            "did not find finger(s) 0 trustworthy",
+        ),
+    ],
+)
+def test_calibrate_identify_refuses_bad_or_untrusted_fragments(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    fragment: str,
+    report: dict[str, Any] | None,
+    code: int,
+    needle: str,
+) -> None:
+    """Refused before any daemon is asked (the socket here does not exist)."""
+    import json  # noqa: PLC0415
+
+    from gripperd.gripperctl.main import main  # noqa: PLC0415
+
+    path = tmp_path / "identified.yaml"
+    path.write_text(fragment)
+    if report is not None:
+        (tmp_path / "identify.json").write_text(json.dumps(report))
+    assert (
+        main(["--socket", str(tmp_path / "none.sock"), "calibrate", "identify", str(path)]) == code
+    )
+    err = capsys.readouterr().err
+    assert needle in err
+    assert "Traceback" not in err

@@ -57,6 +57,13 @@ def test_zero_wiring_apply_restart_hold(tmp_path: Path) -> None:
             for b in range(3):
                 got = stored["fingers"][f]["lvdt_offset_m"][b]
                 assert abs(got - OFFSETS_M[f][b]) <= 2 * COUNT_M, (f, b, got)
+        proc = ctl(d, "calibrate", "wiring", "--apply")  # on offsets not in force yet
+        assert proc.returncode == 2, proc.stdout + proc.stderr
+        assert "restart gripperd first" in proc.stderr
+        reply = d("calibrate", step="zero", fingers=[{"lvdt_offset_m": [0.0] * 3}], summary="again")
+        assert reply["ok"] is False
+        assert "not in force yet: restart gripperd first" in reply["error"]
+    with running(tmp_path, config) as d:
         proc = ctl(d, "calibrate", "wiring")
         assert proc.returncode == 0, proc.stdout + proc.stderr
         assert "finger 0 coil 1: pushes bellow 2 (swapped with coil 2)" in proc.stdout
@@ -71,6 +78,9 @@ def test_zero_wiring_apply_restart_hold(tmp_path: Path) -> None:
         assert "in force at the next start" in status
     stored = yaml.safe_load(calibration.read_text())
     assert stored["fingers"][0]["coil_channels"] == [2, 1, 3]
+    for f in range(3):  # the offsets zero measured are kept by wiring
+        got = stored["fingers"][f]["lvdt_offset_m"]
+        assert all(abs(g - t) <= 2 * COUNT_M for g, t in zip(got, OFFSETS_M[f], strict=True))
     assert [s["step"] for s in stored["calibration"]["steps"]] == ["wiring", "zero"]
     with running(tmp_path, config) as d:
         assert d.status()["calibration"]["in_force"].startswith("written ")

@@ -42,6 +42,14 @@ MAPS: Final = ("coil_channels", "lvdt_channels", "lvdt_signs")
 #: calibration and the coil gains (gripperctl calibrate builds on them).
 IN_FORCE: Final = (*MAPS, "lvdt_gain", "lvdt_offset_m", "coil_gains")
 Step = Literal["zero", "wiring", "identify"]
+#: The keys each step may write.
+STEP_KEYS: Final = {
+    "zero": ("lvdt_offset_m",),
+    "wiring": (*MAPS, "lvdt_gain", "lvdt_offset_m", "coil_gains"),
+    "identify": ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad"),
+}
+#: The longest list a calibrated value holds (one number per bellow).
+_MAX_VALUES = 3
 
 
 def _measured(name: str) -> Any:
@@ -102,6 +110,17 @@ class Header:
     layout: Layout = section(Layout, doc="The layout it was measured on")
     steps: tuple[StepRecord, ...] = param((), doc="Each step written, last first", max_length=16)
 
+    def validate(self) -> list[tuple[str, str]]:
+        if not (self.layout.rate_hz > 0 and self.layout.backend and self.written_utc):
+            return [
+                (
+                    "layout",
+                    "missing (rate_hz, backend, the maps) or no written_utc: this file was "
+                    "not written by gripperd; move it away and calibrate again",
+                )
+            ]
+        return []
+
 
 @dataclass(frozen=True, slots=True)
 class CalibrationFile:
@@ -155,8 +174,13 @@ def _text(value: Any) -> str:
 
 def read(path: Path) -> CalibrationFile | None:
     """The calibration file at ``path`` (None if there is none), or ``ConfigError``."""
-    if not path.exists():
-        return None
+    try:
+        if not path.exists():
+            return None
+    except OSError as exc:  # a directory this user cannot search
+        raise ConfigError(
+            [ConfigProblem(str(path), None, "", f"cannot read: {exc.strerror or exc}")]
+        ) from None
     return load_file(CalibrationFile, path)
 
 
@@ -202,8 +226,11 @@ def updated(
         new = measured[f] if f < len(measured) else None
         merged = {k: old.get(k) for k in CALIBRATED}
         for key, value in (new or {}).items():
-            if key not in CALIBRATED:
-                raise ValueError(f"fingers[{f}]: {key!r} is not a calibrated key")
+            if key not in STEP_KEYS[step]:
+                allowed = ", ".join(STEP_KEYS[step])
+                raise ValueError(f"fingers[{f}]: step {step} writes {allowed}, not {key!r}")
+            if not _plain_value(value):
+                raise ValueError(f"fingers[{f}].{key}: a number or a list of up to 3 numbers")
             merged[key] = value
         fingers.append({k: _plain(v) for k, v in merged.items() if v is not None})
     steps = [{"step": step, "written_utc": now_utc, "summary": summary}]
@@ -219,6 +246,17 @@ def updated(
         "fingers": fingers,
     }
     return parse(text(data), "<calibration>")
+
+
+def _plain_value(value: Any) -> bool:
+    """A number, or a list of at most three numbers: what a calibrated key holds."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return True
+    return (
+        isinstance(value, list)
+        and len(value) <= _MAX_VALUES
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    )
 
 
 def _plain(value: Any) -> Any:

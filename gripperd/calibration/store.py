@@ -9,6 +9,8 @@ loop.  docs/commissioning.md.
 
 from __future__ import annotations
 
+import re
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +19,9 @@ from typing import Any
 from gripperd.calibration import file as calfile
 from gripperd.calibration.file import CalibrationFile, Layout, Step
 from gripperd.errors import ConfigError
+
+#: The name and line of the text built to check a step, which nobody sees.
+_UNSEEN_SOURCE = re.compile(r"<calibration>(:\d+)?: ")
 
 #: Problems of a calibration over the configuration: ``(key, message)`` pairs.
 Checker = Callable[[CalibrationFile], list[tuple[str, str]]]
@@ -35,6 +40,7 @@ class CalibrationStore:
     max_pulse_s: float
     effective: tuple[dict[str, Any], ...] = ()  # per finger, the maps and gains in force
     written: CalibrationFile | None = field(default=None)  # since start
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def status(self) -> dict[str, Any]:
         """The ``calibration`` object of ``status``."""
@@ -46,11 +52,24 @@ class CalibrationStore:
         }
 
     def store(self, step: Step, measured: Sequence[dict[str, Any] | None], summary: str) -> str:
-        """Merge one step into the file and write it; the message for the reply.
+        """Merge one step into the calibration in force and write the file; the message
+        for the reply.
 
-        Raises ``ValueError`` (a bad value, named) or ``OSError`` (the file).
+        Each step is measured on the calibration in force, so a second one before a
+        restart would build on what is not in force: refused.  Raises ``ValueError`` (a
+        bad value, named; or that refusal) or ``OSError`` (the file).
         """
-        base = self.written if self.written is not None else self._on_disk()
+        with self._lock:
+            return self._store(step, measured, summary)
+
+    def _store(self, step: Step, measured: Sequence[dict[str, Any] | None], summary: str) -> str:
+        if self.written is not None:
+            raise ValueError(
+                f"a calibration was written at {self.written.calibration.written_utc} and is "
+                "not in force yet: restart gripperd first (each step measures on the "
+                "calibration in force)"
+            )
+        base = self.in_force
         try:
             cal = calfile.updated(
                 base,
@@ -62,20 +81,15 @@ class CalibrationStore:
                 now_utc=calfile.utc_now(),
             )
         except ConfigError as exc:
-            raise ValueError(str(exc).replace("<calibration>: ", "")) from None
+            raise ValueError(_UNSEEN_SOURCE.sub("", str(exc))) from None
         problems = self.check(cal)
         if problems:
             raise ValueError("; ".join(f"{key}: {text}" for key, text in problems))
+        kept = ""
+        if base is None and self.path.exists():  # not loaded (calibration.load: false)
+            old = self.path.with_name(self.path.name + ".old")
+            self.path.replace(old)
+            kept = f" (the file that was not in force is kept as {old})"
         calfile.write(self.path, cal)
         self.written = cal
-        return f"written to {self.path}; it takes effect when gripperd starts again"
-
-    def _on_disk(self) -> CalibrationFile | None:
-        """The file as it is now, if it holds on this layout (else a fresh one)."""
-        try:
-            cal = calfile.read(self.path)
-        except ConfigError:
-            return None
-        if cal is None or calfile.layout_problem(cal.calibration.layout, self.layout):
-            return None
-        return cal
+        return f"written to {self.path}{kept}; it takes effect when gripperd starts again"

@@ -220,6 +220,7 @@ def _maps_changed(setup: dict[str, Any]) -> int:
 
 def _remapped(wiring: FingerWiring, in_force: dict[str, Any], fix: Fix) -> dict[str, Any]:
     coils = list(in_force["coil_channels"])
+    coil_gains = list(in_force["coil_gains"])
     lvdt = list(in_force["lvdt_channels"])
     signs = list(in_force["lvdt_signs"])
     gain = list(in_force["lvdt_gain"])
@@ -230,7 +231,9 @@ def _remapped(wiring: FingerWiring, in_force: dict[str, Any], fix: Fix) -> dict[
     rho = [int(b) for b in wiring.relation if b is not None]
     if fix == "coils":
         inverse = {b: k for k, b in enumerate(rho, 1)}
+        # Bellow b's coil is the one logical coil inverse[b] was: its channel, its gain.
         coils = [coils[inverse[b] - 1] for b in range(1, COILS_PER_FINGER + 1)]
+        coil_gains = [coil_gains[inverse[b] - 1] for b in range(1, COILS_PER_FINGER + 1)]
     else:
         lvdt, signs, gain, offset = (
             [v[rho[i] - 1] for i in range(COILS_PER_FINGER)] for v in (lvdt, signs, gain, offset)
@@ -241,6 +244,7 @@ def _remapped(wiring: FingerWiring, in_force: dict[str, Any], fix: Fix) -> dict[
         "lvdt_signs": signs,
         "lvdt_gain": gain,
         "lvdt_offset_m": offset,
+        "coil_gains": coil_gains,
     }
 
 

@@ -13,7 +13,12 @@ from typing import Any
 
 from gripperd import compose
 from gripperd.calibration.store import CalibrationStore
-from gripperd.commands.config_options import add_config_options, load_from_args, settings_text
+from gripperd.commands.config_options import (
+    add_config_options,
+    config_digest,
+    load_from_args,
+    settings_text,
+)
 from gripperd.control.gripper import coil_levels
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig
@@ -38,7 +43,7 @@ def add_parser(sub: Any) -> None:
 
 def describe(cfg: GripperdConfig) -> list[str]:
     """Human-readable lines: what this configuration runs, with derived figures."""
-    f, c, r = cfg.finger, cfg.control, cfg.reference
+    c, r = cfg.control, cfg.reference
     accel = max(p.coil_acceleration_rad_s2 for p in cfg.finger_params) * c.force_fraction
     offset = accel * c.period_s / c.c_per_s
     est = cfg.estimator
@@ -58,7 +63,7 @@ def describe(cfg: GripperdConfig) -> list[str]:
         + (f", input filter {cfg.input_filter.cutoff_hz:g} Hz" if cfg.input_filter.enabled else ""),
         *finger_lines(cfg),
         f"envelope       alpha <= {r.max_alpha_deg:g} deg (holdable up to "
-        f"{math.degrees(f.max_alpha_for_authority_rad()):.1f} deg)",
+        f"{math.degrees(_holdable_rad(cfg)):.1f} deg)",
         f"reference      <= {r.max_speed_rad_s:g} rad/s, <= {r.max_accel_rad_s2:g} rad/s^2",
         f"expected offset of order (dF/I1) Ts / c = {math.degrees(offset):.3f} deg "
         + (
@@ -84,6 +89,15 @@ def describe(cfg: GripperdConfig) -> list[str]:
             if built.describe():
                 lines.append(f"sim finger {i}   as built: {built.describe()}")
     return lines
+
+
+def _holdable_rad(cfg: GripperdConfig) -> float:
+    """The tilt every finger can hold on its weakest coil (the authority check's)."""
+    ff = cfg.control.force_fraction
+    return min(
+        p.max_alpha_for_authority_rad(ff, min(s.coil_gains))
+        for p, s in zip(cfg.finger_params, cfg.setups, strict=True)
+    )
 
 
 def finger_lines(cfg: GripperdConfig) -> list[str]:
@@ -121,7 +135,11 @@ def _floats(values: Iterable[float]) -> str:
 def calibration_line(cfg: GripperdConfig, store: CalibrationStore) -> str:
     """Which calibration gripperd run would start with (the finger lines include it)."""
     if store.in_force is not None:
-        return f"calibration    {store.path}: {store.in_force.describe()}"
+        line = f"calibration    {store.path}: {store.in_force.describe()}"
+        measured_with = store.in_force.calibration.config_sha256
+        if store.config_sha256 and measured_with and measured_with != store.config_sha256:
+            line += "; measured with another version of this configuration"
+        return line
     if not cfg.calibration.load:
         return f"calibration    not loaded (calibration.load: false; the file is {store.path})"
     return f"calibration    none yet ({store.path}: gripperctl calibrate writes it)"
@@ -131,7 +149,7 @@ def handle(args: argparse.Namespace) -> int:
     if (args.config is None) == (args.file is None):
         args.parser.error("give the configuration file once: --config FILE")  # exits 2
     path = args.config if args.config is not None else args.file
-    cfg, calibration = compose.calibrated(load_from_args(args, path))
+    cfg, calibration = compose.calibrated(load_from_args(args, path), config_digest(args, path))
     given = settings_text(args)
     print(f"{path}{' with --set ' + ', '.join(given) if given else ''}: valid")
     for line in [*describe(cfg), calibration_line(cfg, calibration)]:

@@ -48,10 +48,10 @@ def load_from_args(args: argparse.Namespace, path: str | None = None) -> Gripper
     return load_config(args.config if path is None else path, settings)
 
 
-def config_digest(args: argparse.Namespace) -> str:
-    """SHA-256 of the configuration file and the ``--set`` values (the calibration file
-    records what it was measured with)."""
-    digest = hashlib.sha256(Path(args.config).read_bytes())
+def config_digest(args: argparse.Namespace, path: str | None = None) -> str:
+    """SHA-256 of the configuration file (``--config``, or ``path``) and the ``--set``
+    values (the calibration file records what it was measured with)."""
+    digest = hashlib.sha256(Path(args.config if path is None else path).read_bytes())
     for text in settings_text(args):
         digest.update(b"\0" + text.encode())
     return digest.hexdigest()

@@ -95,10 +95,13 @@ def _daemon(
     shared: SharedRegion,
     channel: ChannelEnd | None,
     setup: DaemonSetup | None = None,
+    uncalibrated: GripperdConfig | None = None,
 ) -> Daemon:
     """The daemon on the configured backend, with its supervisor and scenario (and
-    ``setup``: the daemon's, with its calibration store)."""
-    backend = compose.backend(config)
+    ``setup``: the daemon's, with its calibration store).  ``uncalibrated``: the
+    configuration the backend is built from (a calibration tells the controller about
+    the gripper; it does not change the gripper, simulated or not)."""
+    backend = compose.backend(config if uncalibrated is None else uncalibrated)
     controller = compose.controller(config)
     tick = ControlTick(
         backend, controller, compose.supervisor(config), time.monotonic, compose.channels(config)
@@ -158,7 +161,8 @@ def _run_loop(
 
 
 def handle(args: argparse.Namespace) -> int:
-    config, calibration = compose.calibrated(load_from_args(args), config_digest(args))
+    uncalibrated = load_from_args(args)
+    config, calibration = compose.calibrated(uncalibrated, config_digest(args))
     scenario = _scenario_of(args)
     configure_logging(config.log.level, config.log.format)
     signals = SignalPolicy()
@@ -166,7 +170,7 @@ def handle(args: argparse.Namespace) -> int:
     # The handlers stay until the process exits: a stop signal on the way out (while the
     # control process writes its recording, say) is ignored, not a kill by default action.
     try:
-        return _Run(config, calibration, args, scenario, signals).run()
+        return _Run(config, calibration, args, scenario, signals, uncalibrated).run()
     finally:
         signals.ignore_from_now()  # and through the interpreter's finalisation
 
@@ -181,8 +185,10 @@ class _Run:
         args: argparse.Namespace,
         scenario: Scenario | None,
         signals: SignalPolicy,
+        uncalibrated: GripperdConfig,
     ) -> None:
         self.config = config
+        self.uncalibrated = uncalibrated
         self.setup = compose.daemon_setup(config, calibration)
         self.args = args
         self.scenario = scenario
@@ -237,7 +243,14 @@ class _Run:
             self.control = ControlProcess.spawn(self.setup, shared)
         channel = self.control.channel if self.control is not None else None
         daemon = self.daemon = _daemon(
-            config, self.scenario, self.trace, self.notifier, shared, channel, self.setup
+            config,
+            self.scenario,
+            self.trace,
+            self.notifier,
+            shared,
+            channel,
+            self.setup,
+            self.uncalibrated,
         )
         loop = self.loop = FixedRateLoop.from_config(
             config.control.period_s,

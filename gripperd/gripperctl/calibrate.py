@@ -164,7 +164,23 @@ def add_parser(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     i.add_argument("fragment", metavar="IDENTIFIED.yaml")
+    i.add_argument(
+        "--force",
+        action="store_true",
+        help="store the fingers identify did not find trustworthy too (see its warnings)",
+    )
     i.set_defaults(handler=handle_identify)
+
+
+def _check_nothing_pending(status: StatusReply) -> None:
+    """A step that stores builds on the calibration in force: none may wait for a restart."""
+    cal = status.calibration
+    if cal is not None and cal.written_since_start:
+        raise UsageError(
+            f"a calibration was written since gripperd started ({cal.written_since_start}) "
+            "and is not in force yet: restart gripperd first (sudo systemctl restart "
+            "gripperd), then run this step"
+        )
 
 
 def _check_disabled(status: StatusReply) -> None:
@@ -208,6 +224,8 @@ def handle_zero(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.client() as client:
         status = client.status()
         _check_disabled(status)
+        if not args.dry_run:
+            _check_nothing_pending(status)
         assert status.calibration is not None
         in_force = [f["lvdt_offset_m"] for f in status.calibration.fingers]
         with _recording(
@@ -261,6 +279,8 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.client() as client:
         status = client.status()
         _check_disabled(status)
+        if args.apply:
+            _check_nothing_pending(status)
         assert status.calibration is not None
         in_force = status.calibration.fingers
         recording, _ = _pulse_train(
@@ -335,6 +355,32 @@ def handle_excite(args: argparse.Namespace, ctx: Context) -> int:
 _IDENTIFIED: Final = ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad")
 
 
+def _trusted_fingers(path: Path, n: int, *, force: bool) -> set[int]:
+    """The fingers identify found trustworthy (its identify.json beside the fragment);
+    every one with ``force``.  Refused (``CalibrationRefusedError``) otherwise."""
+    import json  # noqa: PLC0415
+
+    if force:
+        return set(range(n))
+    report = path.with_name("identify.json")
+    try:
+        fingers = json.loads(report.read_text())["fingers"]
+        trusted = {int(f["finger"]) for f in fingers if f["trustworthy"] is True}
+        named = {int(f["finger"]) for f in fingers}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CalibrationRefusedError(
+            f"cannot tell whether the fit is trustworthy: {report} ({exc}); keep identify's "
+            "output together, or --force"
+        ) from None
+    doubtful = sorted(named - trusted)
+    if doubtful:
+        raise CalibrationRefusedError(
+            f"identify did not find finger(s) {', '.join(map(str, doubtful))} trustworthy "
+            f"({report}'s warnings): record again, or --force to store them anyway"
+        )
+    return trusted
+
+
 def _fit_summary(path: Path) -> str:
     """The fragment's name and its figures of fit (its ``# residuals:`` comment)."""
     for line in path.read_text().splitlines():
@@ -354,16 +400,21 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
     fingers = data.get("fingers") if isinstance(data, dict) else None
     if not isinstance(fingers, list) or not 1 <= len(fingers) <= N_FINGERS:
         raise UsageError(f"{path} has no fingers: list (a gripperd identify fragment)")
+    for f, entry in enumerate(fingers):
+        if not isinstance(entry, dict):
+            raise UsageError(f"{path}: fingers[{f}] is not a mapping of figures")
+    trusted = _trusted_fingers(path, len(fingers), force=args.force)
     measured: list[dict[str, Any] | None] = []
-    for entry in fingers:
-        picked = {k: v for k, v in (entry or {}).items() if k in _IDENTIFIED}
-        measured.append(picked or None)
+    for f, entry in enumerate(fingers):
+        picked = {k: v for k, v in entry.items() if k in _IDENTIFIED}
+        measured.append(picked if picked and f in trusted else None)
     if not any(measured):
-        raise UsageError(f"{path}: no finger has {', '.join(_IDENTIFIED)}")
+        raise UsageError(f"{path}: no trustworthy finger has {', '.join(_IDENTIFIED)}")
     with ctx.client() as client:
         status = client.status()
         if status.calibration is None:
             raise CtlError("this gripperd has no calibration file (an older version?)")
+        _check_nothing_pending(status)
         reply = _store(client, "identify", measured, _fit_summary(path))
     ctx.print(reply.message)
     return EXIT_OK

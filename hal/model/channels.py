@@ -1,7 +1,8 @@
 """Physical channels to bellows and back: the maps and LVDT calibration of ``fingers:``.
 
-``correct`` turns the nine physical LVDT readings of a ``Measurement`` into each bellow's
-calibrated displacement: ``z[b] = gain[b] sign[b] raw[lvdt_channel[b]] - offset[b]``.  ``to_physical`` turns a command on bellows into one on physical coil
+``correct`` turns the nine physical LVDT readings of a ``Measurement`` into each
+bellow's calibrated displacement, ``z[b] = gain[b] sign[b] raw[lvdt_channel[b]] -
+offset[b]``; ``to_physical`` turns a command on bellows into one on physical coil
 channels.  Applied once, by the control tick, between the backend and everything above
 it (controller, supervisor, recordings).  docs/commissioning.md.
 """

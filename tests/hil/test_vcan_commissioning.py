@@ -58,6 +58,9 @@ def test_commissioning_a_miswired_node_over_vcan(hil_config: Path, spawn: Any) -
     assert proc.returncode == 0, proc.stdout + proc.stderr
     got = yaml.safe_load(calibration.read_text())["fingers"][0]["lvdt_offset_m"]
     assert all(abs(g - t) <= 2 * COUNT_M for g, t in zip(got, OFFSETS_M, strict=True)), got
+    stop(run, node)  # each step measures on the calibration in force: restart
+    node, run = start_pair(spawn, hil_config)
+    connect_socket(sock, run).close()
     proc = ctl(sock, "calibrate", "wiring", "--apply")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "finger 0 coil 1: pushes bellow 2 (swapped with coil 2)" in proc.stdout
