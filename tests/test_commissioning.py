@@ -299,7 +299,9 @@ def test_an_enable_during_a_pulse_ends_it_and_drives_the_coils(tmp_path: Path) -
         d(3, time.monotonic())
         assert d.tick.open_loop is None
         assert d.tick.enabled
-        assert d.apply({"cmd": "jog", "finger": 1, "alpha_deg": 15.0, "phi_deg": 0.0}) is not None
+        jogged = d.apply({"cmd": "jog", "finger": 1, "alpha_deg": 15.0, "phi_deg": 0.0})
+        assert jogged is not None
+        assert jogged["ok"] is True
         fired = set()
         for k in range(4, 200):
             d(k, time.monotonic())
