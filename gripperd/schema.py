@@ -17,6 +17,7 @@ from gripperd.calibration.config import CalibrationConfig
 from gripperd.config.loader import load_file, load_text
 from gripperd.config.settings import Setting
 from gripperd.control.config import ControlConfig, ReferenceConfig
+from gripperd.control.gripper import weakest_torque_fraction
 from gripperd.daemon.config import (
     MAX_RECORD_BYTES,
     DaemonConfig,
@@ -240,7 +241,9 @@ def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
     at full reference speed, the centripetal term and the reference acceleration.
     """
     for n, (f, setup) in enumerate(zip(cfg.finger_params, cfg.setups, strict=True)):
-        problems = _finger_authority(cfg, f, min(setup.coil_gains))
+        c = cfg.control
+        weakest = weakest_torque_fraction(c.force_fraction, setup.coil_gains, c.coil_compensation)
+        problems = _finger_authority(cfg, f, weakest, min(setup.coil_gains))
         if problems:
             if cfg.fingers:
                 problems = [(key, f"finger {n}: {text}") for key, text in problems]
@@ -249,15 +252,15 @@ def authority_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
 
 
 def _finger_authority(
-    cfg: GripperdConfig, f: FingerParams, weakest_gain: float
+    cfg: GripperdConfig, f: FingerParams, torque_fraction: float, weakest_gain: float
 ) -> list[tuple[str, str]]:
     inertia = f.inertia_kgm2
-    half_coil = 0.5 * f.coil_torque_nm * cfg.control.force_fraction * weakest_gain
+    half_coil = 0.5 * f.coil_torque_nm * torque_fraction
     alpha_max = math.radians(cfg.reference.max_alpha_deg)
     elastic = f.bending_stiffness_nm_per_rad * alpha_max * math.cos(alpha_max)
     weak = f" with its weakest coil at {weakest_gain:g} of coil_force_n" if weakest_gain < 1 else ""
     if elastic >= half_coil:
-        holdable_rad = f.max_alpha_for_authority_rad(cfg.control.force_fraction, weakest_gain)
+        holdable_rad = f.max_alpha_for_authority_rad(torque_fraction)
         return [
             (
                 "reference.max_alpha_deg",

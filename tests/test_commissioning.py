@@ -231,14 +231,19 @@ GAINS = [1.3, 0.7, 1.0]
 
 
 def gains_config(
-    truth: list[float], *, seed: int, ki: float | None = None, **control: Any
+    truth: list[float],
+    *,
+    seed: int,
+    ki: float | None = None,
+    accel_rad_s2: float = 30.0,
+    **control: Any,
 ) -> GripperdConfig:
     """config/sim.yaml's step (noise on) with every finger's coil gains ``truth``, known
     to the configuration as identified (``fingers[f].coil_gains``).  The reference's
     acceleration is what the weakest coil's authority leaves (the load check's)."""
     data = yaml.safe_load((ROOT / "config" / "sim.yaml").read_text())
     data["hal"]["sim"].update(seed=seed, coil_gain_errors=[truth] * 3)
-    data["reference"] = {"max_accel_rad_s2": 30}
+    data["reference"] = {"max_accel_rad_s2": accel_rad_s2}
     data["fingers"] = [{"coil_gains": truth}] * 3
     if ki is not None:
         control["integral_gain_per_s2"] = ki
@@ -256,13 +261,19 @@ def test_compensated_gains_hold_a_step_within_20_percent_of_ideal_gains() -> Non
     assert comp <= 1.2 * ideal, (comp, ideal)
 
 
-@pytest.mark.parametrize("ki", [0.0, 400.0])
-def test_a_compensated_finger_is_an_ideal_finger_at_its_weakest_coils_force(ki: float) -> None:
-    """Equal torques on the weakest coil: with gains g compensated, every coil pushes
-    with min(g) of the rated force, so the run is the ideal-gain run at force_fraction
-    min(g), tick for tick (integral off and on)."""
-    comp = gains_config(GAINS, seed=1, ki=ki)
-    ideal = gains_config([1.0] * 3, seed=1, ki=ki, force_fraction=min(GAINS))
+@pytest.mark.parametrize(("ki", "force_fraction"), [(0.0, 1.0), (400.0, 1.0), (0.0, 0.6)])
+def test_a_compensated_finger_is_an_ideal_finger_at_the_torque_it_can_give(
+    ki: float, force_fraction: float
+) -> None:
+    """Equal torques: with gains g compensated, every coil pushes with min(force_fraction,
+    min(g)) of the rated force, so the run is the ideal-gain run at that force fraction,
+    tick for tick (integral off and on).  With headroom (force_fraction 0.6 below the
+    weakest coil's 0.7) that is the ideal run itself: compensation then loses nothing."""
+    accel = 3.0 if force_fraction < 1.0 else 30.0  # what the smaller torque leaves
+    comp = gains_config(GAINS, seed=1, ki=ki, accel_rad_s2=accel, force_fraction=force_fraction)
+    ideal = gains_config(
+        [1.0] * 3, seed=1, ki=ki, accel_rad_s2=accel, force_fraction=min(force_fraction, *GAINS)
+    )
     a = compose.run_scenario(comp, load_scenario(ROOT / "config" / "scenarios" / "step.yaml"))
     b = compose.run_scenario(ideal, load_scenario(ROOT / "config" / "scenarios" / "step.yaml"))
     np.testing.assert_array_equal(a.coil, b.coil)

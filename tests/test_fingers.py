@@ -96,13 +96,23 @@ def test_more_than_three_fingers_is_refused() -> None:
         load_config_text(BASE + "fingers: [{}, {}, {}, {}]\n")
 
 
-def test_compensated_levels_equalise_the_torques_on_the_weakest_coil() -> None:
-    gains = ((1.3, 0.7, 1.0), (1.0, 1.0, 1.0), (0.8, 1.2, 1.1))
-    levels = coil_levels(0.9, gains)
-    for f, g in enumerate(gains):
-        torques = [levels[4 * f + b + 1] * g[b] for b in range(3)]
-        assert torques == pytest.approx([0.9 * min(g)] * 3, rel=1e-12)
-        assert max(levels[4 * f + 1 : 4 * f + 4]) <= 0.9
+@pytest.mark.parametrize(
+    ("force_fraction", "gains", "torque"),
+    [
+        (0.9, (1.3, 0.7, 1.0), 0.7),  # the 0.7 coil cannot reach 0.9: its full torque
+        (1.0, (1.0, 1.0, 1.0), 1.0),
+        (0.9, (0.8, 1.2, 1.1), 0.8),
+        (0.6, (1.3, 0.7, 1.0), 0.6),  # headroom: every coil at the torque asked
+    ],
+)
+def test_compensated_levels_equalise_the_torques(
+    force_fraction: float, gains: tuple[float, float, float], torque: float
+) -> None:
+    levels = coil_levels(force_fraction, (gains,) * 3)
+    for f in range(3):
+        torques = [levels[4 * f + b + 1] * gains[b] for b in range(3)]
+        assert torques == pytest.approx([torque] * 3, rel=1e-12)
+        assert max(levels[4 * f + 1 : 4 * f + 4]) <= 1.0
 
 
 def test_the_controller_fires_the_compensated_level() -> None:

@@ -19,7 +19,7 @@ from gripperd.commands.config_options import (
     load_from_args,
     settings_text,
 )
-from gripperd.control.gripper import coil_levels
+from gripperd.control.gripper import coil_levels, weakest_torque_fraction
 from gripperd.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 from gripperd.schema import GripperdConfig
 from hal.can.config import describe_budget
@@ -93,9 +93,11 @@ def describe(cfg: GripperdConfig) -> list[str]:
 
 def _holdable_rad(cfg: GripperdConfig) -> float:
     """The tilt every finger can hold on its weakest coil (the authority check's)."""
-    ff = cfg.control.force_fraction
+    c = cfg.control
     return min(
-        p.max_alpha_for_authority_rad(ff, min(s.coil_gains))
+        p.max_alpha_for_authority_rad(
+            weakest_torque_fraction(c.force_fraction, s.coil_gains, c.coil_compensation)
+        )
         for p, s in zip(cfg.finger_params, cfg.setups, strict=True)
     )
 

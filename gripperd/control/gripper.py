@@ -110,13 +110,26 @@ class GripperController:
         ff[2] = levels[8 + coil[2]]
 
 
+def weakest_torque_fraction(
+    force_fraction: float, gains: Sequence[float], compensation: bool
+) -> float:
+    """The weakest coil's torque as a fraction of the rated one: compensated, the torque
+    every coil gives (``coil_levels``); otherwise the weakest coil at ``force_fraction``.
+    The reaching condition is checked against it (gripperd.schema)."""
+    if compensation:
+        return min(force_fraction, *gains)
+    return force_fraction * min(gains)
+
+
 def coil_levels(force_fraction: float, coil_gains: Sequence[Sequence[float]] | None) -> list[float]:
     """Per finger ``[level of no coil, of bellow 1's coil, 2's, 3's]``, flattened: with
-    gains, the weakest coil fires at ``force_fraction`` and each other one lower, so that
-    the three torques are equal (docs/commissioning.md, Coil-gain compensation)."""
+    gains, each coil fires at the level that gives the torque of ``force_fraction`` of
+    the rated force, or, where the weakest coil cannot reach it, the weakest coil's
+    full torque: the three torques are equal (docs/commissioning.md, Coil-gain
+    compensation)."""
     levels: list[float] = []
     for f in range(N_FINGERS):
         gains = (1.0, 1.0, 1.0) if coil_gains is None else coil_gains[f]
-        weakest = min(gains)
-        levels += [force_fraction, *(force_fraction * weakest / g for g in gains)]
+        torque = weakest_torque_fraction(force_fraction, gains, compensation=True)
+        levels += [force_fraction, *(torque / g for g in gains)]
     return levels

@@ -83,16 +83,14 @@ class FingerParams:
         """Angular acceleration ``d F / I1`` [rad/s^2] one coil gives the straight finger."""
         return self.coil_torque_nm / self.inertia_kgm2
 
-    def max_alpha_for_authority_rad(
-        self, force_fraction: float = 1.0, weakest_gain: float = 1.0
-    ) -> float:
+    def max_alpha_for_authority_rad(self, torque_fraction: float = 1.0) -> float:
         """Largest alpha at which the elastic load stays below half the weakest coil's
-        torque (at ``force_fraction``, its gain ``weakest_gain``).
+        torque, ``torque_fraction`` of ``coil_torque_nm`` (its level times its gain).
 
         The simplex switching needs ``|tau_i| / 2 > |xi|`` (docs/design.md); the static part of
         ``xi`` is the restoring torque, so beyond this tilt a held pose cannot be guaranteed.
         """
         if self.bending_stiffness_nm_per_rad <= 0.0:
             return math.pi / 2.0
-        half = 0.5 * self.coil_torque_nm * force_fraction * weakest_gain
+        half = 0.5 * self.coil_torque_nm * torque_fraction
         return min(math.pi / 2.0, half / self.bending_stiffness_nm_per_rad)
