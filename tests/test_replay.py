@@ -54,3 +54,33 @@ def test_the_replayed_tick_runs_the_controller_and_the_supervisor(
         assert poisoned.tick.written == [0, 0, 0]
     finally:
         poisoned.close()
+
+
+def test_with_channel_maps_the_samples_are_physical_and_corrected_once(
+    sim_config: GripperdConfig,
+) -> None:
+    """A gripper wired unlike the sim's defaults and configured to match: the samples are
+    the backend's physical readings, and the replay corrects them once, as the recorded
+    tick did (twice, finger 0's cycled channels would push the wrong way and trip)."""
+    import dataclasses  # noqa: PLC0415
+
+    from hal.model.fingers import FingerSetup  # noqa: PLC0415
+    from hal.sim.config import SimFinger  # noqa: PLC0415
+
+    built = SimFinger(coil_bellows=(2, 3, 1), lvdt_bellows=(3, 1, 2), lvdt_offset_m=(0, 1e-5, 0))
+    sim = dataclasses.replace(sim_config.hal.sim, fingers=(built,))
+    setup = FingerSetup(
+        coil_channels=(3, 1, 2), lvdt_channels=(2, 3, 1), lvdt_offset_m=(1e-5, 0, 0)
+    )
+    config = dataclasses.replace(
+        sim_config, fingers=(setup,), hal=dataclasses.replace(sim_config.hal, sim=sim)
+    )
+    samples = record_lvdt(config, 1000)
+    assert samples[0][1] != samples[0][0]  # physical: channel 2 carries bellow 1's offset
+    replay = ReplayedTick.from_samples(config, samples)
+    replay.tick.clock = None
+    try:
+        replay.time_ticks_us(2000)
+        assert replay.fault is None
+    finally:
+        replay.close()

@@ -105,14 +105,17 @@ def add_parser(sub: Any) -> None:
 def record_lvdt(config: GripperdConfig, ticks: int) -> list[list[float]]:
     """LVDT samples of a closed-loop step on the simulated gripper (realistic inputs).
 
-    The daemon's tick on the simulated clock: the first sample is the start measurement,
-    then one per tick, so a tick replaying them sees what this one saw.
+    The daemon's tick on the simulated clock, with the channel maps of ``fingers:``: the
+    first sample is the start reading, then one per tick, as the backend read them
+    (physical channels), so a tick replaying them sees what this one saw.
     """
     backend = compose.sim_backend(config)
     ctrl = compose.controller(config)
     clock = SimulatedClock()
-    tick = ControlTick(backend, ctrl, compose.supervisor(config), clock.now)
-    lvdt = tick.measurement.lvdt_m
+    tick = ControlTick(
+        backend, ctrl, compose.supervisor(config), clock.now, compose.channels(config)
+    )
+    lvdt = tick.raw.lvdt_m
     out: list[list[float]] = []
 
     def recording(k: int, deadline_s: float) -> bool:
@@ -156,7 +159,9 @@ class ReplayedTick:
         """The tick of ``config`` on ``samples``, started (its backend open)."""
         backend = ReplayBackend(samples, config.control.period_s, config.hal.read_timeout_s)
         ctrl = compose.controller(config)
-        tick = ControlTick(backend, ctrl, compose.supervisor(config), time.monotonic)
+        tick = ControlTick(
+            backend, ctrl, compose.supervisor(config), time.monotonic, compose.channels(config)
+        )
         backend.open()
         tick.start()
         _set_targets(ctrl)
