@@ -1,10 +1,10 @@
-"""``gripperctl calibrate zero | wiring``: commission a gripper through the daemon.
+"""``gripperctl calibrate zero | wiring | excite | identify``: commission through the daemon.
 
-Each step checks the daemon is *disabled*, has it record (``record``), reads the
-recording from its record.directory, analyses it (``gripperd.calibration``), prints
+Each measuring step checks the daemon is *disabled*, has it record (``record``), reads
+the recording from its record.directory, analyses it (``gripperd.calibration``), prints
 what it found and, when everything is sound, sends the result to the daemon
 (``calibrate``), which merges it into the calibration file: in force at the next start.
-``wiring`` pulses each coil in turn (``pulse``: bounded by the daemon's
+``wiring`` and ``excite`` pulse each coil in turn (``pulse``: bounded by the daemon's
 calibration.max_pulse_level and max_pulse_s, the supervisor armed).
 docs/commissioning.md.
 """
@@ -12,19 +12,21 @@ docs/commissioning.md.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from gripperd.gripperctl import argtypes
 from gripperd.gripperctl.client import ControlClient
 from gripperd.gripperctl.context import Context
 from gripperd.gripperctl.errors import EXIT_OK, CtlError, RefusedError, UsageError
 from gripperd.gripperctl.record import wait_written
-from gripperd.protocol.replies import CalibrateReply, DaemonState, StatusReply
+from gripperd.protocol.replies import CalibrateReply, CalibrationStatus, DaemonState, StatusReply
 from hal.types import COILS_PER_FINGER, N_FINGERS
+
+if TYPE_CHECKING:
+    from gripperd.calibration.recording import Recording
 
 #: Rest recorded before the first pulse and after the last [s].
 _LEAD_S: Final = 0.3
@@ -32,6 +34,23 @@ _LEAD_S: Final = 0.3
 
 class CalibrationRefusedError(CtlError):
     """A measurement that must not be stored (a finger moved, a fault, a dead coil...)."""
+
+
+def _step(steps: Any, name: str, summary: str, description: str, examples: str) -> Any:
+    """One step's parser: its help, its paragraph, its examples."""
+    return steps.add_parser(
+        name,
+        help=summary,
+        description=argtypes.paragraph(description),
+        epilog=f"examples:\n{examples}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def _fingers_option(p: Any) -> None:
+    p.add_argument(
+        "--fingers", type=argtypes.fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2"
+    )
 
 
 def add_parser(sub: Any) -> None:
@@ -50,17 +69,15 @@ def add_parser(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     steps = p.add_subparsers(dest="step", metavar="STEP", required=True)
-    z = steps.add_parser(
+    z = _step(
+        steps,
         "zero",
-        help="each LVDT's reading with the fingers relaxed at rest: its offset",
-        description=argtypes.paragraph(
-            "With the coils off the fingers relax to straight; average every LVDT over "
-            "--seconds and store the offsets.  Refused while a finger moves (spread or "
-            "drift above --max-spread-um) or when an offset is implausible (above "
-            "--max-offset-um: a broken or unplugged sensor)."
-        ),
-        epilog="example:\n  gripperctl disable && gripperctl calibrate zero",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "each LVDT's reading with the fingers relaxed at rest: its offset",
+        "With the coils off the fingers relax to straight; average every LVDT over "
+        "--seconds and store the offsets.  Refused while a finger moves (spread or "
+        "drift above --max-spread-um) or when an offset is implausible (above "
+        "--max-offset-um: a broken or unplugged sensor).",
+        "  gripperctl disable && gripperctl calibrate zero",
     )
     z.add_argument(
         "--seconds", type=argtypes.bounded(0.5, 30, "--seconds"), default=2.0, metavar="S"
@@ -79,21 +96,19 @@ def add_parser(sub: Any) -> None:
     )
     z.add_argument("--dry-run", action="store_true", help="measure and print, store nothing")
     z.set_defaults(handler=handle_zero)
-    w = steps.add_parser(
+    w = _step(
+        steps,
         "wiring",
-        help="pulse each coil; check it pushes its own bellow; propose the maps that fix it",
-        description=argtypes.paragraph(
-            "For each finger, each coil in turn: a short pulse from rest at reduced force, "
-            "and the LVDTs' answer matched against the three bellows' torque directions "
-            "(90, 210, 330 deg).  Reports per coil: OK, pushes another bellow (swapped), "
-            "reversed, dead; an LVDT that reads reversed.  With --apply the maps that fix "
-            "it go to the calibration file.  The pulses cannot tell a swapped pair of coils "
-            "from a swapped pair of LVDTs (a mirrored finger): --fix says which to remap."
-        ),
-        epilog="examples:\n  gripperctl calibrate wiring\n"
+        "pulse each coil; check it pushes its own bellow; propose the maps that fix it",
+        "For each finger, each coil in turn: a short pulse from rest at reduced force, "
+        "and the LVDTs' answer matched against the three bellows' torque directions "
+        "(90, 210, 330 deg).  Reports per coil: OK, pushes another bellow (swapped), "
+        "reversed, dead; an LVDT that reads reversed.  With --apply the maps that fix "
+        "it go to the calibration file.  The pulses cannot tell a swapped pair of coils "
+        "from a swapped pair of LVDTs (a mirrored finger): --fix says which to remap.",
+        "  gripperctl calibrate wiring\n"
         "  gripperctl calibrate wiring --apply\n"
         "  gripperctl calibrate wiring --apply --fix lvdts   # the LVDT cables were swapped",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     w.add_argument("--level", type=argtypes.bounded(0.01, 1, "--level"), default=0.2)
     w.add_argument(
@@ -113,9 +128,7 @@ def add_parser(sub: Any) -> None:
         metavar="DEG",
         help="a pulse that moves a finger less is a dead coil (default 0.3)",
     )
-    w.add_argument(
-        "--fingers", type=argtypes.fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2"
-    )
+    _fingers_option(w)
     w.add_argument("--apply", action="store_true", help="store the maps that fix what was found")
     w.add_argument(
         "--fix",
@@ -125,18 +138,16 @@ def add_parser(sub: Any) -> None:
         "away from 1 2 3, the coils on a tie)",
     )
     w.set_defaults(handler=handle_wiring)
-    e = steps.add_parser(
+    e = _step(
+        steps,
         "excite",
-        help="pulse every coil at three lengths and save the recording, for gripperd identify",
-        description=argtypes.paragraph(
-            "From rest, pulse each coil of each finger for 2, 4 and 8 ms at --level (the "
-            "rest between them counted in the loop's ticks), record it all and copy the "
-            "recording to FILE: the excitation gripperd identify fits the plant to.  Run it "
-            "once the wiring is right (calibrate wiring says every coil is OK)."
-        ),
-        epilog="example:\n  gripperctl calibrate excite out/excite.csv\n"
+        "pulse every coil at three lengths and save the recording, for gripperd identify",
+        "From rest, pulse each coil of each finger for 2, 4 and 8 ms at --level (the "
+        "rest between them counted in the loop's ticks), record it all and copy the "
+        "recording to FILE: the excitation gripperd identify fits the plant to.  Run it "
+        "once the wiring is right (calibrate wiring says every coil is OK).",
+        "  gripperctl calibrate excite out/excite.csv\n"
         "  gripperd identify --config FILE out/excite.csv --force-level 0.5 --out out/identify",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     e.add_argument("--level", type=argtypes.bounded(0.01, 1, "--level"), default=0.5)
     e.add_argument(
@@ -146,22 +157,18 @@ def add_parser(sub: Any) -> None:
         metavar="S",
         help="after each pulse",
     )
-    e.add_argument(
-        "--fingers", type=argtypes.fingers, default=tuple(range(N_FINGERS)), metavar="0,1,2"
-    )
+    _fingers_option(e)
     e.add_argument("file", metavar="FILE.csv", help="where to save the recording")
     e.set_defaults(handler=handle_excite)
-    i = steps.add_parser(
+    i = _step(
+        steps,
         "identify",
-        help="store what gripperd identify fitted (coil gains, stiffness, damping)",
-        description=argtypes.paragraph(
-            "Send the per-finger figures of a gripperd identify fragment (its fingers: "
-            "coil_gains, bending_stiffness_nm_per_rad, damping_nms_per_rad) to the daemon "
-            "for its calibration file.  The actuator lag and dead time stay in the fragment "
-            "(hal.sim: for a simulated gripper that mirrors this one)."
-        ),
-        epilog="example:\n  gripperctl calibrate identify out/identify/identified.yaml",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "store what gripperd identify fitted (coil gains, stiffness, damping)",
+        "Send the per-finger figures of a gripperd identify fragment (its fingers: "
+        "coil_gains, bending_stiffness_nm_per_rad, damping_nms_per_rad) to the daemon "
+        "for its calibration file.  The actuator lag and dead time stay in the fragment "
+        "(hal.sim: for a simulated gripper that mirrors this one).",
+        "  gripperctl calibrate identify out/identify/identified.yaml",
     )
     i.add_argument("fragment", metavar="IDENTIFIED.yaml")
     i.add_argument(
@@ -183,35 +190,48 @@ def _check_nothing_pending(status: StatusReply) -> None:
         )
 
 
-def _check_disabled(status: StatusReply) -> None:
-    if status.state is not DaemonState.DISABLED:
-        extra = f" ({status.fault.code}: {status.fault.message})" if status.fault else ""
-        raise UsageError(
-            f"calibrate needs the daemon disabled (coils off), it is {status.state}{extra}: "
-            "gripperctl disable (or reset, then disable)"
-        )
+def _state_text(status: StatusReply) -> str:
+    """The daemon's state, with its latched fault."""
+    fault = status.fault
+    return f"{status.state}" + (f" ({fault.code}: {fault.message})" if fault else "")
+
+
+def _calibration_of(status: StatusReply) -> CalibrationStatus:
     if status.calibration is None:
         raise CtlError("this gripperd has no calibration file (an older version?)")
+    return status.calibration
 
 
-@contextlib.contextmanager
-def _recording(
-    client: ControlClient, ctx: Context, seconds: float, name: str, period_s: float
-) -> Iterator[Any]:
-    """Record ``seconds``; yields while it records, then the recording, read."""
+def _check_disabled(status: StatusReply) -> None:
+    if status.state is not DaemonState.DISABLED:
+        raise UsageError(
+            f"calibrate needs the daemon disabled (coils off), it is {_state_text(status)}: "
+            "gripperctl disable (or reset, then disable)"
+        )
+
+
+def _record(
+    client: ControlClient,
+    ctx: Context,
+    seconds: float,
+    name: str,
+    period_s: float,
+    during: Callable[[], None] | None = None,
+) -> tuple[Recording, str]:
+    """Record ``seconds`` (running ``during`` meanwhile); the recording, read, and the
+    daemon's file."""
     from gripperd.calibration.recording import RecordingError, load_recording  # noqa: PLC0415
 
     reply = client.record(seconds, name)
     ctx.print(f"recording {seconds:g} s to {reply.path} ...")
-    holder: list[Any] = []
-    yield holder
+    if during is not None:
+        during()
     wait_written(client, reply.path, 4.0 * seconds + 30.0)  # a loop in slow motion
     try:
         # The analyses count ticks: a loop that skipped deadlines is no error here.
-        holder.append(load_recording(Path(reply.path), period_s, in_ticks=True))
+        return load_recording(Path(reply.path), period_s, in_ticks=True), reply.path
     except RecordingError as exc:
         raise CtlError(str(exc)) from None
-    holder.append(reply.path)
 
 
 def _stamp() -> str:
@@ -226,23 +246,19 @@ def handle_zero(args: argparse.Namespace, ctx: Context) -> int:
         _check_disabled(status)
         if not args.dry_run:
             _check_nothing_pending(status)
-        assert status.calibration is not None
-        in_force = [f["lvdt_offset_m"] for f in status.calibration.fingers]
-        with _recording(
+        in_force = [f["lvdt_offset_m"] for f in _calibration_of(status).fingers]
+        recording, _ = _record(
             client, ctx, args.seconds, f"calibrate-zero-{_stamp()}.csv", 1.0 / status.loop.rate_hz
-        ) as got:
-            pass
+        )
         result = zero_offsets(
-            got[0],
+            recording,
             in_force,
             max_spread_m=args.max_spread_um * 1e-6,
             max_offset_m=args.max_offset_um * 1e-6,
         )
-        counts = "um"
         for f in range(N_FINGERS):
             cells = ", ".join(
-                f"{result.offset_m[f][b] * 1e6:+.2f} {counts} (spread "
-                f"{result.spread_m[f][b] * 1e6:.2f})"
+                f"{result.offset_m[f][b] * 1e6:+.2f} um (spread {result.spread_m[f][b] * 1e6:.2f})"
                 for b in range(COILS_PER_FINGER)
             )
             ctx.print(f"finger {f} offsets: {cells}")
@@ -281,8 +297,7 @@ def handle_wiring(args: argparse.Namespace, ctx: Context) -> int:
         _check_disabled(status)
         if args.apply:
             _check_nothing_pending(status)
-        assert status.calibration is not None
-        in_force = status.calibration.fingers
+        in_force = _calibration_of(status).fingers
         recording, _ = _pulse_train(
             client, ctx, status, pulses, args.level, args.settle, f"calibrate-wiring-{_stamp()}.csv"
         )
@@ -343,6 +358,7 @@ def handle_excite(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.client() as client:
         status = client.status()
         _check_disabled(status)
+        _calibration_of(status)
         _, source = _pulse_train(
             client, ctx, status, pulses, args.level, args.rest, f"calibrate-excite-{_stamp()}.csv"
         )
@@ -412,8 +428,7 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError(f"{path}: no trustworthy finger has {', '.join(_IDENTIFIED)}")
     with ctx.client() as client:
         status = client.status()
-        if status.calibration is None:
-            raise CtlError("this gripperd has no calibration file (an older version?)")
+        _calibration_of(status)
         _check_nothing_pending(status)
         reply = _store(client, "identify", measured, _fit_summary(path))
     ctx.print(reply.message)
@@ -428,19 +443,21 @@ def _pulse_train(
     level: float,
     rest_s: float,
     name: str,
-) -> tuple[Any, str]:
+) -> tuple[Recording, str]:
     """Record while ``pulses`` (finger, coil, seconds) fire at ``level``, each followed by
     ``rest_s`` of the loop's ticks; the recording read, and the daemon's file."""
     rate = status.loop.rate_hz
     seconds = _LEAD_S + len(pulses) * rest_s + sum(p[2] for p in pulses) + 1.0  # margin
-    with _recording(client, ctx, seconds, name, 1.0 / rate) as got:
+
+    def fire() -> None:
         # Rest is counted in the loop's ticks, not wall time: a loaded machine, or a
         # loop in slow motion, runs fewer ticks a second than its rate.
         ticks = _wait_ticks(client, client.status().loop.ticks + round(_LEAD_S * rate))
         for finger, coil, pulse_s in pulses:
             _pulse(client, finger, coil, level, pulse_s)
             ticks = _wait_ticks(client, ticks + round((pulse_s + rest_s) * rate))
-    return got[0], got[1]
+
+    return _record(client, ctx, seconds, name, 1.0 / rate, fire)
 
 
 def _wait_ticks(client: ControlClient, ticks: int) -> int:
@@ -452,9 +469,7 @@ def _wait_ticks(client: ControlClient, ticks: int) -> int:
             return status.loop.ticks
         if status.state is not DaemonState.DISABLED:
             raise CalibrationRefusedError(
-                f"wiring aborted: the daemon is {status.state}"
-                + (f": {status.fault.code}: {status.fault.message}" if status.fault else "")
-                + " (coils off)"
+                f"aborted: the daemon is {_state_text(status)} (coils off)"
             )
         if time.monotonic() > deadline:
             raise CtlError(f"the loop did not reach tick {ticks} within 120 s")
@@ -462,15 +477,11 @@ def _wait_ticks(client: ControlClient, ticks: int) -> int:
 
 
 def _pulse(client: ControlClient, finger: int, coil: int, level: float, seconds: float) -> None:
-    """One pulse; a refusal or a fault latched since the last aborts the whole check."""
-    status = client.status()
-    if status.state is not DaemonState.DISABLED:
-        why = f": {status.fault.code}: {status.fault.message}" if status.fault else ""
-        raise CalibrationRefusedError(
-            f"wiring aborted before finger {finger} coil {coil}: the daemon is {status.state}"
-            f"{why} (coils off)"
-        )
+    """One pulse; its refusal (the daemon is no longer disabled: a fault, an e-stop)
+    aborts the whole train."""
     try:
         client.command("pulse", finger=finger, coil=coil, level=level, seconds=seconds)
     except RefusedError as exc:
-        raise CalibrationRefusedError(f"wiring aborted: {exc} (coils off)") from None
+        raise CalibrationRefusedError(
+            f"aborted before finger {finger} coil {coil}: {exc} (coils off)"
+        ) from None
