@@ -62,14 +62,18 @@ class FingerRecord:
     def ticks(self) -> int:
         return len(self.coil)
 
+    def switch_ons(self) -> NDArray[np.int64]:
+        """The ticks at which a coil is switched on (another than the tick before's)."""
+        before = np.concatenate([[0], self.coil[:-1]])
+        return np.flatnonzero((self.coil != before) & (self.coil != 0))
+
     def pulses(self) -> tuple[int, int, int]:
         """How many times each coil (1..3) was switched on."""
-        on = np.diff(np.concatenate([[0], self.coil]))
-        starts = self.coil[on != 0]
+        started = self.coil[self.switch_ons()]
         return (
-            int(np.sum(starts == 1)),
-            int(np.sum(starts == 2)),
-            int(np.sum(starts == 3)),
+            int(np.sum(started == 1)),
+            int(np.sum(started == 2)),
+            int(np.sum(started == 3)),
         )
 
 

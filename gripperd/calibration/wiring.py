@@ -19,7 +19,7 @@ from typing import Any, Final, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gripperd.calibration.recording import Recording
+from gripperd.calibration.recording import FingerRecord, Recording
 from hal.model.geometry import TORQUE_DIRECTIONS
 from hal.types import COILS_PER_FINGER
 
@@ -109,12 +109,11 @@ class FingerWiring:
         return out
 
 
-def pulse_starts(coil: NDArray[np.int64]) -> dict[int, int]:
-    """The first tick of the first pulse of each coil (1..3) in one finger's coil column."""
+def pulse_starts(record: FingerRecord) -> dict[int, int]:
+    """The tick each coil (1..3) is first switched on in one finger's record."""
     starts: dict[int, int] = {}
-    fired = np.flatnonzero((coil[1:] != 0) & (coil[:-1] == 0)) + 1
-    for i in fired:
-        starts.setdefault(int(coil[i]), int(i))
+    for i in record.switch_ons():
+        starts.setdefault(int(record.coil[i]), int(i))
     return starts
 
 
@@ -128,7 +127,7 @@ def pulse_moves(rec: Recording, finger: int, window_s: float) -> dict[int, tuple
     r = rec.fingers[finger]
     z, xy = r.lvdt_m, r.xy_deg
     out = {}
-    for coil, start in pulse_starts(r.coil).items():
+    for coil, start in pulse_starts(r).items():
         if start < n_base:
             continue
         span = slice(start - n_base, start)

@@ -224,6 +224,7 @@ class FingerProblem:
                 f"{MIN_REST_TICKS} ticks at rest to measure the LVDTs' zero (taken as 0)"
             )
         self.measured = record.lvdt_m - self.offsets_m
+        self.measured_tilt = tilt_from_lvdt(params, self.measured)  # once: it never changes
         self.measured_counts = self.measured * self.counts_per_m
         self.noise = noise_counts(self.measured_counts)
         scale = [v if v > 0.0 else f for v, f in zip(nominal.vector(), _FLOOR_SCALE, strict=True)]
@@ -301,7 +302,7 @@ class FingerProblem:
             for i, name in enumerate(NAMES)
         ]
         p1, p2 = self.model.tilt(self.figures(x), dead_time_ticks)
-        q1, q2 = tilt_from_lvdt(self.params, self.measured)
+        q1, q2 = self.measured_tilt
         tilt_error = np.degrees(np.hypot(p1 - q1, p2 - q2))
         return FingerFit(
             finger=self.record.finger,
@@ -420,7 +421,7 @@ def _result(
             ),
             fit=fit,
             chi2_by_dead_time=own,
-            measured_tilt=tilt_from_lvdt(problem.params, problem.measured),
+            measured_tilt=problem.measured_tilt,
             fitted_tilt=(p1, p2),
             warnings=list(problem.warnings),
         )

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hal.model.geometry import BELLOWS_ANGLES_RAD
+from hal.model.lvdt import ExactInverse
 from hal.model.params import FingerParams
 from hal.sim.plant import FingerPlant
 
@@ -52,22 +53,11 @@ def lvdt_from_tilt_m(params: FingerParams, p1: Array, p2: Array) -> Array:
 
 def tilt_from_lvdt(params: FingerParams, lvdt_m: Array, passes: int = 3) -> tuple[Array, Array]:
     """Tilt vectors from LVDT readings [m] (ticks, 3): ``hal.model.lvdt``'s exact inverse,
-    vectorised (for the figures and the plot; the fit compares LVDTs)."""
-    d, h = params.lever_arm_m, params.joint_offset_m
-    z = lvdt_m / params.area_ratio
-    s32 = math.sqrt(3.0) / 2.0
-    g = 2.0 / (3.0 * d)
-    p1 = g * (z[:, 0] - 0.5 * (z[:, 1] + z[:, 2]))
-    p2 = g * s32 * (z[:, 1] - z[:, 2])
-    hd2 = 2.0 * h * d
-    q = z * (z + 2.0 * h)
-    for _ in range(passes):
-        c = np.sqrt(np.maximum(0.0, 1.0 - p1 * p1 - p2 * p2))
-        k4 = 8.0 * d * d / (1.0 + c)
-        x = 2.0 * q / (hd2 + np.sqrt(np.maximum(0.0, hd2 * hd2 + k4[:, None] * q)))
-        p1 = (2.0 / 3.0) * (x[:, 0] - 0.5 * (x[:, 1] + x[:, 2]))
-        p2 = (2.0 / 3.0) * s32 * (x[:, 1] - x[:, 2])
-    return p1, p2
+    row by row (for the figures and the plot, once per fit; the fit compares LVDTs)."""
+    inverse = ExactInverse(params.lever_arm_m, params.joint_offset_m, passes)
+    z = (lvdt_m / params.area_ratio).tolist()
+    tilts = np.array([inverse.tilt(z1, z2, z3) for z1, z2, z3 in z]).reshape(-1, 2)
+    return tilts[:, 0], tilts[:, 1]
 
 
 class FingerModel:
