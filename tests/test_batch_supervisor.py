@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from gripperd import compose
-from gripperd.batch.metrics import polar_deg, summarize
+from gripperd.batch.metrics import summarize
 from gripperd.batch.simulation import SimResult
 from gripperd.compose import batch_parts, run_scenario
 from gripperd.config.overrides import with_keys
@@ -28,6 +28,7 @@ from gripperd.daemon.shared import SharedRegion
 from gripperd.loop.clock import SimulatedClock
 from gripperd.loop.fixed_rate import FixedRateLoop
 from gripperd.loop.tick import ControlTick
+from gripperd.poses import polar_deg
 from gripperd.protocol.replies import DaemonState
 from gripperd.scenario.driver import ScenarioDriver
 from gripperd.scenario.format import Scenario, ScenarioEvent, load_scenario

@@ -1,6 +1,6 @@
 """How a simulation shows poses: phi only where it is defined, the tilt plane everywhere.
 
-``gripperd.batch.metrics.polar_deg``/``plane_deg`` are the numpy twins of
+``gripperd.poses.polar_deg``/``plane_deg`` are the numpy twins of
 ``gripperd.display``; the trace of ``config/scenarios/centre.yaml`` (fingers driven through
 the centre) and its figure are checked against that rule (issue 10: the plot wandered to
 -800 deg of phi there).
@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from gripperd import display
-from gripperd.batch.metrics import plane_deg, polar_deg, tip_angle_deg
+from gripperd.batch.metrics import tip_angle_deg
 from gripperd.batch.output import TRACE_COLUMNS, trace_columns, trace_csv
 from gripperd.compose import run_scenario
 from gripperd.plot import defined_phi_deg, figure, unwrap_segments_deg
+from gripperd.poses import plane_deg, polar_deg
 from gripperd.scenario.format import load_scenario
 from gripperd.schema import load_config
 from hal.model.kinematics import angle_between_tips

@@ -16,9 +16,10 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from gripperd.batch.metrics import plane_deg, polar_deg, tip_angle_deg
+from gripperd.batch.metrics import tip_angle_deg
 from gripperd.batch.simulation import SimResult
 from gripperd.fileio import atomic_write
+from gripperd.poses import plane_deg, polar_deg
 
 POSES: Final = ("", "_ref", "_target", "_meas")
 """The poses of the trace, by column suffix: the plant's true pose, the reference, the

@@ -11,7 +11,6 @@ field), in chunks, so the process writing it never holds the interpreter for lon
 from __future__ import annotations
 
 import io
-import math
 import re
 import time
 from array import array
@@ -22,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gripperd.control.finger import FingerController
-from gripperd.display import PHI_MIN_ALPHA_DEG
+from gripperd.poses import plane_deg, polar_deg
 from gripperd.protocol.record_format import RECORD_BYTES_PER_TICK, RECORD_COLUMNS
 from hal.types import COILS_PER_FINGER, N_FINGERS
 
@@ -135,14 +134,9 @@ class RecordBuffer:
 def pose_columns(p: Array) -> tuple[Array, Array, Array, Array]:
     """``(alpha, phi, x, y)`` [deg] of tilt vectors ``p`` (..., 2), as ``gripperd.display``:
     phi NaN below ``PHI_MIN_ALPHA_DEG`` (and wherever p is unknown)."""
-    r = np.hypot(p[..., 0], p[..., 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        alpha = np.degrees(np.arcsin(np.minimum(r, 1.0)))
-        phi = np.degrees(np.arctan2(p[..., 1], p[..., 0]))
-        phi = np.where(phi <= -180.0, phi + 360.0, phi)
-        phi = np.where(alpha >= PHI_MIN_ALPHA_DEG, phi, math.nan)
-        scale = np.where(r > 0.0, alpha / np.where(r > 0.0, r, 1.0), 0.0)
-    return alpha, phi, scale * p[..., 0], scale * p[..., 1]
+    alpha, phi = polar_deg(p)
+    x, y = plane_deg(p)
+    return alpha, phi, x, y
 
 
 def write_csv(values: Array, out: BinaryIO, rows_per_chunk: int = _CHUNK_ROWS) -> int:

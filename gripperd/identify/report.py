@@ -14,6 +14,7 @@ import numpy as np
 from gripperd.identify.fit import Estimate, FingerResult, Identification
 from gripperd.identify.model import Array
 from gripperd.plot import png, pyplot
+from gripperd.poses import plane_deg
 
 
 def _g(x: float) -> str:
@@ -146,8 +147,8 @@ def fit_png(ident: Identification, title: str = "") -> bytes:
     try:
         for row, r in enumerate(ident.fingers):
             ax, ax_err = axes[row]
-            measured = _plane_deg(*r.measured_tilt)
-            fitted = _plane_deg(*r.fitted_tilt)
+            measured = _xy_deg(*r.measured_tilt)
+            fitted = _xy_deg(*r.fitted_tilt)
             t = np.arange(len(measured[0])) * ident.period_s
             for name, q, p, colour in zip("xy", measured, fitted, ("C0", "C1"), strict=True):
                 ax.plot(t, q, ".", ms=1.5, color=colour, label=f"{name} measured")
@@ -169,9 +170,6 @@ def fit_png(ident: Identification, title: str = "") -> bytes:
     return png(fig, dpi=90)
 
 
-def _plane_deg(p1: Array, p2: Array) -> tuple[Array, Array]:
-    """Tilt vectors as the tilt plane's x, y [deg] (alpha along phi; gripperd.display)."""
-    r = np.hypot(p1, p2)
-    scale = np.degrees(np.arcsin(np.minimum(r, 1.0))) / np.where(r > 0.0, r, 1.0)
-    scale = np.where(r > 0.0, scale, math.degrees(1.0))
-    return scale * p1, scale * p2
+def _xy_deg(p1: Array, p2: Array) -> tuple[Array, Array]:
+    """Tilt vectors as the tilt plane's x, y [deg] (gripperd.poses)."""
+    return plane_deg(np.stack([p1, p2], axis=-1))
