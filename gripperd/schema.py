@@ -128,6 +128,12 @@ class GripperdConfig:
         """Every finger's parameters: ``finger:`` with its ``fingers:`` overrides."""
         return finger_params(self.finger, self.fingers)
 
+    @property
+    def coil_acceleration_rad_s2(self) -> float:
+        """The largest acceleration one coil gives a straight finger, at the force level."""
+        fastest = max(f.coil_acceleration_rad_s2 for f in self.finger_params)
+        return fastest * self.control.force_fraction
+
     def validate(self) -> list[tuple[str, str]]:
         problems = (
             authority_problems(self)
@@ -201,7 +207,7 @@ def _sensor_check_problems(cfg: GripperdConfig) -> list[tuple[str, str]]:
                 "ordinary lateness would latch STALL",
             )
         )
-    accel = max(f.coil_acceleration_rad_s2 for f in cfg.finger_params) * cfg.control.force_fraction
+    accel = cfg.coil_acceleration_rad_s2
     least_deg = math.degrees(JUMP_AUTHORITY_FACTOR * accel * period * period)
     if sup.max_jump_deg < least_deg:
         problems.append(

@@ -26,17 +26,6 @@ from hal.keys import optional_like, param, section
 from hal.model.fingers import FingerSetup
 from hal.types import N_FINGERS
 
-#: The keys of ``fingers:`` a calibration may hold.
-CALIBRATED: Final = (
-    "lvdt_offset_m",
-    "lvdt_gain",
-    "lvdt_channels",
-    "lvdt_signs",
-    "coil_channels",
-    "coil_gains",
-    "bending_stiffness_nm_per_rad",
-    "damping_nms_per_rad",
-)
 MAPS: Final = ("coil_channels", "lvdt_channels", "lvdt_signs")
 #: What ``status`` shows of each finger's setup in force: the channel maps, the LVDT
 #: calibration and the coil gains (gripperctl calibrate builds on them).
@@ -45,9 +34,11 @@ Step = Literal["zero", "wiring", "identify"]
 #: The keys each step may write.
 STEP_KEYS: Final = {
     "zero": ("lvdt_offset_m",),
-    "wiring": (*MAPS, "lvdt_gain", "lvdt_offset_m", "coil_gains"),
+    "wiring": IN_FORCE,  # the maps, and what follows a channel when they change
     "identify": ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad"),
 }
+#: The keys of ``fingers:`` a calibration may hold: what some step writes.
+CALIBRATED: Final = tuple(dict.fromkeys(k for keys in STEP_KEYS.values() for k in keys))
 #: The longest list a calibrated value holds (one number per bellow).
 _MAX_VALUES = 3
 

@@ -44,7 +44,7 @@ def add_parser(sub: Any) -> None:
 def describe(cfg: GripperdConfig) -> list[str]:
     """Human-readable lines: what this configuration runs, with derived figures."""
     c, r = cfg.control, cfg.reference
-    accel = max(p.coil_acceleration_rad_s2 for p in cfg.finger_params) * c.force_fraction
+    accel = cfg.coil_acceleration_rad_s2
     offset = accel * c.period_s / c.c_per_s
     est = cfg.estimator
     integral = (

@@ -368,9 +368,6 @@ def handle_excite(args: argparse.Namespace, ctx: Context) -> int:
     return EXIT_OK
 
 
-_IDENTIFIED: Final = ("coil_gains", "bending_stiffness_nm_per_rad", "damping_nms_per_rad")
-
-
 def _trusted_fingers(path: Path, n: int, *, force: bool) -> set[int]:
     """The fingers identify found trustworthy (its identify.json beside the fragment);
     every one with ``force``.  Refused (``CalibrationRefusedError``) otherwise."""
@@ -408,6 +405,9 @@ def _fit_summary(path: Path) -> str:
 def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
     import yaml  # noqa: PLC0415 - only this step reads YAML
 
+    from gripperd.calibration.file import STEP_KEYS  # noqa: PLC0415
+
+    identified = STEP_KEYS["identify"]
     path = Path(args.fragment)
     try:
         data = yaml.safe_load(path.read_text())
@@ -422,10 +422,10 @@ def handle_identify(args: argparse.Namespace, ctx: Context) -> int:
     trusted = _trusted_fingers(path, len(fingers), force=args.force)
     measured: list[dict[str, Any] | None] = []
     for f, entry in enumerate(fingers):
-        picked = {k: v for k, v in entry.items() if k in _IDENTIFIED}
+        picked = {k: v for k, v in entry.items() if k in identified}
         measured.append(picked if picked and f in trusted else None)
     if not any(measured):
-        raise UsageError(f"{path}: no trustworthy finger has {', '.join(_IDENTIFIED)}")
+        raise UsageError(f"{path}: no trustworthy finger has {', '.join(identified)}")
     with ctx.client() as client:
         status = client.status()
         _calibration_of(status)
